@@ -1,0 +1,173 @@
+"""The controller's pure core: LowState in, LowCmd out, for K envs — no Zenoh here.
+
+`ControllerCore` validates each incoming `LowState` (CRC, DoF slots, finite values, unit quaternion;
+a bad one is dropped and counted, the loop goes on), feeds the safety state machine, builds the actor
+observation with the one `ObservationBuilder`, runs the policy (batched over envs when the runner
+supports it) and writes `LowCmd`s with the robot's ``mode_machine`` echoed and the CRC set.
+
+The Zenoh node (`controller.node`) only moves bytes in and out of this class.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from ddc.controller.obs import ObservationBuilder, Proprio
+from ddc.controller.policies import Policy, StepInput
+from ddc.controller.reference import Reference
+from ddc.controller.safety import Mode, MotorTargets, SafetyCfg, SafetyMachine
+from ddc.robot import g1
+from ddc.schemas import crc
+from ddc.schemas.messages import LowCmd, LowState
+from ddc.sim_worker.env import lowcmd_from_targets
+
+
+@dataclass
+class StateDrops:
+    """LowStates the controller refused, by reason."""
+
+    undecodable: int = 0
+    crc: int = 0
+    non_finite: int = 0
+    bad_quaternion: int = 0
+
+    def total(self) -> int:
+        return self.undecodable + self.crc + self.non_finite + self.bad_quaternion
+
+
+def validate_lowstate(st: LowState) -> str | None:
+    """Why a decoded LowState must be dropped, or None if it is usable."""
+    if not crc.crc_ok(st):
+        return "crc"
+    arrays = (st.q, st.dq, st.imu_gyroscope, st.imu_quaternion)
+    if not all(np.all(np.isfinite(a)) for a in arrays):
+        return "non_finite"
+    if abs(float(np.linalg.norm(st.imu_quaternion)) - 1.0) > 1e-3:
+        return "bad_quaternion"
+    return None
+
+
+def proprio_of(st: LowState) -> Proprio:
+    n = g1.NUM_DOF
+    return Proprio(
+        q=np.asarray(st.q[:n], dtype=np.float64),
+        dq=np.asarray(st.dq[:n], dtype=np.float64),
+        gyro=np.asarray(st.imu_gyroscope, dtype=np.float64),
+        quat=np.asarray(st.imu_quaternion, dtype=np.float64),
+    )
+
+
+@dataclass
+class EnvSlot:
+    """Per-env state of the controller."""
+
+    safety: SafetyMachine
+    builder: ObservationBuilder
+    reference: Reference
+    frame: int = 0
+    mode_machine: int | None = None
+    proprio: Proprio | None = None
+    episode_id: str = ""
+
+
+@dataclass
+class ControllerCore:
+    """LowState → LowCmd for K envs."""
+
+    policy: Policy
+    num_envs: int = 1
+    safety_cfg: SafetyCfg = field(default_factory=SafetyCfg)
+    reference: Reference | None = None
+    obs_noise: object | None = None
+    """An observation corruption stage with ``__call__(env, obs_fields) -> obs_fields`` (noisy protocol)."""
+    slots: list[EnvSlot] = field(init=False)
+    drops: StateDrops = field(default_factory=StateDrops)
+    commands_sent: int = 0
+    policy_steps: int = 0
+
+    def __post_init__(self) -> None:
+        ref = self.reference or Reference.hold()
+        builder0 = ObservationBuilder(reference=ref)
+        self.slots = []
+        for i in range(self.num_envs):
+            builder = builder0 if i == 0 else ObservationBuilder(reference=ref, dyncom=builder0.dyncom)
+            self.slots.append(EnvSlot(safety=SafetyMachine(cfg=self.safety_cfg), builder=builder, reference=ref))
+
+    # -- inputs ---------------------------------------------------------------------------------
+    def on_lowstate(self, now: float, st: LowState, env: int = 0) -> bool:
+        """Take one LowState; returns False if it was dropped."""
+        reason = validate_lowstate(st)
+        if reason is not None:
+            setattr(self.drops, reason, getattr(self.drops, reason) + 1)
+            return False
+        slot = self.slots[env]
+        slot.mode_machine = int(st.mode_machine)
+        slot.proprio = proprio_of(st)
+        slot.safety.on_state(now, slot.proprio.q, slot.proprio.quat)
+        return True
+
+    def on_undecodable(self) -> None:
+        self.drops.undecodable += 1
+
+    def start_episode(self, now: float, env: int, reference: Reference, *, start_frame: int = 0,
+                      episode_id: str = "", skip_ramp: bool = True) -> None:
+        """A new episode: new reference, previous action cleared, policy (re)started."""
+        slot = self.slots[env]
+        slot.reference = reference
+        slot.frame = start_frame
+        slot.episode_id = episode_id
+        self.policy.reset(env)
+        if slot.proprio is not None:
+            slot.builder.reset(reference, slot.proprio, start_frame)
+        else:
+            slot.builder.reference = reference
+        slot.safety.policy_requested = True
+        slot.safety.reset(now, skip_ramp=skip_ramp)
+
+    def start(self, now: float) -> None:
+        for slot in self.slots:
+            slot.safety.start(now)
+
+    # -- output ---------------------------------------------------------------------------------
+    def step(self, now: float, *, advance_frame: bool = True) -> list[LowCmd | None]:
+        """One control step for every env: a LowCmd per env (None where nothing may be sent)."""
+        modes = [slot.safety.tick(now) for slot in self.slots]
+        active = [i for i, m in enumerate(modes) if m is Mode.POLICY and self.slots[i].proprio is not None]
+        policy_targets: dict[int, MotorTargets] = {}
+        if active:
+            steps = []
+            for i in active:
+                slot = self.slots[i]
+                assert slot.proprio is not None
+                obs = slot.builder.actor(slot.proprio, slot.frame) if self.policy.needs_obs else None
+                steps.append(StepInput(proprio=slot.proprio, reference=slot.reference, frame=slot.frame, obs=obs))
+            targets, actions = self.policy.act(steps)
+            self.policy_steps += 1
+            for i, t, a in zip(active, targets, actions):
+                slot = self.slots[i]
+                if slot.safety.on_action(now, a) and np.all(np.isfinite(t.q)) and np.all(np.isfinite(t.tau)):
+                    slot.builder.record_action(a)
+                    policy_targets[i] = t
+                elif slot.safety.mode is not Mode.DAMPING:
+                    slot.safety.on_action(now, np.array([np.nan]))
+                if advance_frame:
+                    slot.frame += 1
+        out: list[LowCmd | None] = []
+        for i, slot in enumerate(self.slots):
+            t = slot.safety.targets(now, policy_targets.get(i))
+            if t is None or slot.mode_machine is None:
+                out.append(None)
+                continue
+            out.append(lowcmd_from_targets(t.q, t.dq, t.kp, t.kd, t.tau, mode_machine=slot.mode_machine,
+                                           enable=t.enable))
+            self.commands_sent += 1
+        return out
+
+    def modes(self) -> list[str]:
+        return [slot.safety.mode.value for slot in self.slots]
+
+    def actions_of(self, env: int) -> npt.NDArray[np.float64]:
+        return self.slots[env].builder.prev_action

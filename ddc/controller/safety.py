@@ -1,0 +1,210 @@
+"""The G1 LowCmd loop's safety state machine (DESIGN §10), a pure class on arrays and times.
+
+States and transitions::
+
+    WAIT ──first valid LowState──▶ RAMP ──ramp done──▶ HOLD ──start()──▶ POLICY
+      ▲                              ▲                                    │
+      │                              └──────── recovered ◀── DAMPING ◀────┘ fault (any state)
+
+- WAIT: no valid `LowState` yet; nothing is commanded (motors disabled).
+- RAMP: from the measured pose to the default pose over ``ramp_time`` (≥ 2 s on the robot), default
+  gains.
+- HOLD: default pose, default gains, until an explicit `start`.
+- POLICY: the policy's joint targets.
+- DAMPING: kp = 0, small kd, tau = 0 — what Unitree's drivers do. Entered on a stale state (no valid
+  `LowState` for ``stale_periods`` control periods), on a tilt above ``max_tilt``, or on a non-finite
+  action. A stale fault recovers on the next valid state (ramp again from the measured pose, then the
+  policy resumes if it was running and ``resume_after_fault``); a tilt or action fault is latched until
+  `reset` (a new episode or an operator command).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from ddc.robot import g1
+
+
+class Mode(enum.Enum):
+    WAIT = "wait"
+    RAMP = "ramp"
+    HOLD = "hold"
+    POLICY = "policy"
+    DAMPING = "damping"
+
+
+class Fault(enum.Enum):
+    STALE_STATE = "stale_state"
+    TILT = "tilt"
+    BAD_ACTION = "bad_action"
+
+
+@dataclass(frozen=True, kw_only=True)
+class SafetyCfg:
+    """Thresholds of the safety state machine."""
+
+    control_period: float = 0.02
+    """Policy period (s); 50 Hz."""
+    stale_periods: int = 3
+    """Damping after this many control periods without a valid LowState."""
+    ramp_time: float = 2.0
+    """Duration of the ramp to the default pose (s); ≥ 2 s on the robot."""
+    max_tilt: float = 1.0
+    """Base tilt (rad) beyond which the loop goes to damping."""
+    damping_kd: float = 1.0
+    """kd of every motor while damping (N·m·s/rad)."""
+    resume_after_fault: bool = True
+    """After a stale-state fault recovers and the ramp ends, resume the policy if it was running."""
+
+    def __post_init__(self) -> None:
+        if self.control_period <= 0 or self.stale_periods < 1 or self.ramp_time < 0:
+            raise ValueError("SafetyCfg: control_period > 0, stale_periods ≥ 1, ramp_time ≥ 0 required")
+
+
+@dataclass(frozen=True)
+class MotorTargets:
+    """What one LowCmd carries for the 29 joints."""
+
+    q: npt.NDArray[np.float64]
+    dq: npt.NDArray[np.float64]
+    kp: npt.NDArray[np.float64]
+    kd: npt.NDArray[np.float64]
+    tau: npt.NDArray[np.float64]
+    enable: bool
+
+    @classmethod
+    def damping(cls, kd: float) -> MotorTargets:
+        z = np.zeros(g1.NUM_DOF)
+        return cls(q=z, dq=z, kp=z, kd=np.full(g1.NUM_DOF, kd), tau=z, enable=True)
+
+    @classmethod
+    def pose(cls, q: npt.ArrayLike, kp: npt.ArrayLike = g1.KP, kd: npt.ArrayLike = g1.KD) -> MotorTargets:
+        z = np.zeros(g1.NUM_DOF)
+        return cls(q=clamp_to_limits(q), dq=z, kp=np.asarray(kp, float), kd=np.asarray(kd, float), tau=z,
+                   enable=True)
+
+
+def clamp_to_limits(q: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """Clamp each joint target to its own URDF limit."""
+    from ddc.robot.kinematics import joint_limits
+
+    lo, hi = joint_limits()
+    return np.clip(np.asarray(q, dtype=np.float64), lo, hi)
+
+
+def tilt_of(quat: npt.ArrayLike) -> float:
+    """Angle (rad) between the base z axis and the world vertical, from a w x y z quaternion."""
+    w, x, y, z = np.asarray(quat, dtype=np.float64)
+    n = w * w + x * x + y * y + z * z
+    cos_tilt = 1.0 - 2.0 * (x * x + y * y) / n
+    return float(np.arccos(np.clip(cos_tilt, -1.0, 1.0)))
+
+
+@dataclass
+class SafetyMachine:
+    """The loop's mode, advanced by `on_state`, `tick`, `start`, `reset`."""
+
+    cfg: SafetyCfg = field(default_factory=SafetyCfg)
+    mode: Mode = Mode.WAIT
+    fault: Fault | None = None
+    faults: dict[str, int] = field(default_factory=dict)
+    """How many times each fault fired."""
+    policy_requested: bool = False
+    last_state_time: float | None = None
+    last_q: npt.NDArray[np.float64] | None = None
+    ramp_start_time: float = 0.0
+    ramp_from: npt.NDArray[np.float64] | None = None
+    transitions: list[tuple[float, str, str]] = field(default_factory=list)
+
+    def _go(self, now: float, mode: Mode) -> None:
+        if mode is not self.mode:
+            self.transitions.append((now, self.mode.value, mode.value))
+            self.mode = mode
+
+    def _raise(self, now: float, fault: Fault) -> None:
+        self.fault = fault
+        self.faults[fault.value] = self.faults.get(fault.value, 0) + 1
+        self._go(now, Mode.DAMPING)
+
+    def _start_ramp(self, now: float) -> None:
+        self.ramp_from = None if self.last_q is None else self.last_q.copy()
+        self.ramp_start_time = now
+        self._go(now, Mode.RAMP if self.cfg.ramp_time > 0 else Mode.HOLD)
+
+    def on_state(self, now: float, q: npt.ArrayLike, quat: npt.ArrayLike) -> None:
+        """A valid LowState arrived (decoded, CRC checked, finite)."""
+        self.last_state_time = now
+        self.last_q = np.asarray(q, dtype=np.float64).copy()
+        if tilt_of(quat) > self.cfg.max_tilt and self.mode is not Mode.WAIT and self.fault is not Fault.TILT:
+            self._raise(now, Fault.TILT)
+            return
+        if self.mode is Mode.WAIT:
+            self._start_ramp(now)
+        elif self.mode is Mode.DAMPING and self.fault is Fault.STALE_STATE:
+            self.fault = None
+            self._start_ramp(now)
+
+    def on_action(self, now: float, action: npt.ArrayLike) -> bool:
+        """Check a policy action; a non-finite one sends the loop to damping. Returns True if usable."""
+        if np.all(np.isfinite(np.asarray(action, dtype=np.float64))):
+            return True
+        self._raise(now, Fault.BAD_ACTION)
+        return False
+
+    def tick(self, now: float) -> Mode:
+        """Advance time: detect a stale state, finish the ramp. Returns the mode to command."""
+        stale_after = self.cfg.stale_periods * self.cfg.control_period
+        if (
+            self.last_state_time is not None
+            and now - self.last_state_time > stale_after
+            and self.mode not in (Mode.WAIT, Mode.DAMPING)
+        ):
+            self._raise(now, Fault.STALE_STATE)
+        if self.mode is Mode.RAMP and now - self.ramp_start_time >= self.cfg.ramp_time:
+            self._go(now, Mode.HOLD)
+        if self.mode is Mode.HOLD and self.policy_requested and self.fault is None:
+            self._go(now, Mode.POLICY)
+        return self.mode
+
+    def start(self, now: float) -> None:
+        """The explicit start: the policy takes over once the ramp has ended."""
+        self.policy_requested = True
+        self.tick(now)
+
+    def stop(self, now: float) -> None:
+        """Back to holding the default pose."""
+        self.policy_requested = False
+        if self.mode is Mode.POLICY:
+            self._go(now, Mode.HOLD)
+
+    def reset(self, now: float, *, skip_ramp: bool = False) -> None:
+        """Clear a latched fault (new episode / operator). ``skip_ramp`` goes straight to POLICY if
+        requested (lockstep episodes start from a consistent sim reset)."""
+        self.fault = None
+        if self.last_state_time is None:
+            self._go(now, Mode.WAIT)
+            return
+        if skip_ramp:
+            self._go(now, Mode.POLICY if self.policy_requested else Mode.HOLD)
+        else:
+            self._start_ramp(now)
+
+    def targets(self, now: float, policy: MotorTargets | None = None) -> MotorTargets | None:
+        """Motor targets for the current mode (None in WAIT: send nothing). In POLICY the policy's
+        targets pass through with each joint target clamped to its limit."""
+        if self.mode is Mode.WAIT:
+            return None
+        if self.mode is Mode.DAMPING:
+            return MotorTargets.damping(self.cfg.damping_kd)
+        if self.mode is Mode.RAMP:
+            alpha = min(1.0, (now - self.ramp_start_time) / max(self.cfg.ramp_time, 1e-9))
+            start = g1.DEFAULT_POSE if self.ramp_from is None else self.ramp_from
+            return MotorTargets.pose((1.0 - alpha) * start + alpha * g1.DEFAULT_POSE)
+        if self.mode is Mode.POLICY and policy is not None:
+            return dataclasses.replace(policy, q=clamp_to_limits(policy.q))
+        return MotorTargets.pose(g1.DEFAULT_POSE)

@@ -1,0 +1,369 @@
+"""Zenoh sessions: one config dataclass, one way to open a session, one way to run a router.
+
+Discovery scheme (multicast scouting is off everywhere, DESIGN.md §10)
+-----------------------------------------------------------------------
+Every stack has **one Zenoh router on a well-known endpoint** (``tcp/127.0.0.1:7447`` by default);
+``ddc launch`` starts it as its first process (``ddc launch --router-only`` runs just a router, e.g.
+once per machine for roles started by hand). Every role opens a **peer** session that
+
+- *connects* to the router endpoint (retrying in the background, so start order does not matter), and
+- *listens* on ``tcp/127.0.0.1:0`` (an ephemeral loopback port).
+
+Gossip scouting is on (single hop): the router tells each peer the locators of the other peers, and
+peers then open **direct peer-to-peer links** to each other. ``LowState``/``LowCmd`` therefore travel
+one hop, peer to peer, and keep flowing if the router dies; the router is only the rendezvous point
+(and a broker fallback: ``peers_failover_brokering``). Why not "the first peer listens on 7447":
+a peer that connects to its own listener is rejected by Zenoh and retries forever, and whoever holds
+the port becomes a single point of failure. Why not ``tcp/127.0.0.1:0`` alone: nobody could find it.
+
+Isolation: stacks that use distinct router ports never meet (no multicast, gossip only along existing
+links), so tests run whole stacks in parallel, each on a free port (:func:`free_tcp_endpoint`).
+
+Across machines: run the router where every machine can reach it, set ``DDC_ZENOH_CONNECT`` to its
+address and ``DDC_ZENOH_LISTEN`` to an address the other machines can reach (e.g. ``tcp/0.0.0.0:0``).
+
+Configuration precedence, lowest first: :class:`ZenohCfg` defaults, an optional Zenoh JSON5 file
+(``--zenoh-config``: TLS, access control, ...), environment variables (``DDC_ZENOH_MODE``,
+``DDC_ZENOH_CONNECT``, ``DDC_ZENOH_LISTEN``, ``DDC_ZENOH_CONFIG``; endpoint lists are comma or space
+separated, an empty value means none), then command-line flags (``--zenoh-mode`` ...). ``ddc launch``
+sets the environment variables for every role it starts, so a role needs no flags at all.
+
+A role opens its session like this::
+
+    parser = argparse.ArgumentParser()
+    add_config_args(parser, SimCfg)
+    add_zenoh_args(parser)
+    args = parser.parse_args(argv)
+    with open_session(zenoh_cfg_from_args(args)) as session:
+        run(config_from_args(SimCfg, args), session)
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import pathlib
+import re
+import socket
+import threading
+import time
+import weakref
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import zenoh
+
+from ddc.cfgcli import field_docs
+
+DEFAULT_ROUTER_PORT = 7447
+DEFAULT_ROUTER_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_ROUTER_PORT}"
+DEFAULT_PEER_LISTEN = "tcp/127.0.0.1:0"
+
+ENV_MODE = "DDC_ZENOH_MODE"
+ENV_CONNECT = "DDC_ZENOH_CONNECT"
+ENV_LISTEN = "DDC_ZENOH_LISTEN"
+ENV_CONFIG = "DDC_ZENOH_CONFIG"
+
+Mode = Literal["peer", "client", "router"]
+MODES: tuple[str, ...] = ("peer", "client", "router")
+
+_ENDPOINT_RE = re.compile(r"^[a-z][a-z0-9+-]*/\S+$")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ZenohCfg:
+    """How one process joins the Zenoh network (see the module docstring for the scheme)."""
+
+    mode: Mode = "peer"
+    """Zenoh node kind: `peer` (roles; direct links to other peers), `client` (everything through
+    the router) or `router` (the rendezvous point a stack's peers connect to)."""
+    connect: tuple[str, ...] = (DEFAULT_ROUTER_ENDPOINT,)
+    """Endpoints to connect to, e.g. tcp/127.0.0.1:7447 (the stack's router); retried in the
+    background until they answer."""
+    listen: tuple[str, ...] = (DEFAULT_PEER_LISTEN,)
+    """Endpoints to listen on; port 0 picks a free port, which gossip tells the other peers."""
+    multicast_scouting: bool = False
+    """UDP multicast discovery; off by default so stacks are isolated and explicit (DESIGN §10)."""
+    gossip: bool = True
+    """Gossip scouting over existing links: how peers learn each other's locators from the router."""
+    shared_memory: bool = False
+    """Zenoh shared-memory transport between processes on one machine."""
+    connect_retry_ms: int = 250
+    """First retry period for connect endpoints that do not answer yet (doubles up to 2 s)."""
+    config_file: pathlib.Path | None = None
+    """Zenoh JSON5 config file loaded first (TLS, access control, ...); the fields above override it."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"zenoh mode must be one of {MODES}, got {self.mode!r}")
+        for ep in (*self.connect, *self.listen):
+            if not _ENDPOINT_RE.match(ep):
+                raise ValueError(f"bad zenoh endpoint {ep!r}: expected <proto>/<address>, e.g. tcp/127.0.0.1:7447")
+        if self.mode == "client" and not self.connect:
+            raise ValueError("zenoh client mode needs at least one connect endpoint (the router)")
+        if self.mode == "router" and not self.listen:
+            raise ValueError("a zenoh router needs at least one listen endpoint")
+        if self.connect_retry_ms <= 0:
+            raise ValueError(f"connect_retry_ms must be > 0, got {self.connect_retry_ms}")
+
+
+def router_cfg(endpoint: str = DEFAULT_ROUTER_ENDPOINT, *, connect: tuple[str, ...] = ()) -> ZenohCfg:
+    """The router of a stack: listens on ``endpoint``; ``connect`` lists other routers to mesh with."""
+    return ZenohCfg(mode="router", listen=(endpoint,), connect=connect)
+
+
+def peer_cfg(router: str = DEFAULT_ROUTER_ENDPOINT) -> ZenohCfg:
+    """A role's peer session attached to the router at ``router``."""
+    return ZenohCfg(mode="peer", connect=(router,), listen=(DEFAULT_PEER_LISTEN,))
+
+
+# --------------------------------------------------------------------------------------------
+# Pure config rendering (testable without opening anything)
+# --------------------------------------------------------------------------------------------
+
+
+def zenoh_config_dict(cfg: ZenohCfg) -> dict[str, Any]:
+    """The explicit Zenoh settings for ``cfg``, as ``{"json/path": value}`` (inserted over any file).
+
+    Every discovery-related setting is spelled out so behaviour does not depend on Zenoh's defaults.
+    """
+    retry = {
+        "period_init_ms": cfg.connect_retry_ms,
+        "period_max_ms": max(2000, cfg.connect_retry_ms),
+        "period_increase_factor": 2.0,
+    }
+    settings: dict[str, Any] = {
+        "mode": cfg.mode,
+        "connect/endpoints": list(cfg.connect),
+        "connect/retry": retry,
+        "listen/endpoints": list(cfg.listen),
+        # a role that cannot bind what it was told to listen on must fail loudly, not run deaf
+        "listen/exit_on_failure": True,
+        "scouting/multicast/enabled": cfg.multicast_scouting,
+        "scouting/multicast/listen": cfg.multicast_scouting,
+        "scouting/gossip/enabled": cfg.gossip,
+        "scouting/gossip/multihop": False,
+        "scouting/gossip/autoconnect": {"router": [], "peer": ["router", "peer"]},
+        "transport/shared_memory/enabled": cfg.shared_memory,
+    }
+    if cfg.mode in ("peer", "router"):
+        # peers/routers: never give up on a connect endpoint, keep retrying in the background,
+        # so a role may start before its router (or outlive a router restart)
+        settings["connect/timeout_ms"] = 0
+        settings["connect/exit_on_failure"] = False
+    if cfg.mode == "router":
+        settings["routing/router/peers_failover_brokering"] = True
+    return settings
+
+
+def zenoh_config(cfg: ZenohCfg) -> zenoh.Config:
+    """Build the ``zenoh.Config`` for ``cfg`` (the file, if any, then the explicit settings)."""
+    conf = zenoh.Config.from_file(str(cfg.config_file)) if cfg.config_file else zenoh.Config()
+    for path, value in zenoh_config_dict(cfg).items():
+        conf.insert_json5(path, json.dumps(value))
+    return conf
+
+
+# --------------------------------------------------------------------------------------------
+# Environment and command line
+# --------------------------------------------------------------------------------------------
+
+
+def split_endpoints(text: str) -> tuple[str, ...]:
+    """Parse an endpoint list from an env var / flag value: comma or whitespace separated."""
+    return tuple(part for part in re.split(r"[,\s]+", text.strip()) if part)
+
+
+def zenoh_cfg_from_env(base: ZenohCfg | None = None, env: Mapping[str, str] | None = None) -> ZenohCfg:
+    """``base`` (default: ``ZenohCfg()``) with ``DDC_ZENOH_*`` environment variables applied."""
+    cfg = base if base is not None else ZenohCfg()
+    env = os.environ if env is None else env
+    changes: dict[str, Any] = {}
+    if env.get(ENV_MODE):
+        changes["mode"] = env[ENV_MODE].strip()
+    if ENV_CONNECT in env:
+        changes["connect"] = split_endpoints(env[ENV_CONNECT])
+    if ENV_LISTEN in env:
+        changes["listen"] = split_endpoints(env[ENV_LISTEN])
+    if env.get(ENV_CONFIG):
+        changes["config_file"] = pathlib.Path(env[ENV_CONFIG])
+    return dataclasses.replace(cfg, **changes) if changes else cfg
+
+
+def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
+    """Add the ``--zenoh-*`` options (help from :class:`ZenohCfg`'s field docstrings).
+
+    Options left unset fall back to the environment, then to the defaults: see
+    :func:`zenoh_cfg_from_args`.
+    """
+    docs = field_docs(ZenohCfg)
+    group = parser.add_argument_group("zenoh", "how this process joins the Zenoh network")
+    group.add_argument("--zenoh-mode", choices=MODES, default=None, help=f"{docs['mode']} [env {ENV_MODE}]")
+    group.add_argument(
+        "--zenoh-connect",
+        nargs="*",
+        default=None,
+        metavar="ENDPOINT",
+        help=f"{docs['connect']} [env {ENV_CONNECT}; default {DEFAULT_ROUTER_ENDPOINT}]",
+    )
+    group.add_argument(
+        "--zenoh-listen",
+        nargs="*",
+        default=None,
+        metavar="ENDPOINT",
+        help=f"{docs['listen']} [env {ENV_LISTEN}; default {DEFAULT_PEER_LISTEN}]",
+    )
+    group.add_argument(
+        "--zenoh-multicast-scouting",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help=f"{docs['multicast_scouting']} (default: False)",
+    )
+    group.add_argument(
+        "--zenoh-shared-memory",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help=f"{docs['shared_memory']} (default: False)",
+    )
+    group.add_argument(
+        "--zenoh-config", type=pathlib.Path, default=None, help=f"{docs['config_file']} [env {ENV_CONFIG}]"
+    )
+
+
+def zenoh_cfg_from_args(
+    args: argparse.Namespace, *, base: ZenohCfg | None = None, env: Mapping[str, str] | None = None
+) -> ZenohCfg:
+    """The session config for a role: defaults < ``DDC_ZENOH_*`` env < ``--zenoh-*`` flags."""
+    cfg = zenoh_cfg_from_env(base, env)
+    changes: dict[str, Any] = {}
+    if getattr(args, "zenoh_mode", None) is not None:
+        changes["mode"] = args.zenoh_mode
+    for name in ("connect", "listen"):
+        value = getattr(args, f"zenoh_{name}", None)
+        if value is not None:
+            # each value may itself be a comma-separated list
+            changes[name] = tuple(ep for item in value for ep in split_endpoints(item))
+    for name in ("multicast_scouting", "shared_memory"):
+        value = getattr(args, f"zenoh_{name}", None)
+        if value is not None:
+            changes[name] = value
+    if getattr(args, "zenoh_config", None) is not None:
+        changes["config_file"] = args.zenoh_config
+    return dataclasses.replace(cfg, **changes) if changes else cfg
+
+
+# --------------------------------------------------------------------------------------------
+# Opening sessions
+# --------------------------------------------------------------------------------------------
+
+_log_initialized = False
+
+
+def _init_zenoh_log() -> None:
+    """Let ``RUST_LOG`` turn on Zenoh's own logging (once per process); silent otherwise."""
+    global _log_initialized
+    if not _log_initialized:
+        _log_initialized = True
+        try:
+            zenoh.try_init_log_from_env()
+        except Exception:  # logging is a convenience, never a reason to fail
+            pass
+
+
+def _close_at_shutdown(session: zenoh.Session) -> None:
+    """Close ``session`` when the interpreter shuts down, *before* it joins non-daemon threads.
+
+    A callback subscriber runs on a non-daemon ``pyo3-closure`` thread that only ends when its
+    session closes, so a role that forgets to close its session would hang at exit forever (and be
+    SIGKILLed by the launcher). ``threading._register_atexit`` runs before that join; plain
+    ``atexit`` runs after it, too late.
+    """
+    ref = weakref.ref(session)
+
+    def _close() -> None:
+        s = ref()
+        if s is not None and not s.is_closed():
+            try:
+                s.close()
+            except Exception:
+                pass
+
+    register = getattr(threading, "_register_atexit", None)
+    if register is not None:
+        try:
+            register(_close)
+        except RuntimeError:  # already shutting down
+            pass
+
+
+def open_session(cfg: ZenohCfg | None = None) -> zenoh.Session:
+    """Open a Zenoh session for ``cfg`` (default: ``ZenohCfg()`` with the environment applied).
+
+    Use it as a context manager (``with open_session(cfg) as session:``); the session is also closed
+    at interpreter shutdown if the caller forgets.
+    """
+    cfg = zenoh_cfg_from_env() if cfg is None else cfg
+    _init_zenoh_log()
+    session = zenoh.open(zenoh_config(cfg))
+    _close_at_shutdown(session)
+    return session
+
+
+def start_router(cfg: ZenohCfg | str = DEFAULT_ROUTER_ENDPOINT) -> zenoh.Session:
+    """Start a Zenoh router in this process; it routes for as long as the returned session is open.
+
+    Args:
+        cfg: a router config, or just the endpoint to listen on (see :func:`router_cfg`).
+    """
+    if isinstance(cfg, str):
+        cfg = router_cfg(cfg)
+    if cfg.mode != "router":
+        cfg = dataclasses.replace(cfg, mode="router")
+    return open_session(cfg)
+
+
+# --------------------------------------------------------------------------------------------
+# Endpoint helpers
+# --------------------------------------------------------------------------------------------
+
+
+def endpoint_host_port(endpoint: str) -> tuple[str, int]:
+    """``tcp/127.0.0.1:7447`` -> ``("127.0.0.1", 7447)``; raises ValueError for non-TCP/UDP forms."""
+    proto, _, addr = endpoint.partition("/")
+    addr = addr.split("#", 1)[0]  # zenoh endpoints may carry #config
+    if proto not in ("tcp", "udp", "tls", "quic") or ":" not in addr:
+        raise ValueError(f"not a host:port endpoint: {endpoint!r}")
+    host, _, port = addr.rpartition(":")
+    host = host.strip("[]")
+    return host, int(port)
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A TCP port on ``host`` that is free right now (the OS picks it; tiny race until it is bound)."""
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
+    """``tcp/<host>:<free port>``: a private router endpoint for one stack or one test."""
+    return f"tcp/{host}:{free_tcp_port(host)}"
+
+
+def wait_for_endpoint(endpoint: str, timeout_s: float = 20.0, poll_s: float = 0.05) -> bool:
+    """Poll until a TCP listener accepts on ``endpoint`` (e.g. the router came up); True if it did."""
+    host, port = endpoint_host_port(endpoint)
+    if host in ("0.0.0.0", "::", ""):
+        host = "127.0.0.1"
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            with socket.create_connection((host, port), timeout=1.0):
+                return True
+        except OSError:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(poll_s)

@@ -1,0 +1,299 @@
+"""One simulated G1: the MuJoCo plant behind the robot's command interface.
+
+A `SimEnv` takes `LowCmd`, steps physics, and reads out `LowState` (what the robot would send) and
+`SimTruth` (what only a simulator knows). It behaves like the robot where a controller could tell the
+difference (DESIGN §3):
+
+- a `LowCmd` is applied only if its CRC is right and its ``mode_machine`` matches; otherwise it is
+  dropped and counted (`drops`) — the robot ignores such commands silently;
+- motor slots whose ``mode`` is 0 are disabled (no torque);
+- with no valid command for ``command_timeout`` seconds, every motor goes to damping (kp 0, small kd),
+  as the drivers do.
+
+State bookkeeping: between calls the `MjData` always sits right after ``mj_step1`` — positions,
+velocities, kinematics and position/velocity sensors describe the *current* state exactly — so a
+`LowState` read between ticks is consistent with the `SimTruth` read at the same instant. One physics
+step is then ``mj_step2`` (uses the command) followed by ``mj_step1``; the cost is one ``mj_step``.
+The foot contact forces (touch sensors) are those that acted during the last physics step.
+
+The optional elastic band (gantry) pulls the torso towards an anchor above the start pose with a
+spring-damper, like the harness robots hang in when they boot; it can be switched at run time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+import numpy.typing as npt
+
+from ddc.robot import g1, plant
+from ddc.robot.kinematics import quat_wxyz_to_matrix
+from ddc.schemas import crc
+from ddc.schemas.messages import NUM_MOTORS, LowCmd, LowState, SimTruth
+
+_TORSO = "torso_link"
+
+
+@dataclass(frozen=True, kw_only=True)
+class BandCfg:
+    """The elastic band (gantry) holding the torso."""
+
+    enabled: bool = False
+    """Start with the band on."""
+    stiffness: float = 2000.0
+    """Vertical spring stiffness (N/m) towards the anchor."""
+    damping: float = 300.0
+    """Linear damping (N·s/m)."""
+    angular_damping: float = 30.0
+    """Angular damping on the torso (N·m·s/rad), so the robot does not swing."""
+    height: float = 0.0
+    """Anchor height above the torso's start height (m); 0 holds it where it starts."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class EnvCfg:
+    """One simulated robot."""
+
+    plant: plant.PlantCfg = field(default_factory=plant.PlantCfg)
+    """How the MuJoCo plant is built."""
+    decimation: int = 4
+    """Physics steps per control tick (4 × 5 ms = 20 ms)."""
+    mode_machine: int = g1.MODE_MACHINE_G1_29
+    """`mode_machine` this robot reports; a LowCmd must echo it."""
+    command_timeout: float = 0.1
+    """Seconds without a valid LowCmd after which the motors go to damping (realtime)."""
+    timeout_kd: float = 1.0
+    """kd of the drivers' damping mode."""
+    band: BandCfg = field(default_factory=BandCfg)
+    """The elastic band."""
+
+    def __post_init__(self) -> None:
+        if self.decimation < 1:
+            raise ValueError("EnvCfg.decimation must be ≥ 1")
+
+
+@dataclass
+class DropCounts:
+    crc: int = 0
+    mode_machine: int = 0
+    malformed: int = 0
+
+    def total(self) -> int:
+        return self.crc + self.mode_machine + self.malformed
+
+
+class SimEnv:
+    """One G1 in MuJoCo behind LowCmd / LowState."""
+
+    def __init__(self, cfg: EnvCfg | None = None) -> None:
+        self.cfg = cfg or EnvCfg()
+        self.model = plant.copy_model(self.cfg.plant)  # private: gains live in the actuators
+        self.data = mujoco.MjData(self.model)
+        self.index = plant.PlantIndex.of(self.model)
+        self._names = {
+            "critic": np.array([self._body(n) for n in g1.CRITIC_BODIES]),
+            "keypoint": np.array([self._body(n) for n in g1.KEYPOINT_BODIES]),
+            "feet": np.array(self.index.foot_bodies),
+        }
+        self.torso = self._body(_TORSO)
+        self.drops = DropCounts()
+        self.commands_applied = 0
+        self.band_on = self.cfg.band.enabled
+        self.band_anchor = np.zeros(3)
+        self.tick = 0
+        self.episode_id = ""
+        self.last_cmd_time = -np.inf
+        self.damping = False
+        self._enabled = np.zeros(g1.NUM_DOF, dtype=bool)
+        self.reset()
+
+    def _body(self, name: str) -> int:
+        bid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, name)
+        if bid < 0:
+            raise ValueError(f"plant has no body {name}")
+        return int(bid)
+
+    # -- episode --------------------------------------------------------------------------------
+    def reset(self, qpos: npt.ArrayLike | None = None, qvel: npt.ArrayLike | None = None,
+              episode_id: str = "") -> None:
+        """Put the robot in ``qpos``/``qvel`` (default stand, at rest, if None) and zero the clock."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = plant.stand_qpos() if qpos is None else np.asarray(qpos, dtype=np.float64)
+        self.data.qvel[:] = 0.0 if qvel is None else np.asarray(qvel, dtype=np.float64)
+        q0 = self.data.qpos[self.index.qpos_adr].copy()
+        # until the first command arrives the motors hold damping (the robot boots passive)
+        self._set_damping()
+        self.damping = True
+        mujoco.mj_forward(self.model, self.data)
+        mujoco.mj_step1(self.model, self.data)
+        self.band_anchor = self.data.xpos[self.torso].copy() + [0.0, 0.0, self.cfg.band.height]
+        self.tick = 0
+        self.episode_id = episode_id
+        self.last_cmd_time = self.data.time
+        del q0
+
+    def set_band(self, on: bool) -> None:
+        """Switch the elastic band; switching it on anchors it above the torso's current position."""
+        if on and not self.band_on:
+            self.band_anchor = self.data.xpos[self.torso].copy()
+            self.band_anchor[2] += self.cfg.band.height
+        self.band_on = on
+
+    # -- commands -------------------------------------------------------------------------------
+    def apply_lowcmd(self, cmd: LowCmd) -> bool:
+        """Apply a LowCmd as the robot would; returns False (and counts) if the robot would ignore it."""
+        if cmd.mode_machine != self.cfg.mode_machine:
+            self.drops.mode_machine += 1
+            return False
+        if not crc.crc_ok(cmd):
+            self.drops.crc += 1
+            return False
+        n = g1.NUM_DOF
+        values = [np.asarray(a[:n], dtype=np.float64) for a in (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau)]
+        if not all(np.all(np.isfinite(v)) for v in values):
+            self.drops.malformed += 1
+            return False
+        q, dq, kp, kd, tau = values
+        enabled = np.asarray(cmd.mode[:n]) == 1
+        self._enabled = enabled
+        plant.set_motor_command(self.model, self.data, self.index, q=q * enabled, dq=dq * enabled,
+                                kp=kp * enabled, kd=kd * enabled, tau=tau * enabled)
+        self.commands_applied += 1
+        self.last_cmd_time = self.data.time
+        self.damping = False
+        return True
+
+    def _set_damping(self) -> None:
+        z = np.zeros(g1.NUM_DOF)
+        plant.set_motor_command(self.model, self.data, self.index, q=z, dq=z, kp=z,
+                                kd=np.full(g1.NUM_DOF, self.cfg.timeout_kd), tau=z)
+
+    # -- physics --------------------------------------------------------------------------------
+    def _apply_band(self) -> None:
+        xfrc = self.data.xfrc_applied[self.torso]
+        if not self.band_on:
+            xfrc[:] = 0.0
+            return
+        b = self.cfg.band
+        vel = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self.torso, vel, 0)
+        pos = self.data.xpos[self.torso]
+        xfrc[0:3] = b.stiffness * (self.band_anchor - pos) - b.damping * vel[3:6]
+        xfrc[3:6] = -b.angular_damping * vel[0:3]
+
+    def step(self, n: int = 1, *, check_timeout: bool = False) -> None:
+        """``n`` physics steps with the current command."""
+        for _ in range(n):
+            if check_timeout and not self.damping and self.data.time - self.last_cmd_time > self.cfg.command_timeout:
+                self._set_damping()
+                self.damping = True
+            self._apply_band()
+            mujoco.mj_step2(self.model, self.data)
+            mujoco.mj_step1(self.model, self.data)
+
+    def control_tick(self, cmd: LowCmd | None) -> bool:
+        """Lockstep: apply ``cmd`` (if valid) and advance one control tick. Returns whether it applied."""
+        ok = cmd is not None and self.apply_lowcmd(cmd)
+        self.step(self.cfg.decimation)
+        self.tick += 1
+        return ok
+
+    # -- read-out -------------------------------------------------------------------------------
+    def lowstate(self) -> LowState:
+        """The robot's LowState now (CRC set)."""
+        d, idx = self.data, self.index
+        q = np.zeros(NUM_MOTORS, np.float32)
+        dq = np.zeros(NUM_MOTORS, np.float32)
+        ddq = np.zeros(NUM_MOTORS, np.float32)
+        tau = np.zeros(NUM_MOTORS, np.float32)
+        q[: g1.NUM_DOF] = d.qpos[idx.qpos_adr]
+        dq[: g1.NUM_DOF] = d.qvel[idx.dof_adr]
+        ddq[: g1.NUM_DOF] = d.qacc[idx.dof_adr]
+        tau[: g1.NUM_DOF] = d.actuator_force[idx.actuator_id]
+        quat = d.sensordata[idx.imu_quat_adr : idx.imu_quat_adr + 4].astype(np.float32)
+        quat /= np.linalg.norm(quat)
+        mode = np.zeros(NUM_MOTORS, np.uint8)
+        mode[: g1.NUM_DOF] = self._enabled
+        temp = np.full((NUM_MOTORS, 2), 40, np.int16)
+        vol = np.full(NUM_MOTORS, 48.0, np.float32)
+        msg = LowState.make_unchecked(
+            version=np.zeros(2, np.uint32),
+            mode_pr=0,
+            mode_machine=self.cfg.mode_machine,
+            tick=int(round(d.time * 1000.0)) & 0xFFFFFFFF,
+            imu_quaternion=quat,
+            imu_gyroscope=d.sensordata[idx.imu_gyro_adr : idx.imu_gyro_adr + 3].astype(np.float32),
+            imu_accelerometer=d.sensordata[idx.imu_acc_adr : idx.imu_acc_adr + 3].astype(np.float32),
+            imu_rpy=_rpy(d.qpos[3:7]).astype(np.float32),
+            imu_temperature=40,
+            motor_mode=mode,
+            q=q,
+            dq=dq,
+            ddq=ddq,
+            tau_est=tau,
+            motor_temperature=temp,
+            vol=vol,
+            sensor=np.zeros((NUM_MOTORS, 2), np.uint32),
+            motorstate=np.zeros(NUM_MOTORS, np.uint32),
+            motor_reserve=np.zeros((NUM_MOTORS, 4), np.uint32),
+            wireless_remote=np.zeros(40, np.uint8),
+            reserve=np.zeros(4, np.uint32),
+            crc=0,
+        )
+        return crc.with_crc(msg)
+
+    def truth(self) -> SimTruth:
+        """The simulator's ground truth now."""
+        m, d = self.model, self.data
+        mujoco.mj_subtreeVel(m, d)
+        R = quat_wxyz_to_matrix(d.qpos[3:7])
+        touch = self.index.foot_touch_adr
+        feet = self._names["feet"]
+        return SimTruth.make_unchecked(
+            sim_time=float(d.time),
+            tick=int(self.tick),
+            com_pos=d.subtree_com[self.index.root_body].copy(),
+            com_vel=d.subtree_linvel[self.index.root_body].copy(),
+            base_pos=d.qpos[0:3].copy(),
+            base_quat=d.qpos[3:7] / np.linalg.norm(d.qpos[3:7]),
+            base_lin_vel=d.qvel[0:3].copy(),
+            base_ang_vel=R @ d.qvel[3:6],
+            body_pos=d.xpos[self._names["critic"]].copy(),
+            body_quat=d.xquat[self._names["critic"]].copy(),
+            keypoint_pos=d.xpos[self._names["keypoint"]].copy(),
+            foot_force_z=np.array([d.sensordata[touch[0]], d.sensordata[touch[1]]]),
+            foot_pos=d.xpos[feet].copy(),
+            foot_quat=d.xquat[feet].copy(),
+            qpos=d.qpos.copy(),
+            qvel=d.qvel.copy(),
+            episode_id=self.episode_id,
+        )
+
+
+def _rpy(quat: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """Roll, pitch, yaw (ZYX) of a w x y z quaternion."""
+    w, x, y, z = np.asarray(quat, dtype=np.float64) / np.linalg.norm(quat)
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
+
+
+def lowcmd_from_targets(q: npt.ArrayLike, dq: npt.ArrayLike, kp: npt.ArrayLike, kd: npt.ArrayLike,
+                        tau: npt.ArrayLike, *, mode_machine: int, enable: bool = True) -> LowCmd:
+    """A LowCmd (CRC set) from 29-joint targets; unused slots 29–34 are disabled and zero."""
+    def slots(values: npt.ArrayLike) -> npt.NDArray[np.float32]:
+        out = np.zeros(NUM_MOTORS, np.float32)
+        out[: g1.NUM_DOF] = np.asarray(values, dtype=np.float64)
+        return out
+
+    mode = np.zeros(NUM_MOTORS, np.uint8)
+    mode[: g1.NUM_DOF] = 1 if enable else 0
+    msg = LowCmd.make_unchecked(
+        mode_pr=0, mode_machine=int(mode_machine), mode=mode, q=slots(q), dq=slots(dq), tau=slots(tau),
+        kp=slots(kp), kd=slots(kd), motor_reserve=np.zeros(NUM_MOTORS, np.uint32),
+        reserve=np.zeros(4, np.uint32), crc=0,
+    )
+    return crc.with_crc(msg)
