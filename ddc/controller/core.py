@@ -22,7 +22,7 @@ from ddc.controller.safety import Mode, MotorTargets, SafetyCfg, SafetyMachine
 from ddc.robot import g1
 from ddc.schemas import crc
 from ddc.schemas.messages import LowCmd, LowState
-from ddc.sim_worker.env import lowcmd_from_targets
+from ddc.schemas.build import lowcmd_from_targets
 
 
 @dataclass
@@ -132,8 +132,12 @@ class ControllerCore:
             slot.safety.start(now)
 
     # -- output ---------------------------------------------------------------------------------
-    def step(self, now: float, *, advance_frame: bool = True) -> list[LowCmd | None]:
-        """One control step for every env: a LowCmd per env (None where nothing may be sent)."""
+    def step(self, now: float, *, advance_frame: bool = True,
+             stamps: list[npt.NDArray[np.uint32]] | None = None) -> list[LowCmd | None]:
+        """One control step for every env: a LowCmd per env (None where nothing may be sent).
+
+        ``stamps`` (per env, 4 reserve words) are echoed in the commands' reserve words (lockstep ticks,
+        or the realtime state tick for latency measurement)."""
         modes = [slot.safety.tick(now) for slot in self.slots]
         active = [i for i, m in enumerate(modes) if m is Mode.POLICY and self.slots[i].proprio is not None]
         policy_targets: dict[int, MotorTargets] = {}
@@ -162,7 +166,7 @@ class ControllerCore:
                 out.append(None)
                 continue
             out.append(lowcmd_from_targets(t.q, t.dq, t.kp, t.kd, t.tau, mode_machine=slot.mode_machine,
-                                           enable=t.enable))
+                                           enable=t.enable, reserve=None if stamps is None else stamps[i]))
             self.commands_sent += 1
         return out
 

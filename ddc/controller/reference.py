@@ -81,3 +81,13 @@ class Reference:
             support=np.ones((frames, 2)),
             clip_id="hold",
         )
+
+
+def resolve_reference(clip_id: str, motions_dir: str | None = None) -> Reference:
+    """The reference for a clip id: ``hold``/``stand`` is the default stand held; anything else is looked
+    up in the motion set (``motions_dir``, or the default built set)."""
+    if clip_id in ("hold", "stand", ""):
+        return Reference.hold(frames=1)
+    from ddc.motions import reference_for_clip  # the one loader every role uses
+
+    return reference_for_clip(clip_id, motions_dir)

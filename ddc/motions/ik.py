@@ -1,32 +1,35 @@
 """Whole-body inverse kinematics of the G1 standing on one foot.
 
-Choice of method — equality-constrained, weighted damped least squares (a QP-free, KKT-solved
-Gauss–Newton), per frame, warm-started from the previous frame:
+Choice of method — per-frame weighted least squares solved by Levenberg–Marquardt, warm-started from
+the previous frame, followed by an exact projection onto the hard constraints:
 
 - **The support foot is exact by construction.** The 29 joint angles are the only unknowns; the
-  floating base is never a free variable but is recomputed from them after every step so that the
-  support foot frame sits exactly at its fixed world pose (`base = T_foot* · T_base→foot⁻¹`). Every task
-  Jacobian is therefore the *constrained* one, ``J_q − J_b J_s,b⁻¹ J_s,q`` (the base motion that keeps
-  the support foot still). No slip is possible in the reference, to floating-point precision.
-- **Hard constraints are equalities, not big weights.** The horizontal CoM (true CoM, `centerOfMass`)
-  and, in double support, the other foot's full pose are rows of ``A dq = b`` solved through the KKT
-  system of ``min Σ wᵢ‖Jᵢ dq − eᵢ‖² + λ‖dq‖² s.t. A dq = b``. At convergence they hold to ~1e-10, so the
-  CoM margin and "both feet flat" are guaranteed rather than traded off against posture.
-- **Soft tasks carry the motion design** (pelvis height and orientation, torso orientation, swing-foot
-  position/orientation, joint posture); their weights are smooth functions of time, and the posture term
-  makes every frame's problem strictly convex, so the converged solution is a smooth function of the
-  smooth (min-jerk) task references — which is what makes the joint trajectories smooth.
-- **Joint limits** by an active set: a joint whose step would leave its (slightly shrunk) range is
-  pinned at the bound by an extra equality row and the step is re-solved.
+  floating base is never a free variable but is recomputed from them at every evaluation so that the
+  support foot's ankle-roll frame sits exactly at its fixed world pose (``base = T_foot* · T_base→foot⁻¹``).
+  Every task Jacobian is therefore the *constrained* one, ``J_q − J_b J_s,b⁻¹ J_s,q`` (the base motion
+  that keeps the support foot still). The reference cannot slip: the support foot is fixed to
+  floating-point precision.
+- **Hard constraints: penalty, then projection.** The horizontal true CoM (`centerOfMass`) and, in
+  double support, the other foot's full pose enter the least squares with a large weight; once the
+  solve has converged, a few minimum-norm Newton steps on those constraints alone drive them to ~1e-12.
+  (An SQP/KKT treatment of the same equalities was tried first and chattered: it ignores the
+  constraints' curvature, which matters exactly when the soft tasks pull hard against them — deep
+  squats. Penalty + LM always descends; the projection then restores exactness, and because the
+  penalty residual is tiny and smooth in time, so is the correction.)
+- **Soft tasks carry the motion design** (pelvis height and orientation, swing-foot sole-centre
+  position and orientation, joint posture); the posture term makes each frame's problem strictly convex,
+  so the converged solution is a smooth function of the smooth (minimum-jerk) task references — which
+  is what makes the joint trajectories smooth.
+- **Joint limits**: a barrier that is zero outside a band inside each limit and grows as depth^1.5 in
+  residual form (w·d³ in cost), so its gradient and curvature are continuous and Gauss–Newton does not
+  chatter across the band edge; plus a hard clip at the (slightly shrunk) limits as a backstop.
 
-A full QP (e.g. with inequality CoM constraints) would buy little here: the CoM *target* is chosen inside
-the support polygon with a margin, so an equality is both simpler and exactly as safe; and a hierarchical
-null-space scheme would need care at rank changes that the KKT form handles with one small damping term.
+A QP with CoM inequalities would buy little: the CoM *target* is chosen inside the support polygon with
+a margin, so an equality is both simpler and exactly as safe.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from dataclasses import dataclass, field
 
@@ -35,16 +38,17 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ddc.robot import g1, kinematics
+from ddc.robot.feet import SOLE_CENTER_FOOT
 
 Array = npt.NDArray[np.float64]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+N = g1.NUM_DOF
 
 
 @dataclass(frozen=True)
 class _Frames:
     pelvis: int
-    torso: int
     feet: tuple[int, int]
 
 
@@ -55,11 +59,7 @@ def _frames() -> _Frames:
     def fid(name: str) -> int:
         return int(model.getFrameId(name, pin.FrameType.BODY))
 
-    return _Frames(
-        pelvis=fid(g1.ROOT_BODY),
-        torso=fid("torso_link"),
-        feet=(fid(g1.FOOT_BODIES[0]), fid(g1.FOOT_BODIES[1])),
-    )
+    return _Frames(pelvis=fid(g1.ROOT_BODY), feet=(fid(g1.FOOT_BODIES[0]), fid(g1.FOOT_BODIES[1])))
 
 
 @dataclass(kw_only=True)
@@ -67,7 +67,7 @@ class FrameTargets:
     """What one frame of the motion asks of the IK (world frame, z up; the support foot is implied)."""
 
     com_xy: Array
-    """Horizontal CoM target (m) — a hard constraint."""
+    """Horizontal CoM target (m) — hard."""
     posture: Array
     """Joint-space reference (29, rad) pulled on by ``posture_weight``."""
     posture_weight: Array
@@ -78,19 +78,17 @@ class FrameTargets:
     pelvis_rot: Array | None = None
     """Pelvis orientation target (3 × 3, pelvis → world)."""
     pelvis_rot_weight: Array = field(default_factory=lambda: np.zeros(3))
-    """Weight on the world-axis components (roll x, pitch y, yaw z) of the pelvis orientation error."""
-    torso_rot: Array | None = None
-    """Torso orientation target (3 × 3)."""
-    torso_rot_weight: float = 0.0
+    """Weight on the world-axis components (x, y, z) of the pelvis orientation error."""
     swing_pose: pin.SE3 | None = None
     """Hard: the other foot's exact world pose (double support)."""
     swing_pos: Array | None = None
-    """Soft swing-foot (ankle-roll origin) position target, world (3). Used when ``swing_pose`` is None."""
-    swing_pos_rel: float = 0.0
-    """0: ``swing_pos`` is absolute; 1: ``swing_pos`` is an offset from the pelvis origin (world axes);
-    in between, the blend ``(1−β)·absolute + β·(pelvis + offset)`` with ``swing_pos_abs``."""
+    """Soft target of the swing foot's *sole centre* (`feet.SOLE_CENTER_FOOT`): an offset from the pelvis
+    origin in world axes, blended as ``(1−β)·swing_pos_abs + β·(pelvis + swing_pos)``. Used when
+    ``swing_pose`` is None."""
+    swing_pos_rel: float = 1.0
+    """β of the blend above: 0 = the absolute anchor only, 1 = pelvis-relative only."""
     swing_pos_abs: Array | None = None
-    """Absolute anchor for the blend above (world, 3)."""
+    """Absolute (world) anchor of the blend above (3)."""
     swing_pos_weight: float = 0.0
     swing_rot: Array | None = None
     """Soft swing-foot orientation target (3 × 3)."""
@@ -101,15 +99,20 @@ class FrameTargets:
 class IKSettings:
     """Solver constants."""
 
-    damping: float = 1e-6
-    """λ of the ‖dq‖² term (on top of the posture term)."""
-    max_iters: int = 40
-    tol: float = 1e-10
+    hard_weight: float = 1e4
+    """Penalty weight of the hard constraints before the final projection."""
+    max_iters: int = 30
+    tol: float = 1e-9
     """Converged when the step's max-norm is below this (rad)."""
+    lm_init: float = 1e-6
+    """Initial Levenberg–Marquardt damping (relative to the diagonal of JᵀJ)."""
     limit_margin: float = 0.01
     """Joints are kept this far (rad) inside their URDF range."""
-    max_step: float = 0.3
-    """Step clamp (rad, max-norm) for robustness far from the solution."""
+    limit_zone: float = 0.12
+    """Width (rad) of the band inside each (shrunk) limit where the barrier acts."""
+    limit_weight: float = 50.0
+    """Weight w of the barrier, w·d³ at depth d into the band."""
+    projection_iters: int = 6
 
 
 @dataclass
@@ -119,14 +122,18 @@ class IKResult:
     converged: bool
     iters: int
     constraint_residual: float
-    """Max-norm of the hard-constraint residual at the solution."""
+    """Max-norm of the hard-constraint residual at ``q`` (m / rad)."""
+
+
+def _skew(v: Array) -> Array:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 class SupportFootIK:
     """Whole-body IK with one foot fixed exactly at ``support_pose``.
 
     Args:
-        support: 0 = left foot supports, 1 = right.
+        support: 0 = the left foot supports, 1 = the right.
         support_pose: world pose of the support foot's ankle-roll frame.
     """
 
@@ -139,13 +146,10 @@ class SupportFootIK:
         self.f_support = fr.feet[support]
         self.f_swing = fr.feet[1 - support]
         self.f_pelvis = fr.pelvis
-        self.f_torso = fr.torso
         self.support_pose = support_pose
         lo, hi = kinematics.joint_limits()
         self.lo = lo + self.settings.limit_margin
         self.hi = hi - self.settings.limit_margin
-
-    # -- kinematics --------------------------------------------------------------------------------
 
     def place_base(self, qj: Array) -> Array:
         """Full configuration whose base puts the support foot exactly at ``support_pose``."""
@@ -162,147 +166,136 @@ class SupportFootIK:
         q[3:7] = quat.coeffs()
         return q
 
-    def _jac(self, frame: int) -> Array:
-        return pin.getFrameJacobian(self.model, self.data, frame, _LWA)
+    # -- residuals ---------------------------------------------------------------------------------
+
+    def _evaluate(self, qj: Array, t: FrameTargets) -> tuple[Array, Array, Array, Array, Array]:
+        """Weighted residual e and Jacobian J (cost ‖e‖², step J dq ≈ e), and the hard constraints'
+        raw residual c and Jacobian A (A dq ≈ c), plus the full configuration."""
+        s = self.settings
+        model, data = self.model, self.data
+        q = self.place_base(qj)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        Jcom = pin.jacobianCenterOfMass(model, data, q, False)
+        com = data.com[0]
+        Js = pin.getFrameJacobian(model, data, self.f_support, _LWA)
+        M = -np.linalg.solve(Js[:, :6], Js[:, 6:])
+
+        def eff(J: Array) -> Array:
+            return J[:, 6:] + J[:, :6] @ M
+
+        es: list[Array] = []
+        Jrows: list[Array] = []
+        cs: list[Array] = [t.com_xy - com[:2]]
+        As: list[Array] = [eff(Jcom[:2])]
+        swing = data.oMf[self.f_swing]
+        Jsw = eff(pin.getFrameJacobian(model, data, self.f_swing, _LWA))
+        if t.swing_pose is not None:
+            cs.append(
+                np.concatenate(
+                    [
+                        t.swing_pose.translation - swing.translation,
+                        pin.log3(t.swing_pose.rotation @ swing.rotation.T),
+                    ]
+                )
+            )
+            As.append(Jsw)
+        c = np.concatenate(cs)
+        A = np.vstack(As)
+        rh = np.sqrt(s.hard_weight)
+        es.append(rh * c)
+        Jrows.append(rh * A)
+
+        pelvis = data.oMf[self.f_pelvis]
+        Jp = eff(pin.getFrameJacobian(model, data, self.f_pelvis, _LWA))
+        if t.pelvis_z is not None and t.pelvis_z_weight > 0:
+            r = np.sqrt(t.pelvis_z_weight)
+            es.append(r * np.array([t.pelvis_z - pelvis.translation[2]]))
+            Jrows.append(r * Jp[2:3])
+        if t.pelvis_rot is not None:
+            r3 = np.sqrt(np.asarray(t.pelvis_rot_weight, dtype=np.float64))
+            es.append(r3 * pin.log3(t.pelvis_rot @ pelvis.rotation.T))
+            Jrows.append(r3[:, None] * Jp[3:6])
+        if t.swing_pose is None:
+            if t.swing_pos is not None and t.swing_pos_weight > 0:
+                # the task point is the swing foot's sole centre, not the ankle-roll origin
+                arm = swing.rotation @ SOLE_CENTER_FOOT
+                point = swing.translation + arm
+                Jpt = Jsw[:3] - _skew(arm) @ Jsw[3:6]
+                beta = t.swing_pos_rel
+                anchor = t.swing_pos_abs if t.swing_pos_abs is not None else np.zeros(3)
+                target = (1.0 - beta) * anchor + beta * (pelvis.translation + t.swing_pos)
+                r = np.sqrt(t.swing_pos_weight)
+                es.append(r * (target - point))
+                Jrows.append(r * (Jpt - beta * Jp[:3]))
+            if t.swing_rot is not None and t.swing_rot_weight > 0:
+                r = np.sqrt(t.swing_rot_weight)
+                es.append(r * pin.log3(t.swing_rot @ swing.rotation.T))
+                Jrows.append(r * Jsw[3:6])
+
+        rp = np.sqrt(t.posture_weight)
+        es.append(rp * (t.posture - qj))
+        Jrows.append(np.diag(rp))
+        # barrier: residual √w·d^1.5 → cost w·d³, continuous gradient and Gauss–Newton curvature
+        d_lo = np.maximum(self.lo + s.limit_zone - qj, 0.0)
+        d_hi = np.maximum(qj - (self.hi - s.limit_zone), 0.0)
+        active = np.flatnonzero((d_lo > 0) | (d_hi > 0))
+        if active.size:
+            rb = np.sqrt(s.limit_weight)
+            d = d_lo[active] + d_hi[active]
+            sign = np.where(d_hi[active] > 0, 1.0, -1.0)
+            es.append(-rb * d**1.5)
+            Jb = np.zeros((active.size, N))
+            Jb[np.arange(active.size), active] = rb * 1.5 * np.sqrt(d) * sign
+            Jrows.append(Jb)
+        return np.concatenate(es), np.vstack(Jrows), c, A, q
 
     # -- solve -------------------------------------------------------------------------------------
 
     def solve(self, qj0: Array, t: FrameTargets) -> IKResult:
         """Solve one frame from the warm start ``qj0`` (29 joints)."""
         s = self.settings
-        model, data = self.model, self.data
         qj = np.clip(np.asarray(qj0, dtype=np.float64), self.lo, self.hi)
+        e, J, c, A, q = self._evaluate(qj, t)
+        cost = float(e @ e)
+        lam = s.lm_init
         converged = False
         it = 0
-        resid = np.inf
+        step = np.inf
+        dq = np.zeros(N)
         for it in range(1, s.max_iters + 1):  # noqa: B007
-            q = self.place_base(qj)
-            pin.computeJointJacobians(model, data, q)
-            pin.updateFramePlacements(model, data)
-            com = pin.centerOfMass(model, data, q, False)
-            Jcom = pin.jacobianCenterOfMass(model, data, q, False)
-            Js = self._jac(self.f_support)
-            # base velocity that keeps the support foot still: v_b = M q̇
-            M = -np.linalg.solve(Js[:, :6], Js[:, 6:])
+            JtJ = J.T @ J
+            g = J.T @ e
+            diag = np.diag(JtJ).copy() + 1e-9
+            accepted = False
+            for _ in range(12):
+                H = JtJ + np.diag(lam * diag)
+                dq = np.linalg.solve(H, g)
+                trial = np.clip(qj + dq, self.lo, self.hi)
+                e2, J2, c2, A2, q2 = self._evaluate(trial, t)
+                cost2 = float(e2 @ e2)
+                if cost2 <= cost:
+                    accepted = True
+                    step = float(np.abs(trial - qj).max())
+                    qj, e, J, c, A, q, cost = trial, e2, J2, c2, A2, q2, cost2
+                    lam = max(lam / 4.0, 1e-12)
+                    break
+                lam *= 8.0
+            if not accepted or step < s.tol:
+                converged = accepted or float(np.abs(dq).max()) < s.tol
+                break
+        qj, c, q = self._project(qj, t, c, A, q)
+        return IKResult(q=q, converged=converged, iters=it, constraint_residual=float(np.abs(c).max()))
 
-            def eff(J: Array, M: Array = M) -> Array:
-                return J[:, 6:] + J[:, :6] @ M
-
-            A_rows: list[Array] = []
-            b_rows: list[Array] = []
-            A_rows.append(eff(Jcom[:2]))
-            b_rows.append(t.com_xy - com[:2])
-            swing = data.oMf[self.f_swing]
-            Jsw = None
-            if t.swing_pose is not None:
-                Jsw = eff(self._jac(self.f_swing))
-                err = np.concatenate(
-                    [
-                        t.swing_pose.translation - swing.translation,
-                        pin.log3(t.swing_pose.rotation @ swing.rotation.T),
-                    ]
-                )
-                A_rows.append(Jsw)
-                b_rows.append(err)
-
-            H = np.zeros((29, 29))
-            g = np.zeros(29)
-
-            def add(J: Array, e: Array, w: float | Array, H: Array = H, g: Array = g) -> None:
-                w = np.asarray(w, dtype=np.float64)
-                if w.ndim == 0:
-                    H += float(w) * (J.T @ J)
-                    g += float(w) * (J.T @ e)
-                else:
-                    WJ = J * w[:, None]
-                    H += J.T @ WJ
-                    g += WJ.T @ e
-
-            # posture (also makes the problem strictly convex)
-            H[np.diag_indices(29)] += t.posture_weight + s.damping
-            g += t.posture_weight * (t.posture - qj)
-
-            pelvis = data.oMf[self.f_pelvis]
-            if t.pelvis_z is not None or t.pelvis_rot is not None or t.swing_pos_rel > 0:
-                Jp = eff(self._jac(self.f_pelvis))
-            if t.pelvis_z is not None and t.pelvis_z_weight > 0:
-                add(Jp[2:3], np.array([t.pelvis_z - pelvis.translation[2]]), t.pelvis_z_weight)
-            if t.pelvis_rot is not None:
-                add(Jp[3:6], pin.log3(t.pelvis_rot @ pelvis.rotation.T), t.pelvis_rot_weight)
-            if t.torso_rot is not None and t.torso_rot_weight > 0:
-                torso = data.oMf[self.f_torso]
-                Jt = eff(self._jac(self.f_torso))
-                add(Jt[3:6], pin.log3(t.torso_rot @ torso.rotation.T), t.torso_rot_weight)
-            if t.swing_pose is None and (t.swing_pos_weight > 0 or t.swing_rot_weight > 0):
-                Jsw = eff(self._jac(self.f_swing))
-                if t.swing_pos is not None and t.swing_pos_weight > 0:
-                    beta = t.swing_pos_rel
-                    anchor = t.swing_pos_abs if t.swing_pos_abs is not None else np.zeros(3)
-                    if beta >= 1.0:
-                        target = pelvis.translation + t.swing_pos
-                    elif beta <= 0.0:
-                        target = t.swing_pos
-                    else:
-                        target = (1 - beta) * anchor + beta * (pelvis.translation + t.swing_pos)
-                    J = Jsw[:3] - beta * Jp[:3] if beta > 0 else Jsw[:3]
-                    add(J, target - swing.translation, t.swing_pos_weight)
-                if t.swing_rot is not None and t.swing_rot_weight > 0:
-                    add(Jsw[3:6], pin.log3(t.swing_rot @ swing.rotation.T), t.swing_rot_weight)
-
-            A = np.vstack(A_rows)
-            b = np.concatenate(b_rows)
-            resid = float(np.abs(b).max())
-            dq = self._kkt(H, g, A, b, qj)
-            step = float(np.abs(dq).max())
-            if step > s.max_step:
-                dq *= s.max_step / step
+    def _project(self, qj: Array, t: FrameTargets, c: Array, A: Array, q: Array) -> tuple[Array, Array, Array]:
+        """Minimum-norm Newton steps that make the hard constraints exact (joints off their clips)."""
+        for _ in range(self.settings.projection_iters):
+            if float(np.abs(c).max()) < 1e-12:
+                break
+            free = (qj > self.lo + 1e-12) & (qj < self.hi - 1e-12)
+            Af = A[:, free]
+            dq = np.zeros(N)
+            dq[free] = Af.T @ np.linalg.solve(Af @ Af.T + 1e-14 * np.eye(Af.shape[0]), c)
             qj = np.clip(qj + dq, self.lo, self.hi)
-            if step < s.tol:
-                converged = True
-                break
-        q = self.place_base(qj)
-        # final residual at the returned configuration
-        pin.framesForwardKinematics(model, data, q)
-        com = pin.centerOfMass(model, data, q, False)
-        resid = float(np.abs(t.com_xy - com[:2]).max())
-        if t.swing_pose is not None:
-            sw = data.oMf[self.f_swing]
-            resid = max(
-                resid,
-                float(np.abs(t.swing_pose.translation - sw.translation).max()),
-                float(np.abs(pin.log3(t.swing_pose.rotation @ sw.rotation.T)).max()),
-            )
-        return IKResult(q=q, converged=converged, iters=it, constraint_residual=resid)
-
-    def _kkt(self, H: Array, g: Array, A: Array, b: Array, qj: Array) -> Array:
-        """Solve the equality-constrained step, pinning joints that would cross their limits."""
-        n = H.shape[0]
-        pinned = np.zeros(n, dtype=bool)
-        bound = np.zeros(n)
-        dq = np.zeros(n)
-        for _ in range(4):
-            idx = np.flatnonzero(pinned)
-            P = np.zeros((len(idx), n))
-            P[np.arange(len(idx)), idx] = 1.0
-            Aall = np.vstack([A, P])
-            ball = np.concatenate([b, bound[idx] - qj[idx]])
-            m = Aall.shape[0]
-            K = np.zeros((n + m, n + m))
-            K[:n, :n] = H
-            K[:n, n:] = Aall.T
-            K[n:, :n] = Aall
-            K[n:, n:] = -1e-9 * np.eye(m)
-            dq = np.linalg.solve(K, np.concatenate([g, ball]))[:n]
-            above = (qj + dq > self.hi + 1e-12) & ~pinned
-            below = (qj + dq < self.lo - 1e-12) & ~pinned
-            if not (above.any() or below.any()):
-                break
-            bound[above] = self.hi[above]
-            bound[below] = self.lo[below]
-            pinned |= above | below
-        return dq
-
-
-def replace(t: FrameTargets, **changes: object) -> FrameTargets:
-    """A copy of ``t`` with fields changed."""
-    return dataclasses.replace(t, **changes)  # type: ignore[arg-type]
+            _, _, c, A, q = self._evaluate(qj, t)
+        return qj, c, q

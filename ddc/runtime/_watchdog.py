@@ -12,6 +12,7 @@ Run as a plain script (``python .../_watchdog.py``): standard library only, impo
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
@@ -42,10 +43,8 @@ def main() -> int:
         else:
             groups.discard(pgid)
     for pgid in sorted(groups):
-        try:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(pgid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
     return 0
 
 

@@ -41,6 +41,7 @@ A role opens its session like this::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import os
@@ -49,7 +50,6 @@ import re
 import socket
 import threading
 import time
-import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -101,7 +101,9 @@ class ZenohCfg:
             raise ValueError(f"zenoh mode must be one of {MODES}, got {self.mode!r}")
         for ep in (*self.connect, *self.listen):
             if not _ENDPOINT_RE.match(ep):
-                raise ValueError(f"bad zenoh endpoint {ep!r}: expected <proto>/<address>, e.g. tcp/127.0.0.1:7447")
+                raise ValueError(
+                    f"bad zenoh endpoint {ep!r}: expected <proto>/<address>, e.g. tcp/127.0.0.1:7447"
+                )
         if self.mode == "client" and not self.connect:
             raise ValueError("zenoh client mode needs at least one connect endpoint (the router)")
         if self.mode == "router" and not self.listen:
@@ -152,7 +154,7 @@ def zenoh_config_dict(cfg: ZenohCfg) -> dict[str, Any]:
     if cfg.mode in ("peer", "router"):
         # peers/routers: never give up on a connect endpoint, keep retrying in the background,
         # so a role may start before its router (or outlive a router restart)
-        settings["connect/timeout_ms"] = 0
+        settings["connect/timeout_ms"] = -1  # -1: retry forever (0 would mean: give up at once)
         settings["connect/exit_on_failure"] = False
     if cfg.mode == "router":
         settings["routing/router/peers_failover_brokering"] = True
@@ -267,10 +269,23 @@ def _init_zenoh_log() -> None:
     global _log_initialized
     if not _log_initialized:
         _log_initialized = True
-        try:
+        with contextlib.suppress(Exception):  # logging is a convenience, never a reason to fail
             zenoh.try_init_log_from_env()
-        except Exception:  # logging is a convenience, never a reason to fail
-            pass
+
+
+_open_sessions: list[zenoh.Session] = []
+_open_sessions_lock = threading.Lock()
+_shutdown_hook_installed = False
+
+
+def _close_open_sessions() -> None:
+    with _open_sessions_lock:
+        sessions = list(_open_sessions)
+        _open_sessions.clear()
+    for s in sessions:
+        with contextlib.suppress(Exception):
+            if not s.is_closed():
+                s.close()
 
 
 def _close_at_shutdown(session: zenoh.Session) -> None:
@@ -279,24 +294,19 @@ def _close_at_shutdown(session: zenoh.Session) -> None:
     A callback subscriber runs on a non-daemon ``pyo3-closure`` thread that only ends when its
     session closes, so a role that forgets to close its session would hang at exit forever (and be
     SIGKILLed by the launcher). ``threading._register_atexit`` runs before that join; plain
-    ``atexit`` runs after it, too late.
+    ``atexit`` runs after it, too late. (Sessions cannot be weak-referenced: closed ones are pruned
+    whenever a new one is opened.)
     """
-    ref = weakref.ref(session)
-
-    def _close() -> None:
-        s = ref()
-        if s is not None and not s.is_closed():
-            try:
-                s.close()
-            except Exception:
-                pass
-
+    global _shutdown_hook_installed
+    with _open_sessions_lock:
+        _open_sessions[:] = [s for s in _open_sessions if not s.is_closed()]
+        _open_sessions.append(session)
+        install = not _shutdown_hook_installed
+        _shutdown_hook_installed = True
     register = getattr(threading, "_register_atexit", None)
-    if register is not None:
-        try:
-            register(_close)
-        except RuntimeError:  # already shutting down
-            pass
+    if install and register is not None:
+        with contextlib.suppress(RuntimeError):  # already shutting down
+            register(_close_open_sessions)
 
 
 def open_session(cfg: ZenohCfg | None = None) -> zenoh.Session:
@@ -353,17 +363,23 @@ def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
     return f"tcp/{host}:{free_tcp_port(host)}"
 
 
-def wait_for_endpoint(endpoint: str, timeout_s: float = 20.0, poll_s: float = 0.05) -> bool:
-    """Poll until a TCP listener accepts on ``endpoint`` (e.g. the router came up); True if it did."""
+def probe_endpoint(endpoint: str, timeout_s: float = 0.5) -> bool:
+    """One attempt: does a TCP listener accept on ``endpoint`` right now?"""
     host, port = endpoint_host_port(endpoint)
     if host in ("0.0.0.0", "::", ""):
         host = "127.0.0.1"
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            return True
+    except OSError:
+        return False
+
+
+def wait_for_endpoint(endpoint: str, timeout_s: float = 20.0, poll_s: float = 0.05) -> bool:
+    """Poll until a TCP listener accepts on ``endpoint`` (e.g. the router came up); True if it did."""
     deadline = time.monotonic() + timeout_s
-    while True:
-        try:
-            with socket.create_connection((host, port), timeout=1.0):
-                return True
-        except OSError:
-            if time.monotonic() >= deadline:
-                return False
-            time.sleep(poll_s)
+    while not probe_endpoint(endpoint):
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(poll_s)
+    return True

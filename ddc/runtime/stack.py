@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from ddc.runtime.session import DEFAULT_PEER_LISTEN, DEFAULT_ROUTER_ENDPOINT, ZenohCfg
-from ddc.runtime.topics import TOPICS, TopicError, is_message_name, topic
+from ddc.runtime.topics import TOPICS, TopicError, is_message_name, same_message, topic
 
 Restart = Literal["never", "on-failure", "always"]
 RESTARTS: tuple[str, ...] = ("never", "on-failure", "always")
@@ -340,15 +340,17 @@ def check_wiring(stack: Stack) -> WiringReport:
     # topic -> [(role, "publishes"/"subscribes", explicit type or None)]
     uses: dict[str, list[tuple[str, str, str | None]]] = {}
     for role in stack.roles:
-        for verb, entries in (("publishes", role.publishes), ("subscribes", role.subscribes)):
-            for use in entries:
+        for verb, role_uses in (("publishes", role.publishes), ("subscribes", role.subscribes)):
+            for use in role_uses:
                 try:
                     t = topic(use.topic)
                 except TopicError as exc:
                     errors.append(f"role {role.name!r} {verb} {str(use)!r}: {exc}")
                     continue
                 if use.message is not None and not is_message_name(use.message):
-                    errors.append(f"role {role.name!r} {verb} {str(use)!r}: {use.message!r} is not a message NAME")
+                    errors.append(
+                        f"role {role.name!r} {verb} {str(use)!r}: {use.message!r} is not a message NAME"
+                    )
                     continue
                 uses.setdefault(t.name, []).append((role.name, verb, use.message))
 
@@ -359,15 +361,17 @@ def check_wiring(stack: Stack) -> WiringReport:
         # against each other first: that is the message a user needs to fix a stack
         for pub_role, pub_msg in explicit_pubs:
             for sub_role, sub_msg in explicit_subs:
-                if pub_msg != sub_msg and pub_role != sub_role:
+                if not same_message(pub_msg, sub_msg) and pub_role != sub_role:
                     errors.append(
                         f"topic {name!r}: role {sub_role!r} subscribes {sub_msg} but role {pub_role!r} "
                         f"publishes {pub_msg}"
                     )
         for i, (r1, m1) in enumerate(explicit_pubs):
             for r2, m2 in explicit_pubs[i + 1 :]:
-                if m1 != m2:
-                    errors.append(f"topic {name!r}: roles {r1!r} and {r2!r} publish different types {m1} and {m2}")
+                if not same_message(m1, m2):
+                    errors.append(
+                        f"topic {name!r}: roles {r1!r} and {r2!r} publish different types {m1} and {m2}"
+                    )
         # then against the registry
         for role_name, verb, msg in entries:
             if msg is None:
@@ -377,7 +381,7 @@ def check_wiring(stack: Stack) -> WiringReport:
                     f"topic {name!r} is a liveliness topic and carries no messages, "
                     f"but role {role_name!r} {verb} it as {msg}"
                 )
-            elif msg != t.message:
+            elif not same_message(msg, t.message):
                 errors.append(
                     f"topic {name!r} ({t.key}) carries {t.message} (registry), but role {role_name!r} "
                     f"{verb} it as {msg}"

@@ -16,6 +16,7 @@ lowcmd_batch       ``ddc/{robot}/lowcmd_batch``      LowCmdBatch      real-time,
 truth              ``ddc/{robot}/truth``             SimTruth         data-high, drop
 truth_batch        ``ddc/{robot}/truth_batch``       SimTruthBatch    data-high, drop
 episode            ``ddc/{robot}/episode``           Episode          interactive-high, block
+operator           ``ddc/{robot}/operator``          Operator         interactive-high, block
 rollout            ``ddc/train/rollout/{worker}``    RolloutChunk     data-low, block
 policy             ``ddc/train/policy``              PolicyWeights    data-low, block
 score_job          ``ddc/score/job``                 ScoreJob         background, block
@@ -38,13 +39,18 @@ congestion control ``DROP`` (a stale command is worse than a lost one); bulk tra
 ask for reliable links: the stack only configures TCP links, lockstep needs every tick's message,
 and freshness in realtime comes from ``DROP`` + ``express``, not from losing packets.
 
-The ``rollout``..``score_*`` message names are the contract with ``ddc.schemas`` for types that
-are not written yet; :func:`message_type` says clearly when a name is not (yet) in the codec.
+Message names: the registry spells the bare type name (``LowState``). The codec may register its
+classes under a namespaced wire ``NAME`` (``ddc.LowState``): a leading ``<namespace>.`` is ignored
+wherever types are compared (:func:`same_message`), so stack files may write either form. The
+``rollout``..``score_*`` names are the contract with ``ddc.schemas`` for types not written yet;
+:func:`message_type` says clearly when a name is not (yet) in the codec.
 """
 
 from __future__ import annotations
 
+import contextlib
 import difflib
+import functools
 import importlib
 import logging
 import re
@@ -59,7 +65,9 @@ import zenoh
 
 log = logging.getLogger(__name__)
 
-Priority = Literal["real_time", "interactive_high", "interactive_low", "data_high", "data", "data_low", "background"]
+Priority = Literal[
+    "real_time", "interactive_high", "interactive_low", "data_high", "data", "data_low", "background"
+]
 Congestion = Literal["drop", "block"]
 ReliabilityKind = Literal["reliable", "best_effort"]
 TopicKind = Literal["pubsub", "liveliness"]
@@ -67,7 +75,7 @@ TopicKind = Literal["pubsub", "liveliness"]
 DEFAULT_ROBOT = "g1"
 
 _CHUNK_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
-_NAME_RE = re.compile(r"^[A-Z][A-Za-z0-9]*$")
+_NAME_RE = re.compile(r"^(?:[a-z][a-z0-9_]*\.)*[A-Z][A-Za-z0-9]*$")
 
 
 class TopicError(ValueError):
@@ -101,7 +109,7 @@ class Topic:
     doc: str = ""
     """Who writes, who reads, at what rate."""
 
-    @property
+    @functools.cached_property
     def fields(self) -> tuple[str, ...]:
         """The ``{placeholders}`` of the key template, in order."""
         return tuple(f for _, f, _, _ in string.Formatter().parse(self.key) if f)
@@ -114,6 +122,12 @@ class Topic:
             wildcards: allow ``*``/``**`` as field values (subscribers only).
             fields: values for the other placeholders (``worker``, ``role``, ``id``).
         """
+        return self.render_fields(fields, robot=robot, wildcards=wildcards)
+
+    def render_fields(
+        self, fields: Mapping[str, str], *, robot: str = DEFAULT_ROBOT, wildcards: bool = False
+    ) -> str:
+        """:meth:`render` with the placeholder values as a mapping."""
         needed = self.fields
         values = dict(fields)
         if "robot" in needed:
@@ -205,6 +219,10 @@ _REGISTRY: tuple[Topic, ...] = (
         name="episode", key="ddc/{robot}/episode", message="Episode", priority="interactive_high",
         congestion="block", doc="scorer/trainer -> sim worker + controller; episode start/reset",
     ),
+    Topic(
+        name="operator", key="ddc/{robot}/operator", message="Operator", priority="interactive_high",
+        congestion="block", doc="operator -> sim worker + controller; start/stop, band, reset, shutdown",
+    ),
     _bulk(
         "rollout", "ddc/train/rollout/{worker}", "RolloutChunk",
         "rollout worker -> trainer; obs, critic obs, action, reward, done, policy version per chunk",
@@ -243,7 +261,7 @@ def key(topic_name: str, robot: str = DEFAULT_ROBOT, **fields: str) -> str:
     ``*`` and ``**`` are accepted as field values, for subscribing to many keys at once
     (``key("rollout", worker="*")``); publishers refuse them.
     """
-    return topic(topic_name).render(robot=robot, wildcards=True, **fields)
+    return topic(topic_name).render_fields(fields, robot=robot, wildcards=True)
 
 
 # --------------------------------------------------------------------------------------------
@@ -275,13 +293,27 @@ def message_type(topic_name: str, codec: Codec | None = None) -> type:
     if t.message is None:
         raise TopicError(f"topic {t.name!r} is a liveliness topic; it carries no messages")
     types = (codec or default_codec()).MESSAGE_TYPES
-    try:
+    if t.message in types:
         return types[t.message]
-    except KeyError:
-        raise TopicError(
-            f"topic {t.name!r} carries {t.message!r}, which the codec does not define "
-            f"(known: {', '.join(sorted(types))})"
-        ) from None
+    for name, cls in types.items():
+        if same_message(name, t.message):
+            return cls
+    raise TopicError(
+        f"topic {t.name!r} carries {t.message!r}, which the codec does not define "
+        f"(known: {', '.join(sorted(types))})"
+    )
+
+
+def short_message_name(name: str) -> str:
+    """``ddc.LowState`` -> ``LowState`` (the namespace prefix, if any, dropped)."""
+    return name.rpartition(".")[2]
+
+
+def same_message(a: str | None, b: str | None) -> bool:
+    """Whether two message type names denote the same type (namespace prefixes ignored)."""
+    if a is None or b is None:
+        return a is b
+    return short_message_name(a) == short_message_name(b)
 
 
 # --------------------------------------------------------------------------------------------
@@ -296,10 +328,12 @@ def _pubsub(topic_name: str) -> Topic:
     return t
 
 
-def publisher(session: zenoh.Session, topic_name: str, robot: str = DEFAULT_ROBOT, **fields: str) -> zenoh.Publisher:
+def publisher(
+    session: zenoh.Session, topic_name: str, robot: str = DEFAULT_ROBOT, **fields: str
+) -> zenoh.Publisher:
     """Declare a publisher on a topic's concrete key with the topic's QoS (payloads are raw bytes)."""
     t = _pubsub(topic_name)
-    return session.declare_publisher(t.render(robot=robot, **fields), **t.publisher_qos())
+    return session.declare_publisher(t.render_fields(fields, robot=robot), **t.publisher_qos())
 
 
 def subscriber(
@@ -311,7 +345,7 @@ def subscriber(
 ) -> zenoh.Subscriber[None]:
     """Declare a callback subscriber on a topic (``*``/``**`` field values allowed); raw samples."""
     t = _pubsub(topic_name)
-    return session.declare_subscriber(t.render(robot=robot, wildcards=True, **fields), handler)
+    return session.declare_subscriber(t.render_fields(fields, robot=robot, wildcards=True), handler)
 
 
 # --------------------------------------------------------------------------------------------
@@ -361,7 +395,9 @@ def watch_alive(
     return session.liveliness().declare_subscriber(pattern, _on_sample, history=history)
 
 
-def list_alive(session: zenoh.Session, role: str | None = None, timeout_s: float = 2.0) -> set[tuple[str, str]]:
+def list_alive(
+    session: zenoh.Session, role: str | None = None, timeout_s: float = 2.0
+) -> set[tuple[str, str]]:
     """The ``(role, id)`` pairs alive right now (a liveliness query, waits up to ``timeout_s``)."""
     pattern = TOPICS["alive"].render(role=role or "*", id="*", wildcards=True)
     found: set[tuple[str, str]] = set()
@@ -407,6 +443,7 @@ class Node:
         self.log = logger or log
         self._lock = threading.Lock()
         self._publishers: dict[str, tuple[Topic, zenoh.Publisher]] = {}
+        self._by_call: dict[tuple[Any, ...], tuple[Topic, zenoh.Publisher]] = {}
         self._subscribers: list[zenoh.Subscriber[None]] = []
         self._tokens: list[zenoh.LivelinessToken] = []
         self._drops: dict[str, int] = {}
@@ -423,14 +460,22 @@ class Node:
 
     # -- publishing ----------------------------------------------------------------------------
 
-    def _publisher(self, topic_name: str, robot: str | None, fields: dict[str, str]) -> tuple[Topic, zenoh.Publisher]:
+    def _publisher(
+        self, topic_name: str, robot: str | None, fields: dict[str, str]
+    ) -> tuple[Topic, zenoh.Publisher]:
+        # the hot path of a 500 Hz loop: one dict lookup once the publisher exists
+        cache_key = (topic_name, robot or self.robot, *sorted(fields.items()))
+        entry = self._by_call.get(cache_key)
+        if entry is not None:
+            return entry
         t = _pubsub(topic_name)
-        k = t.render(robot=robot or self.robot, **fields)
+        k = t.render_fields(fields, robot=robot or self.robot)
         with self._lock:
             entry = self._publishers.get(k)
             if entry is None:
                 entry = (t, self.session.declare_publisher(k, **t.publisher_qos()))
                 self._publishers[k] = entry
+            self._by_call[cache_key] = entry
             return entry
 
     def publish(self, topic_name: str, msg: Any, *, robot: str | None = None, **fields: str) -> None:
@@ -441,7 +486,7 @@ class Node:
         """
         t = _pubsub(topic_name)
         got = getattr(msg, "NAME", None)
-        if got != t.message:
+        if got != t.message and (not isinstance(got, str) or not same_message(got, t.message)):
             raise TopicTypeError(
                 f"topic {t.name!r} ({t.key}) carries {t.message}, refusing to publish "
                 f"{got or type(msg).__name__}"
@@ -476,7 +521,7 @@ class Node:
         t = _pubsub(topic_name)
         cls = message_type(topic_name, self.codec)
         codec = self.codec
-        k = t.render(robot=robot or self.robot, wildcards=True, **fields)
+        k = t.render_fields(fields, robot=robot or self.robot, wildcards=True)
 
         def _on_sample(sample: zenoh.Sample) -> None:
             try:
@@ -484,7 +529,9 @@ class Node:
             except Exception as exc:  # SchemaError or worse: drop, count, carry on
                 n = self._count(self._drops, topic_name)
                 if self._should_log(n):
-                    self.log.warning("dropped undecodable %s on %s (%d so far): %s", t.message, sample.key_expr, n, exc)
+                    self.log.warning(
+                        "dropped undecodable %s on %s (%d so far): %s", t.message, sample.key_expr, n, exc
+                    )
                 return
             try:
                 if with_key:
@@ -522,7 +569,9 @@ class Node:
             self._tokens.append(token)
         return token
 
-    def watch_alive(self, role: str | None, on_change: Callable[[str, str, bool], Any]) -> zenoh.Subscriber[None]:
+    def watch_alive(
+        self, role: str | None, on_change: Callable[[str, str, bool], Any]
+    ) -> zenoh.Subscriber[None]:
         """See :func:`watch_alive`; the subscriber is undeclared by :meth:`close`."""
         sub = watch_alive(self.session, role, on_change)
         with self._lock:
@@ -536,12 +585,16 @@ class Node:
         with self._lock:
             subs, self._subscribers = self._subscribers, []
             pubs, self._publishers = list(self._publishers.values()), {}
+            self._by_call = {}
             tokens, self._tokens = self._tokens, []
-        for obj in [*subs, *(p for _, p in pubs), *tokens]:
-            try:
-                obj.undeclare()
-            except Exception:  # already gone with a closed session
-                pass
+        undeclares: list[Callable[[], Any]] = [
+            *(s.undeclare for s in subs),
+            *(p.undeclare for _, p in pubs),
+            *(t.undeclare for t in tokens),
+        ]
+        for undeclare in undeclares:
+            with contextlib.suppress(Exception):  # already gone with a closed session
+                undeclare()
 
     def __enter__(self) -> Node:
         return self
@@ -551,5 +604,6 @@ class Node:
 
 
 def is_message_name(name: object) -> bool:
-    """True for a well-formed message ``NAME`` (CamelCase identifier, e.g. ``LowStateBatch``)."""
+    """True for a well-formed message ``NAME``: a CamelCase identifier (``LowStateBatch``), optionally
+    namespaced (``ddc.LowStateBatch``)."""
     return isinstance(name, str) and bool(_NAME_RE.match(name))

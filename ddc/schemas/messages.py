@@ -40,7 +40,9 @@ __all__ = [
     "NUM_MOTORS",
     "NV",
     "SCHEMA_VERSION",
+    "OPERATOR_ACTIONS",
     "Episode",
+    "Operator",
     "LowCmd",
     "LowCmdBatch",
     "LowState",
@@ -254,6 +256,26 @@ class Episode(Message):
     """Initial MuJoCo qvel, or None for zero."""
     env: int = field(default=0, metadata=int_spec("<u4"))
     """Which env of a batched worker this episode is for."""
+
+
+OPERATOR_ACTIONS = ("start", "stop", "band_on", "band_off", "reset", "shutdown")
+
+
+@register_message
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Operator(Message):
+    """An operator's command to a running role: start/stop the policy, switch the sim's elastic band,
+    reset the sim to the default stand, or shut the role down."""
+
+    NAME: ClassVar[str] = "ddc.Operator"
+    VERSION: ClassVar[int] = 1
+
+    action: Literal["start", "stop", "band_on", "band_off", "reset", "shutdown"] = field(
+        metadata=str_spec(choices=OPERATOR_ACTIONS)
+    )
+    """What to do."""
+    source: str = field(default="", metadata=str_spec())
+    """Who asked (for the log)."""
 
 
 # --------------------------------------------------------------------------------------------------

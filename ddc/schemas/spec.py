@@ -84,7 +84,7 @@ _NORM2_HI = (1.0 + QUAT_NORM_TOL) ** 2
 
 _SPEC_KEY = "ddc.schemas.spec"
 
-# Dtypes an ``array_map_field`` may carry on the wire (numeric only: never objects).
+# Dtypes an ``array_map_spec`` field may carry on the wire (numeric only: never objects).
 _MAP_DTYPES: frozenset[str] = frozenset(
     np.dtype(d).str
     for d in ("|b1", "|i1", "<i2", "<i4", "<i8", "|u1", "<u2", "<u4", "<u8", "<f2", "<f4", "<f8")
@@ -633,6 +633,7 @@ class Message:
     _VALUE_RULES: ClassVar[tuple[tuple[str, FieldSpec], ...]]
     _FINITE_GROUPS: ClassVar[tuple[tuple[tuple[str, ArraySpec], ...], ...]]
     _DEFAULTS: ClassVar[dict[str, Callable[[], Any]]]
+    _NAMES: ClassVar[frozenset[str]]
 
     @classmethod
     def schema(cls) -> tuple[tuple[str, FieldSpec], ...]:
@@ -641,6 +642,7 @@ class Message:
         if own is None:
             own = cls._build_schema()
             cls._SCHEMA = own
+            cls._NAMES = frozenset(n for n, _ in own)
             cls._VALUE_RULES, cls._FINITE_GROUPS = _value_plan(own)
             defaults: dict[str, Callable[[], Any]] = {}
             for f in dataclasses.fields(cls):  # type: ignore[arg-type]
@@ -704,13 +706,14 @@ class Message:
         Raises:
             TypeError: a required field is missing or an unknown field is given.
         """
-        schema = cls.__dict__.get("_SCHEMA") or cls.schema()
-        if len(fields) != len(schema):
+        if "_SCHEMA" not in cls.__dict__:
+            cls.schema()
+        names = cls._NAMES
+        if fields.keys() != names:
             for name, factory in cls._DEFAULTS.items():
                 if name not in fields:
                     fields[name] = factory()
-            if len(fields) != len(schema) or any(n not in fields for n, _ in schema):
-                names = {n for n, _ in schema}
+            if fields.keys() != names:
                 missing = sorted(names - fields.keys())
                 extra = sorted(fields.keys() - names)
                 raise TypeError(f"{cls.NAME}.make_unchecked: missing {missing}, unknown {extra}")

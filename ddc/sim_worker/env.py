@@ -31,7 +31,10 @@ import numpy.typing as npt
 from ddc.robot import g1, plant
 from ddc.robot.kinematics import quat_wxyz_to_matrix
 from ddc.schemas import crc
+from ddc.schemas.build import lowcmd_from_targets
 from ddc.schemas.messages import NUM_MOTORS, LowCmd, LowState, SimTruth
+
+__all__ = ["BandCfg", "EnvCfg", "SimEnv", "lowcmd_from_targets"]
 
 _TORSO = "torso_link"
 
@@ -279,21 +282,3 @@ def _rpy(quat: npt.ArrayLike) -> npt.NDArray[np.float64]:
     pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
     yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return np.array([roll, pitch, yaw])
-
-
-def lowcmd_from_targets(q: npt.ArrayLike, dq: npt.ArrayLike, kp: npt.ArrayLike, kd: npt.ArrayLike,
-                        tau: npt.ArrayLike, *, mode_machine: int, enable: bool = True) -> LowCmd:
-    """A LowCmd (CRC set) from 29-joint targets; unused slots 29–34 are disabled and zero."""
-    def slots(values: npt.ArrayLike) -> npt.NDArray[np.float32]:
-        out = np.zeros(NUM_MOTORS, np.float32)
-        out[: g1.NUM_DOF] = np.asarray(values, dtype=np.float64)
-        return out
-
-    mode = np.zeros(NUM_MOTORS, np.uint8)
-    mode[: g1.NUM_DOF] = 1 if enable else 0
-    msg = LowCmd.make_unchecked(
-        mode_pr=0, mode_machine=int(mode_machine), mode=mode, q=slots(q), dq=slots(dq), tau=slots(tau),
-        kp=slots(kp), kd=slots(kd), motor_reserve=np.zeros(NUM_MOTORS, np.uint32),
-        reserve=np.zeros(4, np.uint32), crc=0,
-    )
-    return crc.with_crc(msg)

@@ -90,7 +90,9 @@ def field_values(spec: FieldSpec, dims: dict[str, int]) -> st.SearchStrategy[Any
     elif isinstance(spec, BytesSpec):
         base = st.binary(max_size=64 if spec.max_len is None else min(64, spec.max_len))
     elif isinstance(spec, ArrayMapSpec):
-        dtypes = [np.dtype(spec.dtype)] if spec.dtype is not None else sorted(map(np.dtype, _MAP_DTYPES), key=str)
+        dtypes = (
+            [np.dtype(spec.dtype)] if spec.dtype is not None else sorted(map(np.dtype, _MAP_DTYPES), key=str)
+        )
         one = st.sampled_from(dtypes).flatmap(
             lambda dt: hnp.arrays(
                 dt,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from typing import Any
 
@@ -30,8 +31,13 @@ from ddc.schemas import (
 )
 from ddc.schemas.spec import ArraySpec, FloatSpec
 
-ALL_TYPES = sorted(MESSAGE_TYPES.values(), key=lambda c: c.NAME)
-ROBOT_TYPES = [LowCmd, LowState, SimTruth, LowCmdBatch, LowStateBatch, SimTruthBatch]
+
+def _type_id(value: object) -> str:
+    return str(getattr(value, "NAME", value))
+
+
+ALL_TYPES = sorted(MESSAGE_TYPES.values(), key=_type_id)
+ROBOT_TYPES: list[type[Message]] = [LowCmd, LowState, SimTruth, LowCmdBatch, LowStateBatch, SimTruthBatch]
 
 
 def _zeros(cls: type[Message]) -> Message:
@@ -67,11 +73,12 @@ def _mutated(msg: Message, edit: Callable[[dict[str, Any]], None]) -> bytes:
 
 
 def test_registry_holds_the_robot_messages() -> None:
-    for cls in [*ROBOT_TYPES, Episode]:
+    expected: list[type[Message]] = [*ROBOT_TYPES, Episode]
+    for cls in expected:
         assert MESSAGE_TYPES[cls.NAME] is cls
 
 
-@pytest.mark.parametrize("cls", ALL_TYPES, ids=lambda c: c.NAME)
+@pytest.mark.parametrize("cls", ALL_TYPES, ids=_type_id)
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
 def test_every_registered_type_round_trips_bit_exactly(cls: type[Message], data: st.DataObject) -> None:
@@ -83,7 +90,7 @@ def test_every_registered_type_round_trips_bit_exactly(cls: type[Message], data:
     assert encode(back) == encoded  # canonical: same message, same bytes
 
 
-@pytest.mark.parametrize("cls", ALL_TYPES, ids=lambda c: c.NAME)
+@pytest.mark.parametrize("cls", ALL_TYPES, ids=_type_id)
 def test_zeros_round_trip(cls: type[Message]) -> None:
     msg = _zeros(cls)
     assert decode(encode(msg)) == msg
@@ -101,7 +108,9 @@ def test_episode_optional_state_round_trips() -> None:
     assert decode(encode(base), Episode) == base and base.init_qpos is None and base.env == 0
     qpos = np.zeros(36)
     qpos[2], qpos[3] = 0.76, 1.0
-    full = Episode(episode_id="e2", clip_id="c7", seed=0, support_side="left", start_frame=0, init_qpos=qpos, env=5)
+    full = Episode(
+        episode_id="e2", clip_id="c7", seed=0, support_side="left", start_frame=0, init_qpos=qpos, env=5
+    )
     assert decode(encode(full), Episode) == full
 
 
@@ -111,10 +120,8 @@ def test_episode_optional_state_round_trips() -> None:
 
 
 def _decode_or_schema_error(data: bytes) -> None:
-    try:
+    with contextlib.suppress(SchemaError):  # anything else escaping fails the test
         decode(data)
-    except SchemaError:
-        pass
 
 
 @settings(max_examples=300, deadline=None)
@@ -124,7 +131,11 @@ def test_random_bytes_raise_only_schema_error(data: bytes) -> None:
 
 
 _msgpack_values = st.recursive(
-    st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1) | st.floats() | st.text(max_size=8)
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**63), 2**64 - 1)
+    | st.floats()
+    | st.text(max_size=8)
     | st.binary(max_size=16),
     lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
     max_leaves=12,
@@ -137,7 +148,7 @@ def test_random_msgpack_values_raise_only_schema_error(obj: Any) -> None:
     _decode_or_schema_error(_pack(obj))
 
 
-@pytest.mark.parametrize("cls", ROBOT_TYPES, ids=lambda c: c.NAME)
+@pytest.mark.parametrize("cls", ROBOT_TYPES, ids=_type_id)
 @settings(max_examples=40, deadline=None)
 @given(data=st.data())
 def test_junk_in_any_field_raises_schema_error_naming_it(cls: type[Message], data: st.DataObject) -> None:
@@ -154,7 +165,7 @@ def test_junk_in_any_field_raises_schema_error_naming_it(cls: type[Message], dat
         assert type(back) is cls
 
 
-@pytest.mark.parametrize("cls", [LowCmd, LowState, SimTruth, Episode, LowStateBatch], ids=lambda c: c.NAME)
+@pytest.mark.parametrize("cls", [LowCmd, LowState, SimTruth, Episode, LowStateBatch], ids=_type_id)
 def test_every_truncation_raises_schema_error(cls: type[Message]) -> None:
     data = encode(_zeros(cls))
     for n in range(len(data)):
@@ -272,7 +283,14 @@ def test_rejects_array_payload_problems() -> None:
 
 @pytest.mark.parametrize(
     ("name", "value"),
-    [("mode_machine", 256), ("mode_machine", -1), ("crc", 2**32), ("mode_pr", True), ("crc", 1.0), ("crc", "0")],
+    [
+        ("mode_machine", 256),
+        ("mode_machine", -1),
+        ("crc", 2**32),
+        ("mode_pr", True),
+        ("crc", 1.0),
+        ("crc", "0"),
+    ],
 )
 def test_rejects_bad_scalars(name: str, value: Any) -> None:
     _rejects(_mutated(LowCmd.zeros(), lambda w: w["fields"].update({name: value})), name)
@@ -288,18 +306,17 @@ def test_rejects_bad_scalar_kinds_elsewhere() -> None:
 
 
 def _finite_fields(cls: type[Message]) -> list[str]:
-    return [n for n, s in cls.schema() if isinstance(s, ArraySpec | FloatSpec) and getattr(s, "finite", False)]
+    return [
+        n for n, s in cls.schema() if isinstance(s, ArraySpec | FloatSpec) and getattr(s, "finite", False)
+    ]
 
 
 NON_FINITE_CASES = [
-    (cls, name, bad)
-    for cls in ROBOT_TYPES
-    for name in _finite_fields(cls)
-    for bad in (np.nan, np.inf)
+    (cls, name, bad) for cls in ROBOT_TYPES for name in _finite_fields(cls) for bad in (np.nan, np.inf)
 ]
 
 
-@pytest.mark.parametrize(("cls", "name", "bad"), NON_FINITE_CASES, ids=lambda v: getattr(v, "NAME", str(v)))
+@pytest.mark.parametrize(("cls", "name", "bad"), NON_FINITE_CASES, ids=_type_id)
 def test_rejects_non_finite_in_every_float_field(cls: type[Message], name: str, bad: float) -> None:
     msg = _zeros(cls)
     value = msg.fields_dict()[name]

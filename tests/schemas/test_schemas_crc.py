@@ -98,7 +98,15 @@ def _lowstate_struct(s: LowState) -> bytes:
     values: list[object] = [*s.version, s.mode_pr, s.mode_machine, s.tick]
     values += [*s.imu_quaternion, *s.imu_gyroscope, *s.imu_accelerometer, *s.imu_rpy, s.imu_temperature]
     for m in range(NUM_MOTORS):
-        values += [s.motor_mode[m], s.q[m], s.dq[m], s.ddq[m], s.tau_est[m], *s.motor_temperature[m], s.vol[m]]
+        values += [
+            s.motor_mode[m],
+            s.q[m],
+            s.dq[m],
+            s.ddq[m],
+            s.tau_est[m],
+            *s.motor_temperature[m],
+            s.vol[m],
+        ]
         values += [*s.sensor[m], s.motorstate[m], *s.motor_reserve[m]]
     values += [*s.wireless_remote, *s.reserve, s.crc]
     return struct.pack(LOWSTATE_FMT, *[v.item() if isinstance(v, np.generic) else v for v in values])
@@ -132,7 +140,9 @@ def test_crc_input_forms_agree() -> None:
     image = pack_lowstate(LowState.zeros())
     as_array = np.frombuffer(image, np.uint8)
     expected = crc32_words(image)
-    assert crc32_words(bytearray(image)) == crc32_words(memoryview(image)) == crc32_words(as_array) == expected
+    assert (
+        crc32_words(bytearray(image)) == crc32_words(memoryview(image)) == crc32_words(as_array) == expected
+    )
     assert crc32_words_batch(np.stack([as_array, as_array])).tolist() == [expected, expected]
 
 
@@ -158,7 +168,9 @@ def _flip_one_bit(value: object, bit: int) -> object:
 @pytest.mark.parametrize("cls", [LowCmd, LowState])
 @settings(max_examples=20, deadline=None)
 @given(data=st.data())
-def test_with_crc_then_any_one_bit_flip_fails(cls: type[LowCmd] | type[LowState], data: st.DataObject) -> None:
+def test_with_crc_then_any_one_bit_flip_fails(
+    cls: type[LowCmd] | type[LowState], data: st.DataObject
+) -> None:
     msg = with_crc(data.draw(messages(cls)))
     assert crc_ok(msg)
     assert not crc_ok(dataclasses.replace(msg, crc=msg.crc ^ 1))

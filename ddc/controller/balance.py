@@ -1,0 +1,592 @@
+"""A model-based balance controller: the classical alternative to a learned single-leg-stance policy.
+
+`BalanceController` is a `policies.Policy` runner (built-in name ``balance``) that sees exactly what a
+learned actor sees on the robot — one `LowState` (encoders, gyro, IMU quaternion) and the motion
+reference — and writes the same LowCmd fields (q, dq, kp, kd, tau). No simulator truth, no base linear
+velocity. Per env and control tick (50 Hz):
+
+1. **Model state from proprioception.** The pinocchio model of the URDF (true link inertias) is placed
+   with its base at the origin, oriented by the IMU quaternion, joints at the encoders. In this
+   gravity-aligned frame, with the base twist ``[0, ωᴮ, q̇]``, every *relative* position and velocity
+   is exact without the base linear velocity (it cancels, as in `dyncom`): the CoM ``c`` and the sole
+   centres ``sᵢ``, and ``ṙ = (J_c − J_s) v``. The true-model CoM is used rather than the link-origin
+   proxy of the observation: it is just as deployable (same model, same encoders) and it is the point
+   the contact forces must balance.
+2. **Support phase** from the reference's support flags, cross-checked with the on-board rule (the
+   gravity-aligned lower sole supports; within `dyncom.DOUBLE_SUPPORT_BAND` both do): where the
+   measurement says one foot is clearly up (or the robot clearly stands on the other foot) the
+   measurement wins; where it says "both feet near the floor" the reference's single support wins, so
+   the swing foot is unloaded *before* it lifts and the weight stays on the stance foot as it lands.
+3. **Capture point (DCM) control → desired CoP.** With ``ω = √(g / h)`` (``h`` the CoM height above the
+   support), ``ξ = r + ṙ/ω`` relative to the support centre, and the target ``ξ_d`` the reference's own
+   CoM relative to its support (precomputed per clip, in each sole's frame) plus its velocity,
+   ``p = ξ_d − ξ̇_d/ω + (1 + k_ξ)(ξ − ξ_d)`` makes the DCM error decay at rate ``k_ξ ω``
+   (``ξ̇ = ω(ξ − p)``). ``p`` is clipped into the support polygon (the stance sole, or the hull of both
+   soles) inset by a margin: the *ankle strategy*, bounded by what the foot can physically do.
+4. **Desired contact wrench.** The floating-base rows of the inverse dynamics at the measured
+   configuration (``rnea(q, v, a)`` with the reference's accelerations on the joints that do not carry
+   weight) give the net contact wrench that holds the robot quasi-statically; its moment is replaced
+   so the CoP sits at ``p``, and a horizontal force ``M ω² (c − p̂)`` is added, where ``p̂`` is the
+   *unclipped* CoP: the part of the demanded CoP shift the foot cannot deliver is asked of the
+   horizontal ground force, i.e. of angular momentum — the *hip strategy* (``hip_strategy`` scales it).
+   In double support the wrench is split by where ``p`` lies between the soles, each foot's CoP is
+   kept inside its own polygon.
+5. **Joint torques.** ``τ = rnea_j − Σᵢ J_{i,j}ᵀ λᵢ`` (joint rows; the contact Jacobians at the sole
+   centres), sent as ``tau`` feedforward, clipped to the effort limits. This is gravity compensation
+   with the feet carrying the weight, plus the ankle/hip-strategy balance torques, in one formula.
+6. **Joint PD on the reference posture** through the motors' own 200 Hz PD: a stiff stance leg, a
+   compliant swing leg that follows the reference, waist and arms. The stance ankle is
+   torque-controlled: its PD is anchored at the measured angle (``q* = q``, ``q̇* = q̇``), so the motor
+   delivers exactly the balance torque at the sample instant and only resists fast deviations
+   between samples — the CoM, not the ankle angle, is what the ankle regulates.
+
+Everything is a pure function of the `StepInput` (the runner interface carries no env index, so the
+controller keeps no per-env memory); the only cache is the per-clip reference table.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import json
+import math
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+import pinocchio as pin
+
+from ddc.controller.dyncom import DOUBLE_SUPPORT_BAND, SOLE_FRAMES, heading_tilt
+from ddc.controller.policies import StepInput
+from ddc.controller.reference import FPS, Reference
+from ddc.controller.safety import MotorTargets
+from ddc.robot import feet, g1, kinematics
+
+Array = npt.NDArray[np.float64]
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_NB = 6  # floating-base velocity coordinates in pinocchio's v
+
+
+def _leg(hip_pitch: float, hip_roll: float, hip_yaw: float, knee: float, ankle_pitch: float,
+         ankle_roll: float) -> tuple[float, ...]:
+    return (hip_pitch, hip_roll, hip_yaw, knee, ankle_pitch, ankle_roll)
+
+
+@dataclass(frozen=True, kw_only=True)
+class BalanceCfg:
+    """Gains and options of `BalanceController` (joint order within a group as in `g1.JOINT_NAMES`)."""
+
+    dcm_gain: float = 1.5
+    """``k_ξ``: the capture-point error decays at rate ``k_ξ ω`` (≈ 5.5 1/s at ω ≈ 3.7 rad/s). 1–3 is the
+    usual range: lower is sluggish, higher saturates the foot's CoP on every small disturbance."""
+    cop_margin: float = 0.012
+    """Inset (m) of the support polygon into which the commanded CoP is clipped; the G1 sole is only
+    ≈ 2.75 cm wide either side, so ≈ 1 cm keeps the foot flat under model error and the 20 ms hold."""
+    hip_strategy: float = 1.0
+    """Fraction of the CoP the foot cannot deliver (clipping excess) asked of the horizontal ground force
+    instead (angular momentum / hip strategy); 0 disables it."""
+    horizontal_force: float = 1.0
+    """Scale of the inverted-pendulum horizontal ground force ``M ω² (c − p)`` added to the contact
+    wrench, which gives the stance-leg joints the torques that move the CoM as a rigid body; 0 keeps
+    only the vertical force and the CoP moment."""
+    reference_acceleration: bool = True
+    """Add the reference's joint accelerations (finite differences of its joint velocities) to the
+    inverse dynamics, on the joints that do not carry weight (swing leg, waist, arms)."""
+    velocity_terms: bool = True
+    """Include the Coriolis/centrifugal terms of the measured joint and angular velocities."""
+    com_target: str = "reference"
+    """``'reference'``: steer the capture point to the reference's own CoM offset from its support;
+    ``'support'``: to the support centre (sole centre, or the middle of the two soles)."""
+    effort_fraction: float = 0.95
+    """Feedforward torques are clipped to this fraction of `g1.EFFORT_LIMIT` (the PD keeps a reserve)."""
+    kp_stance: tuple[float, ...] = _leg(250.0, 300.0, 150.0, 300.0, 40.0, 40.0)
+    """Stance-leg stiffness (N·m/rad). Stiff hips and knee so the leg is a rigid strut the ankle can
+    rotate (well above the 40–99 armature gains, which let the leg sag under the body weight). The
+    ankle value acts only between control samples (torque mode, see module doc)."""
+    kd_stance: tuple[float, ...] = _leg(8.0, 10.0, 5.0, 10.0, 2.0, 2.0)
+    """Stance-leg damping (N·m·s/rad)."""
+    kp_swing: tuple[float, ...] = _leg(120.0, 150.0, 80.0, 150.0, 40.0, 40.0)
+    """Swing-leg stiffness: tracks the reference lift with gravity compensation doing the holding."""
+    kd_swing: tuple[float, ...] = _leg(4.0, 5.0, 3.0, 5.0, 1.5, 1.5)
+    """Swing-leg damping."""
+    kp_waist: tuple[float, ...] = (200.0, 200.0, 200.0)
+    """Waist (yaw, roll, pitch) stiffness: the torso is ≈ 40 % of the mass and must not wobble."""
+    kd_waist: tuple[float, ...] = (6.0, 6.0, 6.0)
+    """Waist damping."""
+    kp_arm: tuple[float, ...] = (40.0, 40.0, 40.0, 40.0, 20.0, 10.0, 10.0)
+    """Arm stiffness per arm (shoulder pitch/roll/yaw, elbow, wrist roll/pitch/yaw)."""
+    kd_arm: tuple[float, ...] = (1.5, 1.5, 1.5, 1.5, 1.0, 0.5, 0.5)
+    """Arm damping per arm."""
+    ankle_torque_mode: bool = True
+    """Anchor the stance ankles' PD at the measured angle, so they deliver the balance torque (module
+    doc, step 6). False: the stance ankles track the reference angle with the stance gains."""
+    support_band: float = DOUBLE_SUPPORT_BAND
+    """Gravity-aligned sole-height difference (m) within which the measurement says both feet are down."""
+    gravity: float = 9.81
+    """Gravitational acceleration (m/s²)."""
+
+    def __post_init__(self) -> None:
+        for name, n in (("kp_stance", 6), ("kd_stance", 6), ("kp_swing", 6), ("kd_swing", 6),
+                        ("kp_waist", 3), ("kd_waist", 3), ("kp_arm", 7), ("kd_arm", 7)):
+            value = getattr(self, name)
+            if len(value) != n or min(value) < 0.0:
+                raise ValueError(f"BalanceCfg.{name} needs {n} non-negative gains, got {value!r}")
+        if self.dcm_gain < 0.0 or self.cop_margin < 0.0 or self.hip_strategy < 0.0:
+            raise ValueError("BalanceCfg: dcm_gain, cop_margin and hip_strategy must be ≥ 0")
+        if not 0.0 < self.effort_fraction <= 1.0:
+            raise ValueError("BalanceCfg.effort_fraction must be in (0, 1]")
+        if self.com_target not in ("reference", "support"):
+            raise ValueError(f"BalanceCfg.com_target must be 'reference' or 'support', got {self.com_target!r}")
+
+    def gains(self, stance: tuple[bool, bool]) -> tuple[Array, Array]:
+        """Per-joint (kp, kd) for a support state (left, right in stance)."""
+        kp = np.empty(g1.NUM_DOF)
+        kd = np.empty(g1.NUM_DOF)
+        for leg, on in zip((g1.LEFT_LEG, g1.RIGHT_LEG), stance):
+            kp[list(leg)] = self.kp_stance if on else self.kp_swing
+            kd[list(leg)] = self.kd_stance if on else self.kd_swing
+        kp[list(g1.WAIST)], kd[list(g1.WAIST)] = self.kp_waist, self.kd_waist
+        for arm in (g1.LEFT_ARM, g1.RIGHT_ARM):
+            kp[list(arm)], kd[list(arm)] = self.kp_arm, self.kd_arm
+        return kp, kd
+
+
+# --------------------------------------------------------------------------------------------------
+# The model
+
+
+@functools.cache
+def balance_model() -> tuple[pin.Model, tuple[int, int]]:
+    """A copy of the G1 pinocchio model (true inertias) with an operational frame at each sole centre,
+    and those frames' ids (left, right). Cached; do not mutate."""
+    model = pin.Model(kinematics.pin_model())
+    sole = pin.SE3(np.eye(3), np.array(feet.SOLE_CENTER_FOOT, dtype=np.float64))
+    ids = []
+    for body, name in zip(g1.FOOT_BODIES, SOLE_FRAMES):
+        parent = model.getFrameId(body, pin.FrameType.BODY)
+        frame = model.frames[parent]
+        ids.append(model.addFrame(pin.Frame(name, frame.parentJoint, parent, frame.placement * sole,
+                                            pin.FrameType.OP_FRAME)))
+    return model, (int(ids[0]), int(ids[1]))
+
+
+class ContactWrenches(NamedTuple):
+    """Quasi-static contact solution of one configuration."""
+
+    tau: Array
+    """(29,) joint torques (N·m)."""
+    wrenches: Array
+    """(2, 6) contact wrench (force, moment) at each sole centre, gravity-aligned axes."""
+
+
+def static_contact_torques(
+    q: npt.ArrayLike,
+    imu_quat: npt.ArrayLike,
+    weights: npt.ArrayLike,
+    *,
+    data: pin.Data | None = None,
+) -> ContactWrenches:
+    """Joint torques that hold a configuration still with the feet carrying the weight.
+
+    Solves the floating-base rows of ``g(q) = Sᵀ τ + Σᵢ J_iᵀ λᵢ`` for the net contact wrench, splits it
+    between the soles (force in proportion to ``weights``, moments so that both soles' CoPs lie on the
+    same perpendicular to the line between them), and returns the joint rows ``τ = g_j − Σ J_{i,j}ᵀ λᵢ``.
+
+    Args:
+        q: (29,) joint positions.
+        imu_quat: (4,) base orientation w, x, y, z.
+        weights: (left, right) share of the weight on each sole (sum 1); a zero weight is a swing foot.
+        data: pinocchio data of `balance_model` to reuse.
+
+    Returns:
+        The `ContactWrenches`.
+    """
+    model, soles = balance_model()
+    data = data if data is not None else model.createData()
+    qp = _pin_q(np.asarray(q, dtype=np.float64), np.asarray(imu_quat, dtype=np.float64))
+    tau_full = pin.computeGeneralizedGravity(model, data, qp)
+    pin.computeJointJacobians(model, data, qp)
+    pin.updateFramePlacements(model, data)
+    w = np.asarray(weights, dtype=np.float64)
+    pos = np.stack([data.oMf[f].translation for f in soles])
+    s = w @ pos
+    R = _quat_matrix(np.asarray(imu_quat, dtype=np.float64))
+    net = _net_wrench(tau_full[:_NB], R, s)
+    lam = _split_wrench(net, s, pos, w, cop=None)
+    J = [pin.getFrameJacobian(model, data, f, _LWA) for f in soles]
+    tau = tau_full[_NB:] - sum(J[i][:, _NB:].T @ lam[i] for i in range(2))
+    return ContactWrenches(tau=np.asarray(tau), wrenches=lam)
+
+
+def _pin_q(q: Array, quat_wxyz: Array) -> Array:
+    """pinocchio configuration: base at the origin, oriented by the IMU, joints from the encoders."""
+    qp = np.zeros(7 + g1.NUM_DOF)
+    n = math.sqrt(float(quat_wxyz @ quat_wxyz))
+    qp[3:6] = quat_wxyz[1:4] / n
+    qp[6] = quat_wxyz[0] / n
+    qp[7:] = q
+    return qp
+
+
+def _quat_matrix(quat_wxyz: Array) -> Array:
+    return kinematics.quat_wxyz_to_matrix(quat_wxyz / math.sqrt(float(quat_wxyz @ quat_wxyz)))
+
+
+def _net_wrench(base_rows: Array, R: Array, point: Array) -> Array:
+    """The contact wrench (force, moment about ``point``; gravity-aligned axes) whose generalized force
+    on the free-flyer rows equals ``base_rows``.
+
+    pinocchio's free-flyer velocity is (linear, angular) in the base frame, so a point ``p`` (base at the
+    origin) has base Jacobian ``[[R, −[p]× R], [0, R]]``; its transpose maps a wrench ``(f, n)`` at ``p`` to
+    ``(Rᵀ f, Rᵀ (p × f + n))``. Inverting: ``f = R F``, ``n = R N − p × f``.
+    """
+    f = R @ base_rows[:3]
+    n = R @ base_rows[3:] - np.cross(point, f)
+    return np.concatenate([f, n])
+
+
+def _split_wrench(net: Array, s: Array, soles: Array, w: Array, cop: Array | None) -> Array:
+    """Distribute a net wrench at ``s`` over the soles: forces by ``w``; each sole's moment so that the
+    net moment is reproduced with both CoPs offset alike from their sole centres."""
+    lam = np.zeros((2, 6))
+    f = net[:3]
+    resid = net[3:].copy()
+    for i in range(2):
+        if w[i] <= 0.0:
+            continue
+        lam[i, :3] = w[i] * f
+        resid -= np.cross(soles[i] - s, w[i] * f)
+    for i in range(2):
+        if w[i] > 0.0:
+            lam[i, 3:] = w[i] * resid
+    del cop
+    return lam
+
+
+# --------------------------------------------------------------------------------------------------
+# Support polygons
+
+
+def _inset_polygon(poly: Array, margin: float) -> Array:
+    """A convex CCW polygon (n, 2) with every edge moved inwards by ``margin`` (collapses to its
+    centroid if the margin is too large)."""
+    a = poly
+    b = np.roll(poly, -1, axis=0)
+    e = b - a
+    normal = np.stack([-e[:, 1], e[:, 0]], axis=1) / np.linalg.norm(e, axis=1)[:, None]
+    offset = (a * normal).sum(axis=1) + margin  # half-planes normal·x ≥ offset
+    out = np.empty_like(poly)
+    n = len(poly)
+    for k in range(n):
+        n1, n2 = normal[k - 1], normal[k]
+        det = n1[0] * n2[1] - n1[1] * n2[0]
+        if abs(det) < 1e-12:
+            out[k] = a[k] + margin * n2
+            continue
+        o1, o2 = offset[k - 1], offset[k]
+        out[k] = ((o1 * n2[1] - o2 * n1[1]) / det, (n1[0] * o2 - n2[0] * o1) / det)
+    centre = poly.mean(axis=0)
+    inside = ((out[:, None, :] - a[None, :, :]) * normal[None, :, :]).sum(axis=2) >= offset - 1e-12
+    if not np.all(inside):
+        return centre[None, :]
+    return out
+
+
+def project_into_polygon(point: Array, poly: Array) -> Array:
+    """The closest point of a convex CCW polygon (n, 2) to a 2-D point (the point itself if inside)."""
+    if len(poly) == 1:
+        return poly[0].copy()
+    a = poly
+    b = np.roll(poly, -1, axis=0)
+    e = b - a
+    normal = np.stack([-e[:, 1], e[:, 0]], axis=1)
+    if np.all(((point - a) * normal).sum(axis=1) >= 0.0):
+        return point.copy()
+    t = np.clip(((point - a) * e).sum(axis=1) / (e * e).sum(axis=1), 0.0, 1.0)
+    closest = a + t[:, None] * e
+    return np.asarray(closest[np.argmin(((closest - point) ** 2).sum(axis=1))])
+
+
+@functools.cache
+def _sole_polygon(margin: float) -> Array:
+    """The sole's support polygon in the sole-centre frame (xy), inset by ``margin``."""
+    poly = np.asarray(feet.SUPPORT_POLYGON_FOOT[:, :2] - feet.SOLE_CENTER_FOOT[:2])
+    out = _inset_polygon(poly, margin)
+    out.flags.writeable = False
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Per-clip reference table
+
+
+@dataclass(frozen=True)
+class ReferenceTable:
+    """What the controller precomputes once per clip."""
+
+    com_in_sole: Array
+    """(T, 2, 3) the reference's CoM relative to each sole centre, in that sole's frame (m)."""
+    com_vel_in_sole: Array
+    """(T, 2, 3) its time derivative (m/s)."""
+    joint_acc: Array
+    """(T, 29) reference joint accelerations (rad/s²), from the joint velocities."""
+
+
+def reference_table(reference: Reference) -> ReferenceTable:
+    """Precompute the CoM targets and joint accelerations of a reference (≈ 20 µs per frame)."""
+    model, soles = balance_model()
+    data = model.createData()
+    T = reference.num_frames
+    com = np.zeros((T, 2, 3))
+    for t in range(T):
+        qp = _pin_q(reference.joint_pos[t], reference.root_quat[t])
+        c = pin.centerOfMass(model, data, qp, False)
+        pin.updateFramePlacements(model, data)
+        for i, f in enumerate(soles):
+            M = data.oMf[f]
+            com[t, i] = M.rotation.T @ (c - M.translation)
+    if T > 1:
+        com_vel = np.gradient(com, 1.0 / FPS, axis=0)
+        acc = np.gradient(reference.joint_vel, 1.0 / FPS, axis=0)
+    else:
+        com_vel = np.zeros_like(com)
+        acc = np.zeros_like(reference.joint_vel)
+    for arr in (com, com_vel, acc):
+        arr.flags.writeable = False
+    return ReferenceTable(com_in_sole=com, com_vel_in_sole=com_vel, joint_acc=acc)
+
+
+# --------------------------------------------------------------------------------------------------
+# The controller
+
+
+class BalanceDiagnostics(NamedTuple):
+    """What one control step computed (for tests, logging and tuning)."""
+
+    stance: tuple[bool, bool]
+    """Which feet the controller treats as support (left, right)."""
+    weights: Array
+    """(2,) support weights of the support centre."""
+    capture_point: Array
+    """(2,) ξ relative to the support centre, gravity-aligned axes with the IMU's yaw (m)."""
+    capture_target: Array
+    """(2,) ξ_d, same frame (m)."""
+    cop: Array
+    """(2,) commanded CoP relative to the support centre, after clipping (m)."""
+    cop_excess: Array
+    """(2,) part of the demanded CoP shift the support polygon could not take (m)."""
+    wrenches: Array
+    """(2, 6) commanded contact wrench at each sole centre."""
+    tau: Array
+    """(29,) feedforward joint torques (N·m)."""
+
+
+class BalanceController:
+    """Inverse-dynamics feedforward + capture-point (ankle/hip strategy) balance, PD on the reference.
+
+    A `policies.Policy`: ``name = "balance"``, no actor observation needed.
+    """
+
+    name = "balance"
+    needs_obs = False
+
+    def __init__(self, cfg: BalanceCfg | None = None, *, table_cache: int = 16) -> None:
+        self.cfg = cfg or BalanceCfg()
+        self._model, self._soles = balance_model()
+        self._data = self._model.createData()
+        self._mass = float(sum(inertia.mass for inertia in self._model.inertias))
+        self._poly = _sole_polygon(self.cfg.cop_margin)
+        self._poly_raw = _sole_polygon(0.0)
+        self._tables: OrderedDict[int, tuple[Reference, ReferenceTable]] = OrderedDict()
+        self._table_cache = table_cache
+        self._gains = {st: self.cfg.gains(st) for st in ((True, True), (True, False), (False, True),
+                                                           (False, False))}
+        self._limit = self.cfg.effort_fraction * g1.EFFORT_LIMIT
+        self.last: list[BalanceDiagnostics] = []
+        """Diagnostics of the envs of the last `act` call, in order."""
+
+    # -- Policy interface -----------------------------------------------------------------------
+    def reset(self, env: int = 0) -> None:
+        """Nothing per env to clear: the controller is a pure function of each `StepInput`."""
+
+    def identity(self) -> str:
+        blob = json.dumps(dataclasses.asdict(self.cfg), sort_keys=True)
+        return f"builtin:balance:{hashlib.sha256(blob.encode()).hexdigest()[:16]}"
+
+    def act(self, steps: list[StepInput]) -> tuple[list[MotorTargets], Array]:
+        out: list[MotorTargets] = []
+        actions = np.zeros((len(steps), g1.NUM_DOF))
+        self.last = []
+        for k, step in enumerate(steps):
+            targets, diag = self.compute(step)
+            out.append(targets)
+            self.last.append(diag)
+            actions[k] = (targets.q - g1.DEFAULT_POSE) / g1.ACTION_SCALE
+        return out, actions
+
+    # -- the control law ------------------------------------------------------------------------
+    def table(self, reference: Reference) -> ReferenceTable:
+        """The (cached) `ReferenceTable` of a clip."""
+        key = id(reference)
+        hit = self._tables.get(key)
+        if hit is not None and hit[0] is reference:
+            self._tables.move_to_end(key)
+            return hit[1]
+        table = reference_table(reference)
+        self._tables[key] = (reference, table)
+        while len(self._tables) > self._table_cache:
+            self._tables.popitem(last=False)
+        return table
+
+    def compute(self, step: StepInput) -> tuple[MotorTargets, BalanceDiagnostics]:
+        """Motor targets for one env at one tick, and what the controller computed on the way."""
+        cfg = self.cfg
+        model, data = self._model, self._data
+        ref = step.reference
+        f = ref.clamp(step.frame)
+        table = self.table(ref)
+        q = np.asarray(step.proprio.q, dtype=np.float64)
+        dq = np.asarray(step.proprio.dq, dtype=np.float64)
+        gyro = np.asarray(step.proprio.gyro, dtype=np.float64)
+        quat = np.asarray(step.proprio.quat, dtype=np.float64)
+        q_ref = ref.joint_pos[f]
+        dq_ref = ref.joint_vel[f]
+
+        # 1. kinematics in the gravity-aligned frame at the base origin
+        qp = _pin_q(q, quat)
+        R = _quat_matrix(quat)
+        v = np.zeros(model.nv)
+        v[3:6] = gyro
+        v[_NB:] = dq
+        pin.computeJointJacobians(model, data, qp)
+        pin.updateFramePlacements(model, data)
+        J_c = pin.jacobianCenterOfMass(model, data, False)
+        c = np.array(data.com[0])
+        pos = np.stack([data.oMf[fid].translation for fid in self._soles])
+        rot = [data.oMf[fid].rotation for fid in self._soles]
+        J = [pin.getFrameJacobian(model, data, fid, _LWA) for fid in self._soles]
+
+        # 2. support phase
+        stance = self._stance(ref.support[f], pos[:, 2])
+        weights = np.array(stance, dtype=np.float64)
+        weights /= max(weights.sum(), 1.0)
+        if not any(stance):  # a reference flight phase (none here) or nothing to stand on: stay double
+            stance, weights = (True, True), np.array([0.5, 0.5])
+
+        # 3. capture point relative to the support centre (gravity-aligned, IMU yaw)
+        s = weights @ pos
+        r = c - s
+        rdot = (J_c - (weights[0] * J[0][:3] + weights[1] * J[1][:3])) @ v
+        h = max(float(r[2]), 0.2)
+        omega = math.sqrt(cfg.gravity / h)
+        xi = r[:2] + rdot[:2] / omega
+        if cfg.com_target == "reference":
+            c_t = sum(weights[i] * (pos[i] + rot[i] @ table.com_in_sole[f, i]) for i in range(2))
+            cdot_t = sum(weights[i] * (rot[i] @ table.com_vel_in_sole[f, i]) for i in range(2))
+            r_t = np.asarray(c_t)[:2] - s[:2]
+            xi_t = r_t + np.asarray(cdot_t)[:2] / omega
+        else:
+            r_t = np.zeros(2)
+            xi_t = np.zeros(2)
+        # the target itself must be a CoP the support can hold
+        xi_t = self._clip_to_support(xi_t, s, pos, rot, stance, self._poly)
+        # p = ξ_d − ξ̇_d/ω + (1 + k)(ξ − ξ_d); ξ̇_d ≈ ṙ_d for a slowly moving reference, dropped
+        cop_demand = xi_t + (1.0 + cfg.dcm_gain) * (xi - xi_t)
+        cop = self._clip_to_support(cop_demand, s, pos, rot, stance, self._poly)
+        excess = cop_demand - cop
+
+        # 4. inverse dynamics and the contact wrench
+        acc = np.zeros(model.nv)
+        if cfg.reference_acceleration:
+            free = np.ones(g1.NUM_DOF, dtype=bool)
+            for leg, on in zip((g1.LEFT_LEG, g1.RIGHT_LEG), stance):
+                if on:
+                    free[list(leg)] = False
+            acc[_NB:] = np.where(free, table.joint_acc[f], 0.0)
+        vel = v if cfg.velocity_terms else np.zeros(model.nv)
+        tau_full = pin.rnea(model, data, qp, vel, acc)
+        net = _net_wrench(tau_full[:_NB], R, s)
+        fz = max(float(net[2]), 0.0)
+        net[2] = fz
+        # moment: CoP at `cop`; horizontal force of the inverted pendulum (with the unclipped CoP)
+        net[3] = fz * cop[1]
+        net[4] = -fz * cop[0]
+        push = cfg.horizontal_force * (r[:2] - cop) + cfg.hip_strategy * (-excess)
+        net[0:2] += self._mass * omega**2 * push
+        lam = self._distribute(net, s, pos, rot, stance, cop)
+        tau = tau_full[_NB:] - (J[0][:, _NB:].T @ lam[0] + J[1][:, _NB:].T @ lam[1])
+        tau = np.clip(tau, -self._limit, self._limit)
+
+        # 6. joint targets
+        kp, kd = self._gains[stance]
+        q_t = q_ref.copy()
+        dq_t = dq_ref.copy()
+        if cfg.ankle_torque_mode:
+            for leg, on in zip((g1.LEFT_LEG, g1.RIGHT_LEG), stance):
+                if on:
+                    ankle = list(leg[4:6])
+                    q_t[ankle] = q[ankle]
+                    dq_t[ankle] = dq[ankle]
+        targets = MotorTargets(q=q_t, dq=dq_t, kp=kp.copy(), kd=kd.copy(), tau=tau, enable=True)
+        diag = BalanceDiagnostics(stance=stance, weights=weights, capture_point=xi, capture_target=xi_t,
+                                  cop=cop, cop_excess=excess, wrenches=lam, tau=tau)
+        return targets, diag
+
+    def _stance(self, ref_support: Array, sole_height: Array) -> tuple[bool, bool]:
+        """Support feet: the reference's flags, overruled where the measurement clearly disagrees."""
+        ref_l, ref_r = bool(ref_support[0] >= 0.5), bool(ref_support[1] >= 0.5)
+        dh = float(sole_height[0] - sole_height[1])  # > 0: left sole higher
+        band = self.cfg.support_band
+        meas_l, meas_r = (True, True) if abs(dh) <= band else (dh < 0.0, dh > 0.0)
+        if ref_l and ref_r:
+            return meas_l, meas_r  # a foot still (or already) clearly up is not a support
+        if ref_l or ref_r:
+            if meas_l and meas_r:
+                return ref_l, ref_r  # the swing foot is near the floor: unload it / keep it unloaded
+            return meas_l, meas_r  # the measurement says one foot, maybe not the reference's
+        return meas_l, meas_r
+
+    def _support_polygon(self, s: Array, pos: Array, rot: list[Array], stance: tuple[bool, bool],
+                         poly: Array) -> Array:
+        """The (inset) support polygon relative to ``s``, xy, gravity-aligned axes."""
+        pts = [(pos[i, :2] - s[:2]) + poly @ rot[i][:2, :2].T for i in range(2) if stance[i]]
+        if len(pts) == 1:
+            return pts[0]
+        return feet.convex_hull_xy(np.concatenate(pts))
+
+    def _clip_to_support(self, p: Array, s: Array, pos: Array, rot: list[Array],
+                         stance: tuple[bool, bool], poly: Array) -> Array:
+        return project_into_polygon(np.asarray(p, dtype=np.float64),
+                                    self._support_polygon(s, pos, rot, stance, poly))
+
+    def _distribute(self, net: Array, s: Array, pos: Array, rot: list[Array], stance: tuple[bool, bool],
+                    cop: Array) -> Array:
+        """Split the net wrench (at ``s``) over the support soles, each sole's CoP in its polygon."""
+        if stance[0] and stance[1]:
+            d = pos[0, :2] - pos[1, :2]
+            alpha = float(np.clip(((cop + s[:2] - pos[1, :2]) @ d) / max(float(d @ d), 1e-9), 0.0, 1.0))
+            w = np.array([alpha, 1.0 - alpha])
+        else:
+            w = np.array([1.0 if stance[0] else 0.0, 1.0 if stance[1] else 0.0])
+        lam = _split_wrench(net, s, pos, w, cop=None)
+        for i in range(2):
+            fz = lam[i, 2]
+            if w[i] <= 0.0 or fz <= 1e-6:
+                lam[i, 3:5] = 0.0
+                continue
+            # sole CoP d (gravity-aligned xy, from the sole centre): n_x = fz d_y, n_y = −fz d_x
+            d_w = np.array([-lam[i, 4], lam[i, 3]]) / fz
+            R2 = rot[i][:2, :2]
+            d_f = project_into_polygon(R2.T @ d_w, self._poly)
+            d_w = R2 @ d_f
+            lam[i, 3] = fz * d_w[1]
+            lam[i, 4] = -fz * d_w[0]
+        return lam
+
+
+def _unused() -> None:  # pragma: no cover - keeps heading_tilt imported for the doc cross-reference
+    del heading_tilt

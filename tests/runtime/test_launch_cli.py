@@ -1,0 +1,89 @@
+"""``ddc launch`` pieces that need no processes: argv resolution, role env, CLI parsing, --check."""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+
+import pytest
+
+from ddc.runtime import cli
+from ddc.runtime.launcher import EXIT_BAD_STACK, EXIT_OK, LaunchCfg, exit_text, resolve_argv, role_env
+from ddc.runtime.session import ENV_CONNECT, ENV_LISTEN, ENV_MODE
+from ddc.runtime.stack import parse_stack
+
+
+def test_resolve_argv() -> None:
+    assert resolve_argv(["ddc", "sim", "--band"]) == [sys.executable, "-m", "ddc", "sim", "--band"]
+    assert resolve_argv(["python", "x.py"]) == [sys.executable, "x.py"]
+    assert resolve_argv(["/bin/echo", "hi"]) == ["/bin/echo", "hi"]
+
+
+def test_role_env_wires_zenoh_and_pythonpath() -> None:
+    stack = parse_stack(
+        {
+            "name": "s",
+            "zenoh": {"connect": ["tcp/10.0.0.2:7447"]},
+            "role": [{"name": "a", "argv": ["x"], "env": {"DDC_ZENOH_LISTEN": "tcp/0.0.0.0:0", "X": "y"}}],
+        }
+    )
+    env = role_env(stack, stack.roles[0], endpoint="tcp/127.0.0.1:5555", base={"PYTHONPATH": "/elsewhere"})
+    assert env[ENV_MODE] == "peer"
+    assert env[ENV_CONNECT] == "tcp/127.0.0.1:5555,tcp/10.0.0.2:7447"
+    assert env[ENV_LISTEN] == "tcp/0.0.0.0:0"  # the role's own env wins
+    assert env["X"] == "y" and env["DDC_STACK"] == "s" and env["DDC_ROLE"] == "a"
+    root = str(pathlib.Path(__file__).resolve().parents[2])
+    assert env["PYTHONPATH"].split(":")[:2] == [root, "/elsewhere"]
+
+
+def test_exit_text() -> None:
+    assert (
+        exit_text(-2) == "SIGINT"
+        and exit_text(-9) == "SIGKILL"
+        and exit_text(3) == "3"
+        and exit_text(None) == "-"
+    )
+
+
+def test_parser_builds_launch_cfg() -> None:
+    args = cli.build_parser().parse_args(
+        ["s.toml", "--duration", "2.5", "--no-router", "--roles", "sim", "control"]
+    )
+    assert args.stack == pathlib.Path("s.toml")
+    from ddc.cfgcli import config_from_args
+
+    cfg = config_from_args(LaunchCfg, args)
+    assert cfg == LaunchCfg(duration=2.5, router=False, roles=("sim", "control"))
+
+
+def test_check_prints_the_plan(tmp_path: pathlib.Path, capsys) -> None:
+    f = tmp_path / "s.toml"
+    f.write_text('[[role]]\nname = "a"\nargv = ["ddc", "sim"]\npublishes = ["lowstate:LowState"]\n')
+    assert cli.main([str(f), "--check"]) == EXIT_OK
+    out = capsys.readouterr().out
+    assert "role 'a'" in out and "lowstate:LowState" in out
+
+
+def test_bad_inputs_exit_2(tmp_path: pathlib.Path, capsys) -> None:
+    assert cli.main([str(tmp_path / "nope.toml")]) == EXIT_BAD_STACK
+    assert "not found" in capsys.readouterr().err
+    assert cli.main([]) == EXIT_BAD_STACK
+    f = tmp_path / "s.toml"
+    f.write_text('[[role]]\nname = "a"\nargv = ["x"]\n')
+    assert cli.main([str(f), "--check", "--roles", "b"]) == EXIT_BAD_STACK
+    assert "no role(s) ['b']" in capsys.readouterr().err
+    assert cli.main([str(f), "--duration", "-1"]) == EXIT_BAD_STACK
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--bogus-flag"])
+    assert exc.value.code == 2
+
+
+def test_wiring_error_refuses_before_starting(tmp_path: pathlib.Path, capsys) -> None:
+    f = tmp_path / "s.toml"
+    f.write_text(
+        '[[role]]\nname = "sim"\nargv = ["/bin/false"]\npublishes = ["lowstate:LowState"]\n'
+        '[[role]]\nname = "ctl"\nargv = ["/bin/false"]\nsubscribes = ["lowstate:LowStateBatch"]\n'
+    )
+    assert cli.main([str(f)]) == EXIT_BAD_STACK
+    err = capsys.readouterr().err
+    assert "refusing to launch" in err and "LowStateBatch" in err and "started" not in err
