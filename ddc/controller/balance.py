@@ -59,7 +59,7 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from ddc.controller.dyncom import DOUBLE_SUPPORT_BAND, SOLE_FRAMES, heading_tilt
+from ddc.controller.dyncom import DOUBLE_SUPPORT_BAND, SOLE_FRAMES
 from ddc.controller.policies import StepInput
 from ddc.controller.reference import FPS, Reference
 from ddc.controller.safety import MotorTargets
@@ -69,6 +69,7 @@ Array = npt.NDArray[np.float64]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _NB = 6  # floating-base velocity coordinates in pinocchio's v
+_LEGS = [*g1.LEFT_LEG, *g1.RIGHT_LEG]
 
 
 def _leg(hip_pitch: float, hip_roll: float, hip_yaw: float, knee: float, ankle_pitch: float,
@@ -98,6 +99,11 @@ class BalanceCfg:
     inverse dynamics, on the joints that do not carry weight (swing leg, waist, arms)."""
     velocity_terms: bool = True
     """Include the Coriolis/centrifugal terms of the measured joint and angular velocities."""
+    target_velocity: float = 0.0
+    """Weight of the reference CoM velocity in the capture-point target ``ξ_d = r_d + w ṙ_d/ω``. Kinematic
+    clips rarely respect the CoP limits (a 1 s, 12 cm min-jerk weight shift needs the CoP ≈ 5 cm beyond
+    the CoM as it decelerates, off the foot), so the default steers to the reference CoM *position*
+    alone: the DCM then follows it with a first-order lag of ``1/(k_ξ ω)`` and cannot overshoot."""
     com_target: str = "reference"
     """``'reference'``: steer the capture point to the reference's own CoM offset from its support;
     ``'support'``: to the support centre (sole centre, or the middle of the two soles)."""
@@ -121,6 +127,13 @@ class BalanceCfg:
     """Arm stiffness per arm (shoulder pitch/roll/yaw, elbow, wrist roll/pitch/yaw)."""
     kd_arm: tuple[float, ...] = (1.5, 1.5, 1.5, 1.5, 1.0, 0.5, 0.5)
     """Arm damping per arm."""
+    kp_double: tuple[float, ...] = _leg(250.0, 300.0, 150.0, 300.0, 40.0, 40.0)
+    """Leg stiffness while both feet support (the two legs and the floor close a kinematic loop)."""
+    double_support_com_release: bool = True
+    """In double support, shift the legs' PD targets along the CoM direction (feet fixed, pelvis
+    orientation kept) so they hold the *measured* CoM offset: the two legs and the floor close a
+    kinematic loop, and stiff PD on reference angles would otherwise drag the CoM along the kinematic
+    reference against the capture-point law. The PD keeps the posture in the null space."""
     ankle_torque_mode: bool = True
     """Anchor the stance ankles' PD at the measured angle, so they deliver the balance torque (module
     doc, step 6). False: the stance ankles track the reference angle with the stance gains."""
@@ -130,7 +143,7 @@ class BalanceCfg:
     """Gravitational acceleration (m/s²)."""
 
     def __post_init__(self) -> None:
-        for name, n in (("kp_stance", 6), ("kd_stance", 6), ("kp_swing", 6), ("kd_swing", 6),
+        for name, n in (("kp_stance", 6), ("kp_double", 6), ("kd_stance", 6), ("kp_swing", 6), ("kd_swing", 6),
                         ("kp_waist", 3), ("kd_waist", 3), ("kp_arm", 7), ("kd_arm", 7)):
             value = getattr(self, name)
             if len(value) != n or min(value) < 0.0:
@@ -147,7 +160,7 @@ class BalanceCfg:
         kp = np.empty(g1.NUM_DOF)
         kd = np.empty(g1.NUM_DOF)
         for leg, on in zip((g1.LEFT_LEG, g1.RIGHT_LEG), stance):
-            kp[list(leg)] = self.kp_stance if on else self.kp_swing
+            kp[list(leg)] = (self.kp_double if all(stance) else self.kp_stance) if on else self.kp_swing
             kd[list(leg)] = self.kd_stance if on else self.kd_swing
         kp[list(g1.WAIST)], kd[list(g1.WAIST)] = self.kp_waist, self.kd_waist
         for arm in (g1.LEFT_ARM, g1.RIGHT_ARM):
@@ -216,7 +229,7 @@ def static_contact_torques(
     s = w @ pos
     R = _quat_matrix(np.asarray(imu_quat, dtype=np.float64))
     net = _net_wrench(tau_full[:_NB], R, s)
-    lam = _split_wrench(net, s, pos, w, cop=None)
+    lam = _split_wrench(net, s, pos, w)
     J = [pin.getFrameJacobian(model, data, f, _LWA) for f in soles]
     tau = tau_full[_NB:] - sum(J[i][:, _NB:].T @ lam[i] for i in range(2))
     return ContactWrenches(tau=np.asarray(tau), wrenches=lam)
@@ -249,7 +262,7 @@ def _net_wrench(base_rows: Array, R: Array, point: Array) -> Array:
     return np.concatenate([f, n])
 
 
-def _split_wrench(net: Array, s: Array, soles: Array, w: Array, cop: Array | None) -> Array:
+def _split_wrench(net: Array, s: Array, soles: Array, w: Array) -> Array:
     """Distribute a net wrench at ``s`` over the soles: forces by ``w``; each sole's moment so that the
     net moment is reproduced with both CoPs offset alike from their sole centres."""
     lam = np.zeros((2, 6))
@@ -263,7 +276,6 @@ def _split_wrench(net: Array, s: Array, soles: Array, w: Array, cop: Array | Non
     for i in range(2):
         if w[i] > 0.0:
             lam[i, 3:] = w[i] * resid
-    del cop
     return lam
 
 
@@ -400,12 +412,16 @@ class BalanceController:
         self._data = self._model.createData()
         self._mass = float(sum(inertia.mass for inertia in self._model.inertias))
         self._poly = _sole_polygon(self.cfg.cop_margin)
-        self._poly_raw = _sole_polygon(0.0)
         self._tables: OrderedDict[int, tuple[Reference, ReferenceTable]] = OrderedDict()
         self._table_cache = table_cache
         self._gains = {st: self.cfg.gains(st) for st in ((True, True), (True, False), (False, True),
                                                            (False, False))}
         self._limit = self.cfg.effort_fraction * g1.EFFORT_LIMIT
+        # double-support CoM release: base (6) + leg (12) columns, base-orientation rows, weights
+        self._shift_cols = np.r_[0:_NB, [_NB + j for j in _LEGS]]
+        self._base_rot_rows = np.zeros((3, len(self._shift_cols)))
+        self._base_rot_rows[:, 3:6] = np.eye(3)
+        self._shift_hinv = np.r_[np.full(_NB, 1e3), np.ones(len(_LEGS))]
         self.last: list[BalanceDiagnostics] = []
         """Diagnostics of the envs of the last `act` call, in order."""
 
@@ -453,8 +469,6 @@ class BalanceController:
         dq = np.asarray(step.proprio.dq, dtype=np.float64)
         gyro = np.asarray(step.proprio.gyro, dtype=np.float64)
         quat = np.asarray(step.proprio.quat, dtype=np.float64)
-        q_ref = ref.joint_pos[f]
-        dq_ref = ref.joint_vel[f]
 
         # 1. kinematics in the gravity-aligned frame at the base origin
         qp = _pin_q(q, quat)
@@ -464,20 +478,20 @@ class BalanceController:
         v[_NB:] = dq
         pin.computeJointJacobians(model, data, qp)
         pin.updateFramePlacements(model, data)
-        J_c = pin.jacobianCenterOfMass(model, data, False)
+        J_c = pin.jacobianCenterOfMass(model, data, False).copy()
         c = np.array(data.com[0])
         pos = np.stack([data.oMf[fid].translation for fid in self._soles])
-        rot = [data.oMf[fid].rotation for fid in self._soles]
+        rot = [np.array(data.oMf[fid].rotation) for fid in self._soles]
+        yaw = [_yaw2(Ri) for Ri in rot]
         J = [pin.getFrameJacobian(model, data, fid, _LWA) for fid in self._soles]
 
         # 2. support phase
         stance = self._stance(ref.support[f], pos[:, 2])
-        weights = np.array(stance, dtype=np.float64)
-        weights /= max(weights.sum(), 1.0)
-        if not any(stance):  # a reference flight phase (none here) or nothing to stand on: stay double
-            stance, weights = (True, True), np.array([0.5, 0.5])
+        if not any(stance):
+            stance = (True, True)
+        weights = np.array(stance, dtype=np.float64) / sum(stance)
 
-        # 3. capture point relative to the support centre (gravity-aligned, IMU yaw)
+        # 3. capture point relative to the support centre, and its target
         s = weights @ pos
         r = c - s
         rdot = (J_c - (weights[0] * J[0][:3] + weights[1] * J[1][:3])) @ v
@@ -485,21 +499,20 @@ class BalanceController:
         omega = math.sqrt(cfg.gravity / h)
         xi = r[:2] + rdot[:2] / omega
         if cfg.com_target == "reference":
-            c_t = sum(weights[i] * (pos[i] + rot[i] @ table.com_in_sole[f, i]) for i in range(2))
-            cdot_t = sum(weights[i] * (rot[i] @ table.com_vel_in_sole[f, i]) for i in range(2))
-            r_t = np.asarray(c_t)[:2] - s[:2]
-            xi_t = r_t + np.asarray(cdot_t)[:2] / omega
+            c_t = weights[0] * (pos[0] + rot[0] @ table.com_in_sole[f, 0]) + weights[1] * (
+                pos[1] + rot[1] @ table.com_in_sole[f, 1])
+            cdot_t = weights[0] * (rot[0] @ table.com_vel_in_sole[f, 0]) + weights[1] * (
+                rot[1] @ table.com_vel_in_sole[f, 1])
+            r_t = c_t[:2] - s[:2]
+            xi_t = r_t + cfg.target_velocity * cdot_t[:2] / omega
         else:
             r_t = np.zeros(2)
             xi_t = np.zeros(2)
-        # the target itself must be a CoP the support can hold
-        xi_t = self._clip_to_support(xi_t, s, pos, rot, stance, self._poly)
-        # p = ξ_d − ξ̇_d/ω + (1 + k)(ξ − ξ_d); ξ̇_d ≈ ṙ_d for a slowly moving reference, dropped
-        cop_demand = xi_t + (1.0 + cfg.dcm_gain) * (xi - xi_t)
-        cop = self._clip_to_support(cop_demand, s, pos, rot, stance, self._poly)
-        excess = cop_demand - cop
+        xi_t = self._clip_to_support(xi_t, s, pos, yaw, stance)  # a target the support can hold
+        # the CMP that makes the DCM error decay at k ω: ξ̇ = ω (ξ − cmp)
+        cmp = xi_t + (1.0 + cfg.dcm_gain) * (xi - xi_t)
 
-        # 4. inverse dynamics and the contact wrench
+        # 4. inverse dynamics at the measured state; the contact wrench that holds it
         acc = np.zeros(model.nv)
         if cfg.reference_acceleration:
             free = np.ones(g1.NUM_DOF, dtype=bool)
@@ -510,21 +523,30 @@ class BalanceController:
         vel = v if cfg.velocity_terms else np.zeros(model.nv)
         tau_full = pin.rnea(model, data, qp, vel, acc)
         net = _net_wrench(tau_full[:_NB], R, s)
-        fz = max(float(net[2]), 0.0)
+        fz = max(float(net[2]), 1e-6)
         net[2] = fz
-        # moment: CoP at `cop`; horizontal force of the inverted pendulum (with the unclipped CoP)
+        # the CoP of the holding wrench is the CoM's ground projection shifted by the reaction of the
+        # swing motion; the balance law moves it by (cmp − r): CoP = CMP + that reaction offset
+        cop_hold = np.array([-net[4], net[3]]) / fz
+        cop_demand = cop_hold + (cmp - r[:2])
+        cop = self._clip_to_support(cop_demand, s, pos, yaw, stance)
+        excess = cop_demand - cop
         net[3] = fz * cop[1]
         net[4] = -fz * cop[0]
-        push = cfg.horizontal_force * (r[:2] - cop) + cfg.hip_strategy * (-excess)
-        net[0:2] += self._mass * omega**2 * push
-        lam = self._distribute(net, s, pos, rot, stance, cop)
+        # inverted-pendulum horizontal force towards the achievable CMP, and beyond it (hip strategy)
+        cmp_force = cmp - (1.0 - cfg.hip_strategy) * excess
+        net[0:2] += cfg.horizontal_force * self._mass * omega**2 * (r[:2] - cmp_force)
+        lam = self._distribute(net, s, pos, yaw, stance, cop)
         tau = tau_full[_NB:] - (J[0][:, _NB:].T @ lam[0] + J[1][:, _NB:].T @ lam[1])
         tau = np.clip(tau, -self._limit, self._limit)
 
-        # 6. joint targets
+        # 5. joint targets: the reference posture, the stance ankles in torque mode; in double support
+        # the posture is shifted along the CoM direction so the PD leaves the CoM to the balance law
         kp, kd = self._gains[stance]
-        q_t = q_ref.copy()
-        dq_t = dq_ref.copy()
+        q_t = ref.joint_pos[f].copy()
+        dq_t = ref.joint_vel[f].copy()
+        if stance[0] and stance[1] and cfg.double_support_com_release:
+            q_t[_LEGS] += self._com_shift(J, J_c, r[:2] - r_t)
         if cfg.ankle_torque_mode:
             for leg, on in zip((g1.LEFT_LEG, g1.RIGHT_LEG), stance):
                 if on:
@@ -535,6 +557,18 @@ class BalanceController:
         diag = BalanceDiagnostics(stance=stance, weights=weights, capture_point=xi, capture_target=xi_t,
                                   cop=cop, cop_excess=excess, wrenches=lam, tau=tau)
         return targets, diag
+
+    def _com_shift(self, J: list[Array], J_c: Array, d: Array) -> Array:
+        """Leg-joint displacement (12,) that moves the CoM horizontally by ``d`` with both soles fixed
+        and the pelvis orientation kept: the least-norm solution of the linearized constraints."""
+        cols = self._shift_cols
+        A = np.vstack([J[0][:, cols], J[1][:, cols], J_c[:2, cols], self._base_rot_rows])
+        b = np.zeros(A.shape[0])
+        b[12:14] = d
+        Hinv = self._shift_hinv
+        AH = A * Hinv
+        x = AH.T @ np.linalg.solve(AH @ A.T + 1e-8 * np.eye(A.shape[0]), b)
+        return np.asarray(x[6:])
 
     def _stance(self, ref_support: Array, sole_height: Array) -> tuple[bool, bool]:
         """Support feet: the reference's flags, overruled where the measurement clearly disagrees."""
@@ -550,43 +584,50 @@ class BalanceController:
             return meas_l, meas_r  # the measurement says one foot, maybe not the reference's
         return meas_l, meas_r
 
-    def _support_polygon(self, s: Array, pos: Array, rot: list[Array], stance: tuple[bool, bool],
-                         poly: Array) -> Array:
-        """The (inset) support polygon relative to ``s``, xy, gravity-aligned axes."""
-        pts = [(pos[i, :2] - s[:2]) + poly @ rot[i][:2, :2].T for i in range(2) if stance[i]]
+    def _support_polygon(self, s: Array, pos: Array, yaw: list[Array], stance: tuple[bool, bool]) -> Array:
+        """The inset support polygon relative to ``s`` (xy, gravity-aligned axes)."""
+        pts = [(pos[i, :2] - s[:2]) + self._poly @ yaw[i].T for i in range(2) if stance[i]]
         if len(pts) == 1:
             return pts[0]
         return feet.convex_hull_xy(np.concatenate(pts))
 
-    def _clip_to_support(self, p: Array, s: Array, pos: Array, rot: list[Array],
-                         stance: tuple[bool, bool], poly: Array) -> Array:
-        return project_into_polygon(np.asarray(p, dtype=np.float64),
-                                    self._support_polygon(s, pos, rot, stance, poly))
+    def _clip_to_support(self, p: Array, s: Array, pos: Array, yaw: list[Array],
+                         stance: tuple[bool, bool]) -> Array:
+        return project_into_polygon(np.asarray(p, dtype=np.float64), self._support_polygon(s, pos, yaw, stance))
 
-    def _distribute(self, net: Array, s: Array, pos: Array, rot: list[Array], stance: tuple[bool, bool],
+    def _distribute(self, net: Array, s: Array, pos: Array, yaw: list[Array], stance: tuple[bool, bool],
                     cop: Array) -> Array:
-        """Split the net wrench (at ``s``) over the support soles, each sole's CoP in its polygon."""
+        """Split the net wrench (at ``s``) over the support soles, each sole's CoP in its polygon.
+
+        Double support: the vertical load goes to the soles in proportion to where the CoP lies on the
+        segment between them (lever rule); what moment the load split leaves is shared in the same
+        proportion, so both soles' CoPs have the same offset across that segment.
+        """
         if stance[0] and stance[1]:
             d = pos[0, :2] - pos[1, :2]
             alpha = float(np.clip(((cop + s[:2] - pos[1, :2]) @ d) / max(float(d @ d), 1e-9), 0.0, 1.0))
             w = np.array([alpha, 1.0 - alpha])
         else:
             w = np.array([1.0 if stance[0] else 0.0, 1.0 if stance[1] else 0.0])
-        lam = _split_wrench(net, s, pos, w, cop=None)
+        lam = _split_wrench(net, s, pos, w)
         for i in range(2):
             fz = lam[i, 2]
             if w[i] <= 0.0 or fz <= 1e-6:
                 lam[i, 3:5] = 0.0
                 continue
-            # sole CoP d (gravity-aligned xy, from the sole centre): n_x = fz d_y, n_y = −fz d_x
+            # the sole's CoP offset d (xy, from its centre): n_x = fz d_y, n_y = −fz d_x
             d_w = np.array([-lam[i, 4], lam[i, 3]]) / fz
-            R2 = rot[i][:2, :2]
-            d_f = project_into_polygon(R2.T @ d_w, self._poly)
-            d_w = R2 @ d_f
+            d_w = yaw[i] @ project_into_polygon(yaw[i].T @ d_w, self._poly)
             lam[i, 3] = fz * d_w[1]
             lam[i, 4] = -fz * d_w[0]
         return lam
 
 
-def _unused() -> None:  # pragma: no cover - keeps heading_tilt imported for the doc cross-reference
-    del heading_tilt
+def _yaw2(R: Array) -> Array:
+    """The 2-D rotation of a frame's heading (its x axis projected onto the horizontal plane)."""
+    cx, sx = float(R[0, 0]), float(R[1, 0])
+    n = math.hypot(cx, sx)
+    if n < 1e-9:
+        return np.eye(2)
+    cx, sx = cx / n, sx / n
+    return np.array(((cx, -sx), (sx, cx)))

@@ -21,8 +21,8 @@ from ddc.controller.reference import Reference
 from ddc.controller.safety import Mode, MotorTargets, SafetyCfg, SafetyMachine
 from ddc.robot import g1
 from ddc.schemas import crc
-from ddc.schemas.messages import LowCmd, LowState
 from ddc.schemas.build import lowcmd_from_targets
+from ddc.schemas.messages import LowCmd, LowState
 
 
 @dataclass
@@ -84,6 +84,7 @@ class ControllerCore:
     obs_noise: object | None = None
     """An observation corruption stage with ``__call__(env, obs_fields) -> obs_fields`` (noisy protocol)."""
     slots: list[EnvSlot] = field(init=False)
+    _last_targets: dict[int, MotorTargets] = field(init=False, default_factory=dict)
     drops: StateDrops = field(default_factory=StateDrops)
     commands_sent: int = 0
     policy_steps: int = 0
@@ -118,6 +119,7 @@ class ControllerCore:
         slot = self.slots[env]
         slot.reference = reference
         slot.frame = start_frame
+        self._last_targets.pop(env, None)
         slot.episode_id = episode_id
         self.policy.reset(env)
         if slot.proprio is not None:
@@ -132,15 +134,19 @@ class ControllerCore:
             slot.safety.start(now)
 
     # -- output ---------------------------------------------------------------------------------
-    def step(self, now: float, *, advance_frame: bool = True,
+    def step(self, now: float, *, run_policy: bool = True,
              stamps: list[npt.NDArray[np.uint32]] | None = None) -> list[LowCmd | None]:
         """One control step for every env: a LowCmd per env (None where nothing may be sent).
 
-        ``stamps`` (per env, 4 reserve words) are echoed in the commands' reserve words (lockstep ticks,
+        ``run_policy=False`` repeats the last policy targets (the realtime loop's 500 Hz commands between
+        50 Hz policy steps) while the safety machine still decides the mode. ``stamps`` (per env, 4 reserve
+        words) are echoed in the commands' reserve words (lockstep ticks,
         or the realtime state tick for latency measurement)."""
         modes = [slot.safety.tick(now) for slot in self.slots]
         active = [i for i, m in enumerate(modes) if m is Mode.POLICY and self.slots[i].proprio is not None]
-        policy_targets: dict[int, MotorTargets] = {}
+        if not run_policy:
+            active = []
+        policy_targets = self._last_targets
         if active:
             steps = []
             for i in active:
@@ -150,15 +156,14 @@ class ControllerCore:
                 steps.append(StepInput(proprio=slot.proprio, reference=slot.reference, frame=slot.frame, obs=obs))
             targets, actions = self.policy.act(steps)
             self.policy_steps += 1
-            for i, t, a in zip(active, targets, actions):
+            for i, pt, a in zip(active, targets, actions):
                 slot = self.slots[i]
-                if slot.safety.on_action(now, a) and np.all(np.isfinite(t.q)) and np.all(np.isfinite(t.tau)):
+                if slot.safety.on_action(now, a) and np.all(np.isfinite(pt.q)) and np.all(np.isfinite(pt.tau)):
                     slot.builder.record_action(a)
-                    policy_targets[i] = t
+                    policy_targets[i] = pt
                 elif slot.safety.mode is not Mode.DAMPING:
                     slot.safety.on_action(now, np.array([np.nan]))
-                if advance_frame:
-                    slot.frame += 1
+                slot.frame += 1
         out: list[LowCmd | None] = []
         for i, slot in enumerate(self.slots):
             t = slot.safety.targets(now, policy_targets.get(i))

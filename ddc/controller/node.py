@@ -31,7 +31,7 @@ from ddc.controller.reference import Reference, resolve_reference
 from ddc.controller.safety import Mode, SafetyCfg
 from ddc.runtime.topics import Node
 from ddc.schemas.build import LOCKSTEP_EPOCH_WORD, lockstep_stamp
-from ddc.schemas.messages import Episode, LowCmdBatch, LowState, LowStateBatch, Operator
+from ddc.schemas.messages import ControlStatus, Episode, LowCmdBatch, LowState, LowStateBatch, Operator
 
 log = logging.getLogger("ddc.control")
 
@@ -83,13 +83,37 @@ def run(cfg: ControlCfg, session: Any, *, stop: threading.Event | None = None) -
     """Run the loop on an open Zenoh session until ``stop``, ``cfg.duration`` or an operator shutdown."""
     stop = _stop_event(stop)
     node = Node(session, robot=cfg.robot_name)
-    node.declare_alive("control", cfg.robot_name)
     try:
         if cfg.mode == "realtime":
             return _run_realtime(cfg, node, stop)
         return _run_lockstep(cfg, node, stop)
     finally:
         node.close()
+
+
+_FAULTS = ("stale_state", "tilt", "bad_action")
+
+
+def control_status(core: ControllerCore, stats: ControlStats, now: float, env: int = 0) -> ControlStatus:
+    """The status message of env ``env``."""
+    slot = core.slots[env]
+    sm = slot.safety
+    fault_time = next((t for t, _, to in reversed(sm.transitions) if to == "damping"), -1.0) if sm.fault else -1.0
+    d = core.drops
+    return ControlStatus(
+        time=float(now),
+        mode=sm.mode.value,
+        fault=sm.fault.value if sm.fault else "",
+        fault_time=float(fault_time),
+        last_state_time=-1.0 if sm.last_state_time is None else float(sm.last_state_time),
+        fault_counts=np.array([sm.faults.get(f, 0) for f in _FAULTS], np.int64),
+        state_drops=np.array([d.undecodable, d.crc, d.non_finite, d.bad_quaternion], np.int64),
+        states_received=stats.states_received,
+        commands_sent=core.commands_sent,
+        policy_steps=core.policy_steps,
+        frame=int(slot.frame),
+        episode_id=slot.episode_id,
+    )
 
 
 def _finish(stats: ControlStats, core: ControllerCore, node: Node, t0: float) -> ControlStats:
@@ -112,6 +136,7 @@ def _run_realtime(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
     node.subscribe("lowstate", inbox.put)
     node.subscribe("operator", inbox.put)
     node.subscribe("episode", inbox.put)
+    node.declare_alive("control", cfg.robot_name)  # after subscribing: alive means listening
     period = core.safety_cfg.control_period
     t0 = time.perf_counter()
     last_policy = -np.inf
@@ -147,11 +172,12 @@ def _run_realtime(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
         due = now - last_policy >= period - 1e-4
         if isinstance(msg, LowState) or core.slots[0].safety.mode is not mode_before or due:
             c0 = time.perf_counter()
-            cmds = core.step(now, advance_frame=due, stamps=None if stamp is None else [stamp]) if due \
-                else core.step(now, advance_frame=False, stamps=None if stamp is None else [stamp])
+            cmds = core.step(now, run_policy=due, stamps=None if stamp is None else [stamp])
             if due:
                 last_policy = now
                 stats.compute_us.append((time.perf_counter() - c0) * 1e6)
+                core.drops.undecodable = sum(node.drop_counts.values())
+                node.publish("control_status", control_status(core, stats, now))
             if cmds[0] is not None:
                 node.publish("lowcmd", cmds[0])
         if cfg.report_every and now >= next_report:
@@ -169,6 +195,7 @@ def _run_lockstep(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
     node.subscribe("lowstate_batch", inbox.put)
     node.subscribe("episode", inbox.put)
     node.subscribe("operator", inbox.put)
+    node.declare_alive("control", cfg.robot_name)  # after subscribing: alive means listening
     core: ControllerCore | None = None
     episodes_seen: dict[int, int] = {}
     pending_episodes: list[Episode] = []
@@ -198,6 +225,8 @@ def _run_lockstep(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
         cmds = core.step(now, stamps=[np.asarray(st.reserve, np.uint32) for st in states])
         stats.compute_us.append((time.perf_counter() - c0) * 1e6)
         sim_time += core.safety_cfg.control_period
+        core.drops.undecodable = sum(node.drop_counts.values())
+        node.publish("control_status", control_status(core, stats, now))
         if all(c is not None for c in cmds):
             node.publish("lowcmd_batch", LowCmdBatch.from_messages([c for c in cmds if c is not None]))
         return True

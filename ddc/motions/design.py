@@ -1,28 +1,34 @@
-"""The design of one clip: random key poses and the smooth per-frame task targets built from them.
+"""The design of one clip: random key poses, and the smooth per-frame IK targets built from them.
 
 A clip is double support → weight shift → single support on one leg → return → double support:
 
 - frames ``[0, ss_start)``: both feet flat; the CoM moves (minimum-jerk) from between the feet to over
-  the support foot's sole centre, the pelvis from its rest height and posture to the first key pose;
+  the support foot's sole centre; pelvis height, pelvis orientation, waist and arms move from a rest
+  posture towards the first key pose;
 - frames ``[ss_start, ss_end)``, the single-support window (≈ 3.3 s): the swing foot rises flat by a few
-  centimetres, blends into pelvis-relative key poses (azimuth forward → sideways → back, leg extension
-  and absolute sole height), moves between 1–3 of them, and comes back down flat onto the spot it left;
-  the pelvis height (squat depth), pelvis orientation, waist and arms move between key values too, and
+  centimetres, then its leg blends into 1–3 key poses (forward raise, side raise, back kick or a mix, with
+  straight or bent knee) and moves between them, and finally comes back down flat onto the spot it
+  left. Pelvis height (squat depth), pelvis orientation, waist and arms move between key values too;
   the CoM target wanders a few millimetres around the sole centre;
 - frames ``[ss_end, 249)``: both feet flat again, the CoM returns between the feet.
 
-The swing-foot key poses are pelvis-relative (world axes) because reachability is a property of the
-leg, not of where balance puts the pelvis; the IK blends the relative target with the floor-anchored
-one through β (0 on the floor, 1 in the air). Every track is a chain of minimum-jerk segments, so the
-targets are C².
+Why the swing leg is keyed in joint space: a key pose drawn as leg joint angles is reachable and
+natural by construction (a Cartesian foot target behind a deep squat, say, is not — the IK then turns
+the whole body around the support hip). Near the floor the swing foot is instead held by a
+floor-anchored Cartesian target (flat, rising vertically); the blend weight β goes 0 → 1 after lift-off
+and back before touch-down.
 
-The two class axes are hit by construction: the per-clip mean pelvis height is affine in the pelvis
-height offset ``Z`` and the mean swing-foot height affine in the sole-height scale ``H`` (the IK tracks
-both closely), so both are solved for exactly from the targets drawn inside the class bin.
+Hitting the class: the per-clip mean pelvis height is affine in the pelvis offset and is solved for
+exactly. The swing-foot height depends on where balance puts the pelvis, so the leg keys are scaled by
+a *lift* λ ∈ (0, 1] (λ = 0: the leg hangs just off the floor) chosen so that the predicted mean hits the
+target; the generator re-predicts from the solved pelvis motion and re-solves once if needed.
+
+Every track is a chain of minimum-jerk segments (`trajectory.keyed`), so the targets are C².
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -34,40 +40,100 @@ from ddc.motions import classes
 from ddc.motions.config import GeneratorCfg
 from ddc.motions.ik import FrameTargets
 from ddc.motions.trajectory import keyed, ramp
-from ddc.robot import feet, g1
+from ddc.robot import feet, g1, kinematics
 
 Array = npt.NDArray[np.float64]
 
-HIP_DROP = 0.12
-"""Approximate height of the hip centre below the pelvis origin (m), for reach estimates."""
-HIP_LATERAL = 0.09
-"""Approximate lateral offset of the hip centre from the pelvis origin (m)."""
-LEG_REACH = 0.69
-"""Hip centre → sole centre distance with the knee straight (m)."""
-
 W_PELVIS_Z = 20.0
 W_SWING = 20.0
-W_FLAT = 5.0
+W_FOOT_ROT = 1.0
+W_FLAT = 20.0
+W_SWING_LEG = 0.05
 W_LEG = 1e-3
 W_WAIST = 0.05
 W_ARM = 0.1
-W_ANKLE = 0.05
-W_PELVIS_ROT = np.array([0.05, 0.05, 0.5])
+W_PELVIS_ROT = np.array([0.1, 0.1, 0.5])
 
 J = g1.JOINT_INDEX
+LEG_JOINTS = ("hip_pitch", "hip_roll", "hip_yaw", "knee", "ankle_pitch", "ankle_roll")
+HANG = np.array([-0.25, 0.05, 0.0, 0.45, -0.2, 0.0])
+"""Swing-leg joints (hip pitch, hip roll *outward*, hip yaw *outward*, knee, ankle pitch, ankle roll) the
+posture term pulls towards at λ = 0."""
+FLOOR_LEG = np.array([-0.35, 0.05, 0.0, 0.7, -0.35, 0.0])
+"""Swing-leg joints (outward convention) the raw leg track starts from at lift-off and returns to at
+touch-down."""
+MODES = ("front", "side", "back", "front-side", "knee-up")
+
+_UPPER = tuple(n for n in g1.JOINT_NAMES if "shoulder" in n or "elbow" in n or "wrist" in n or "waist" in n)
+
+
+def leg_indices(side: str) -> list[int]:
+    return [J[f"{side}_{n}_joint"] for n in LEG_JOINTS]
+
+
+def leg_signs(side: str) -> Array:
+    """Sign that maps "outward" leg angles (roll, yaw) to the joint convention of ``side``."""
+    out = 1.0 if side == "left" else -1.0
+    return np.array([1.0, out, out, 1.0, 1.0, out])
+
+
+def _rpy(rpy: Array) -> Array:
+    return np.asarray(pin.rpy.rpyToMatrix(float(rpy[0]), float(rpy[1]), float(rpy[2])))
+
+
+def sample_leg_key(rng: np.random.Generator, mode: str) -> Array:
+    """A raw (λ = 1) swing-leg key in outward convention, for one of `MODES`."""
+    u = rng.uniform
+    if mode == "front":
+        leg = [u(-2.35, -0.9), u(0.0, 0.35), u(-0.2, 0.35), u(0.05, 0.9), u(-0.5, 0.3), 0.0]
+    elif mode == "side":
+        leg = [u(-0.7, 0.15), u(0.7, 1.5), u(-0.3, 0.3), u(0.05, 0.9), u(-0.4, 0.3), 0.0]
+    elif mode == "back":
+        leg = [u(0.1, 1.0), u(0.0, 0.35), u(-0.2, 0.3), u(1.0, 2.2), u(-0.4, 0.4), 0.0]
+    elif mode == "front-side":
+        leg = [u(-1.8, -0.6), u(0.4, 1.1), u(-0.1, 0.5), u(0.05, 1.0), u(-0.5, 0.3), 0.0]
+    elif mode == "knee-up":
+        leg = [u(-2.2, -1.3), u(0.0, 0.5), u(-0.2, 0.4), u(1.2, 2.2), u(-0.5, 0.3), 0.0]
+    else:
+        raise ValueError(f"unknown mode {mode!r}")
+    return np.array(leg)
+
+
+def _arm_pose(rng: np.random.Generator, spread: float) -> dict[str, float]:
+    """A random arm/waist posture; ``spread`` ∈ [0, 1] scales how far from the rest pose it goes.
+
+    Arms are kept away from the body (shoulder roll outward) so they do not cut through a raised leg.
+    """
+    pose: dict[str, float] = {}
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        pose[f"{side}_shoulder_pitch_joint"] = float(rng.uniform(0.3 - 1.8 * spread, 0.3 + 0.2 * spread))
+        pose[f"{side}_shoulder_roll_joint"] = sign * float(rng.uniform(0.2 + 0.2 * spread, 0.25 + 1.1 * spread))
+        pose[f"{side}_shoulder_yaw_joint"] = float(rng.uniform(-0.4, 0.4) * spread)
+        pose[f"{side}_elbow_joint"] = float(rng.uniform(0.2, 0.6 + 0.8 * spread))
+        pose[f"{side}_wrist_roll_joint"] = float(rng.uniform(-0.3, 0.3) * spread)
+        pose[f"{side}_wrist_pitch_joint"] = float(rng.uniform(-0.3, 0.3) * spread)
+        pose[f"{side}_wrist_yaw_joint"] = float(rng.uniform(-0.3, 0.3) * spread)
+    pose["waist_yaw_joint"] = float(rng.uniform(-0.35, 0.35) * spread)
+    pose["waist_roll_joint"] = float(rng.uniform(-0.12, 0.12) * spread)
+    pose["waist_pitch_joint"] = float(rng.uniform(-0.05, 0.3) * spread)
+    return pose
+
+
+def _upper_vector(pose: dict[str, float]) -> Array:
+    return np.array([pose[n] for n in _UPPER])
 
 
 @dataclass(frozen=True, kw_only=True)
-class Plan:
-    """Everything sampled for one clip plus its per-frame targets (arrays over frames)."""
+class Design:
+    """Everything drawn at random for one clip, before the lift λ is chosen."""
 
     cls: str
     support: int
     """0: the left foot supports (the right swings), 1: the right supports."""
     pelvis_target: float
-    """The per-clip mean pelvis height the design aims at (m)."""
+    """Per-clip mean pelvis height the design aims at (m)."""
     swing_target: float
-    """The per-clip mean swing sole-centre height the design aims at (m)."""
+    """Per-clip mean swing sole-centre height the design aims at (m)."""
     ss_start: int
     ss_end: int
     """Single-support window ``[ss_start, ss_end)``."""
@@ -79,82 +145,131 @@ class Plan:
     pelvis_z: Array
     pelvis_rpy: Array
     beta: Array
-    """0: swing target is the floor-anchored one; 1: pelvis-relative."""
+    """0: the swing foot follows the floor-anchored target; 1: its leg follows the key poses."""
     swing_anchor: Array
-    """Floor-anchored swing sole-centre target (world, [T, 3])."""
-    swing_offset: Array
-    """Pelvis-relative swing sole-centre target (world axes, [T, 3])."""
-    flat_weight: Array
-    posture: Array
-    posture_weight: Array
+    """Floor-anchored swing sole-centre target (world, [T, 3]): the floor spot plus a vertical lift."""
+    lift: Array
+    """Vertical lift of that anchor ([T], m)."""
+    leg_raw: Array
+    """Raw (λ = 1) swing-leg track, outward convention ([T, 6])."""
+    offset_raw: Array
+    """Swing sole-centre offset from the pelvis origin (world axes, [T, 3]) of the raw leg track under the
+    design's pelvis orientation: the λ = 1 end of the swing path."""
+    offset_low: Array
+    """The λ = 0 end: under the swing hip, ``clearance`` above the floor (world axes, [T, 3])."""
+    foot_rot_raw: Array
+    """Swing-foot orientation (world, [T, 3, 3]) of the raw leg track under the design's pelvis
+    orientation (identity outside the air phase)."""
+    clearance: float
+    """Sole-centre height of the λ = 0 pose (m)."""
+    upper: Array
+    """Waist and arm posture track ([T, len(_UPPER)])."""
     params: dict[str, float | int | str]
-    """The scalar design parameters (recorded in the clip metadata)."""
 
     @property
     def num_frames(self) -> int:
         return int(self.pelvis_z.shape[0])
 
+    @property
+    def swing_side(self) -> str:
+        return "right" if self.support == 0 else "left"
+
+    def leg_track(self, lift_scale: float) -> Array:
+        """Swing-leg joint track (joint convention, [T, 6]) for lift λ."""
+        out = HANG + lift_scale * (self.leg_raw - HANG)
+        return out * leg_signs(self.swing_side)
+
+    def swing_offset(self, lift_scale: float) -> Array:
+        """Pelvis-relative swing sole-centre target for lift λ ([T, 3])."""
+        return self.offset_low + lift_scale * (self.offset_raw - self.offset_low)
+
+    def sole_height(self, lift_scale: float) -> Array:
+        """Designed swing sole-centre height per frame ([T]), with the floor-anchored blend."""
+        air = self.pelvis_z + self.swing_offset(lift_scale)[:, 2]
+        return (1.0 - self.beta) * self.lift + self.beta * air
+
+    def lift_for(self, swing_mean: float) -> float:
+        """The λ whose designed per-clip mean swing height is ``swing_mean`` (linear in λ)."""
+        a = float(self.sole_height(0.0).mean())
+        b = float(self.sole_height(1.0).mean()) - a
+        return (swing_mean - a) / b if b > 1e-9 else float("inf")
+
+    def plan(self, lift_scale: float) -> Plan:
+        """The per-frame IK targets for lift λ."""
+        T = self.num_frames
+        posture = np.tile(g1.DEFAULT_POSE, (T, 1))
+        weight = np.full((T, g1.NUM_DOF), W_LEG)
+        upper_idx = [J[n] for n in _UPPER]
+        posture[:, upper_idx] = self.upper
+        for n in _UPPER:
+            weight[:, J[n]] = W_WAIST if "waist" in n else W_ARM
+        leg = leg_indices(self.swing_side)
+        posture[:, leg] = np.where(self.beta[:, None] > 0, self.leg_track(lift_scale), posture[:, leg])
+        weight[:, leg] += W_SWING_LEG * self.beta[:, None]
+        return Plan(
+            design=self,
+            lift_scale=lift_scale,
+            posture=posture,
+            posture_weight=weight,
+            swing_offset=self.swing_offset(lift_scale),
+            foot_rot=self.foot_rot_target(lift_scale),
+        )
+
+    def foot_rot_target(self, lift_scale: float) -> Array:
+        """Swing-foot orientation target per frame: flat on the floor, turning (slerp by β·λ) into the
+        orientation the raw leg pose gives the foot."""
+        out = np.tile(self.swing_floor_pose.rotation, (self.num_frames, 1, 1))
+        flat = pin.Quaternion(self.swing_floor_pose.rotation)
+        for k in np.flatnonzero(self.beta > 0):
+            raw = pin.Quaternion(self.foot_rot_raw[k])
+            out[k] = flat.slerp(float(self.beta[k] * lift_scale), raw).toRotationMatrix()
+        return out
+
+
+@dataclass(frozen=True, kw_only=True)
+class Plan:
+    """A `Design` with its lift chosen: what the IK is asked frame by frame."""
+
+    design: Design
+    lift_scale: float
+    posture: Array
+    posture_weight: Array
+    swing_offset: Array
+    foot_rot: Array
+
+    @property
+    def num_frames(self) -> int:
+        return self.design.num_frames
+
     def in_double_support(self, k: int) -> bool:
-        return not (self.ss_start <= k < self.ss_end)
+        return not (self.design.ss_start <= k < self.design.ss_end)
 
     def targets(self, k: int) -> FrameTargets:
         """The IK targets of frame ``k``."""
-        rot = _rpy(self.pelvis_rpy[k])
+        d = self.design
         common = dict(
-            com_xy=self.com_xy[k],
+            com_xy=d.com_xy[k],
             posture=self.posture[k],
             posture_weight=self.posture_weight[k],
-            pelvis_z=float(self.pelvis_z[k]),
+            pelvis_z=float(d.pelvis_z[k]),
             pelvis_z_weight=W_PELVIS_Z,
-            pelvis_rot=rot,
+            pelvis_rot=_rpy(d.pelvis_rpy[k]),
             pelvis_rot_weight=W_PELVIS_ROT,
         )
         if self.in_double_support(k):
-            return FrameTargets(**common, swing_pose=self.swing_floor_pose)  # type: ignore[arg-type]
+            return FrameTargets(**common, swing_pose=d.swing_floor_pose)  # type: ignore[arg-type]
         return FrameTargets(
             **common,  # type: ignore[arg-type]
             swing_pos=self.swing_offset[k],
-            swing_pos_rel=float(self.beta[k]),
-            swing_pos_abs=self.swing_anchor[k],
+            swing_pos_rel=float(d.beta[k]),
+            swing_pos_abs=d.swing_anchor[k],
             swing_pos_weight=W_SWING,
-            swing_rot=self.swing_floor_pose.rotation,
-            swing_rot_weight=float(self.flat_weight[k]),
+            swing_rot=self.foot_rot[k],
+            swing_rot_weight=W_FOOT_ROT + W_FLAT * (1.0 - float(d.beta[k])) ** 2,
         )
 
 
-def _rpy(rpy: Array) -> Array:
-    return np.asarray(pin.rpy.rpyToMatrix(float(rpy[0]), float(rpy[1]), float(rpy[2])))
-
-
-def _sole_centre(pose: pin.SE3) -> Array:
-    return np.asarray(pose.act(feet.SOLE_CENTER_FOOT))
-
-
-def _arm_pose(rng: np.random.Generator, wide: float) -> dict[str, float]:
-    """A random arm/waist posture; ``wide`` ∈ [0, 1] scales how far from the rest pose it goes."""
-    pose: dict[str, float] = {}
-    for side, sign in (("left", 1.0), ("right", -1.0)):
-        pose[f"{side}_shoulder_pitch_joint"] = float(rng.uniform(0.3 - 1.9 * wide, 0.3 + 0.3 * wide))
-        pose[f"{side}_shoulder_roll_joint"] = sign * float(rng.uniform(0.15, 0.2 + 1.0 * wide))
-        pose[f"{side}_shoulder_yaw_joint"] = float(rng.uniform(-0.4, 0.4) * wide)
-        pose[f"{side}_elbow_joint"] = float(rng.uniform(0.1, 0.6 + 0.9 * wide))
-        pose[f"{side}_wrist_roll_joint"] = float(rng.uniform(-0.3, 0.3) * wide)
-        pose[f"{side}_wrist_pitch_joint"] = float(rng.uniform(-0.3, 0.3) * wide)
-        pose[f"{side}_wrist_yaw_joint"] = float(rng.uniform(-0.3, 0.3) * wide)
-    pose["waist_yaw_joint"] = float(rng.uniform(-0.35, 0.35) * wide)
-    pose["waist_roll_joint"] = float(rng.uniform(-0.15, 0.15) * wide)
-    pose["waist_pitch_joint"] = float(rng.uniform(-0.05, 0.3) * wide)
-    return pose
-
-
-_UPPER = [n for n in g1.JOINT_NAMES if "shoulder" in n or "elbow" in n or "wrist" in n or "waist" in n]
-
-
-def _upper_vector(pose: dict[str, float]) -> Array:
-    return np.array([pose[n] for n in _UPPER])
-
-
-def sample_plan(rng: np.random.Generator, cls: str, support: int, cfg: GeneratorCfg) -> Plan:
+def sample_design(rng: np.random.Generator, cls: str, support: int, cfg: GeneratorCfg) -> Design:
     """Draw one clip design for class ``cls`` with the given support foot (0 left, 1 right)."""
     T = cfg.num_frames
     frames = np.arange(T, dtype=np.float64)
@@ -168,8 +283,8 @@ def sample_plan(rng: np.random.Generator, cls: str, support: int, cfg: Generator
     stagger = float(rng.uniform(-0.03, 0.03))
     support_pose = pin.SE3(np.eye(3), np.array([-stagger / 2, -s * width / 2, feet.SOLE_HEIGHT]))
     swing_floor_pose = pin.SE3(np.eye(3), np.array([stagger / 2, s * width / 2, feet.SOLE_HEIGHT]))
-    sup_sole = _sole_centre(support_pose)
-    swing_sole = _sole_centre(swing_floor_pose)
+    sup_sole = np.asarray(support_pose.act(feet.SOLE_CENTER_FOOT))
+    swing_sole = np.asarray(swing_floor_pose.act(feet.SOLE_CENTER_FOOT))
     mid = 0.5 * (sup_sole + swing_sole)
 
     ss_start = int(rng.integers(cfg.ss_start[0], cfg.ss_start[1] + 1))
@@ -179,56 +294,49 @@ def sample_plan(rng: np.random.Generator, cls: str, support: int, cfg: Generator
     n_vert = max(4, n_lift // 2)
     up0 = ss_start - 1.0  # the last double-support frame: the foot starts to move right after it
     down1 = float(ss_end)  # the first double-support frame after the window: the foot is back
-    vert = clearance * np.minimum(ramp(frames, up0, up0 + n_vert), ramp(-frames, -down1, -(down1 - n_vert)))
-    beta_up = ramp(frames, up0 + n_vert / 2, up0 + n_vert / 2 + n_lift)
-    beta_down = ramp(-frames, -(down1 - n_vert / 2), -(down1 - n_vert / 2 - n_lift))
-    beta = np.minimum(beta_up, beta_down)
     in_ss = (frames >= ss_start) & (frames < ss_end)
+    lift = clearance * np.minimum(ramp(frames, up0, up0 + n_vert), ramp(-frames, -down1, -(down1 - n_vert)))
+    beta = np.minimum(
+        ramp(frames, up0 + n_vert / 2, up0 + n_vert / 2 + n_lift),
+        ramp(-frames, -(down1 - n_vert / 2), -(down1 - n_vert / 2 - n_lift)),
+    )
     beta[~in_ss] = 0.0
-    vert[~in_ss] = 0.0
+    lift[~in_ss] = 0.0
     first_key = int(math.ceil(up0 + n_vert / 2 + n_lift))
     last_key = int(math.floor(down1 - n_vert / 2 - n_lift))
 
     # key times inside the single-support window
     n_keys = int(rng.choice([1, 2, 2, 3, 3]))
     span = last_key - first_key
-    transitions = rng.uniform(28, 45, size=n_keys - 1)
-    while n_keys > 1 and transitions.sum() > span - 8 * n_keys:
+    transitions = rng.uniform(30, 45, size=n_keys - 1)
+    while n_keys > 1 and transitions.sum() > span - 10 * n_keys:
         n_keys -= 1
         transitions = transitions[:-1]
     holds = rng.dirichlet(np.ones(n_keys)) * (span - transitions.sum())
     times: list[tuple[float, float]] = []
     t = float(first_key)
     for i in range(n_keys):
-        arrive = t
-        leave = arrive + float(holds[i])
-        times.append((arrive, leave))
-        t = leave + (float(transitions[i]) if i < n_keys - 1 else 0.0)
+        times.append((t, t + float(holds[i])))
+        t = times[-1][1] + (float(transitions[i]) if i < n_keys - 1 else 0.0)
     times[-1] = (times[-1][0], float(last_key))
 
     # key values
-    azimuth = [float(rng.uniform(0.0, math.pi))]
-    for _ in range(n_keys - 1):
-        azimuth.append(float(np.clip(azimuth[-1] + rng.uniform(-1.3, 1.3), 0.0, math.pi)))
-    extension = rng.uniform(0.62, 0.95, size=n_keys)
-    height_factor = 1.0 + rng.uniform(-0.2, 0.2, size=n_keys)
-    pelvis_dz = rng.uniform(-0.035, 0.035, size=n_keys)
+    first_mode = str(rng.choice(MODES))
+    modes = [first_mode] + [str(rng.choice(MODES)) if rng.random() < 0.5 else first_mode for _ in range(n_keys - 1)]
+    legs = [sample_leg_key(rng, m) for m in modes]
+    pelvis_dz = rng.uniform(-0.03, 0.03, size=n_keys)
+    depth = float(np.clip(0.72 - pelvis_target, 0.0, 0.35))
+    lean = np.clip(1.1 * depth + rng.uniform(-0.1, 0.15, size=n_keys), -0.1, 0.6)
     rpy = np.stack(
-        [
-            rng.uniform(-0.08, 0.08, size=n_keys),
-            rng.uniform(-0.05, 0.35, size=n_keys),
-            rng.uniform(-0.2, 0.2, size=n_keys),
-        ],
-        axis=1,
+        [rng.uniform(-0.06, 0.06, size=n_keys), lean, rng.uniform(-0.2, 0.2, size=n_keys)], axis=1
     )
-    wide = float(rng.uniform(0.3, 1.0))
-    upper = [_upper_vector(_arm_pose(rng, wide)) for _ in range(n_keys)]
-    ankle = rng.uniform(-0.4, 0.3, size=n_keys)
-    com_off = np.stack([rng.uniform(-0.025, 0.015, size=n_keys), rng.uniform(-0.004, 0.004, size=n_keys)], axis=1)
+    spread = float(rng.uniform(0.3, 1.0))
+    upper_keys = [_upper_vector(_arm_pose(rng, spread)) for _ in range(n_keys)]
+    com_off = np.stack([rng.uniform(-0.02, 0.015, size=n_keys), rng.uniform(-0.004, 0.004, size=n_keys)], axis=1)
 
-    rest_start = _upper_vector(_arm_pose(rng, 0.15))
-    rest_end = _upper_vector(_arm_pose(rng, 0.15))
-    rest_rpy = np.array([0.0, float(rng.uniform(0.0, 0.15)), 0.0])
+    rest_start = _upper_vector(_arm_pose(rng, 0.1))
+    rest_end = _upper_vector(_arm_pose(rng, 0.1))
+    rest_rpy = np.array([0.0, 1.0 * depth + float(rng.uniform(0.0, 0.1)), 0.0])
     dz_start, dz_end = rng.uniform(-0.02, 0.02, size=2)
     end_arrive = min(float(T - 4), float(ss_end) + float(rng.uniform(22, 32)))
 
@@ -242,10 +350,14 @@ def sample_plan(rng: np.random.Generator, cls: str, support: int, cfg: Generator
     pelvis_offset = pelvis_target - float(pelvis_dz_track.mean())
     pelvis_z = pelvis_offset + pelvis_dz_track
     pelvis_rpy = track(rest_rpy, rpy, rest_rpy)
-    upper_track = track(rest_start, upper, rest_end)
-    ankle_track = keyed(T, [(a, lv, [v]) for (a, lv), v in zip(times, ankle)])[:, 0]
+    upper = track(rest_start, upper_keys, rest_end)
+    # the leg leaves from and returns to a floor pose, so lift-off and touch-down follow natural
+    # (joint-space) arcs rather than straight lines
+    leg_keys: list[tuple[float, float, npt.ArrayLike]] = [(up0, up0, FLOOR_LEG)]
+    leg_keys += [(a, lv, v) for (a, lv), v in zip(times, legs)]
+    leg_keys.append((down1, down1, FLOOR_LEG))
+    leg_raw = keyed(T, leg_keys)
 
-    # CoM: between the feet → over the support sole → back
     com_keys: list[tuple[float, float, npt.ArrayLike]] = [(0.0, 3.0, mid[:2])]
     for i, ((a, lv), off) in enumerate(zip(times, com_off)):
         arrive = float(ss_start - 5) if i == 0 else a
@@ -254,47 +366,32 @@ def sample_plan(rng: np.random.Generator, cls: str, support: int, cfg: Generator
     com_keys.append((float(T - 5), float(T - 1), mid[:2]))
     com_xy = keyed(T, com_keys)
 
-    # swing foot: pelvis-relative offsets from (azimuth, extension, height factor)
-    swing_keys = keyed(T, [(a, lv, [az, ex, hf]) for (a, lv), az, ex, hf in zip(times, azimuth, extension, height_factor)])
-    mean_lift = float(((1.0 - beta) * vert).mean())
-    lift_gain = float((beta * swing_keys[:, 2]).mean())
-    height_scale = (swing_target - mean_lift) / lift_gain
-    sole_height = height_scale * swing_keys[:, 2]
-    dz_hip = sole_height - (pelvis_z - HIP_DROP)
-    reach = LEG_REACH * swing_keys[:, 1]
-    radius = np.sqrt(np.maximum(reach**2 - dz_hip**2, 0.03**2))
-    az = swing_keys[:, 0]
-    swing_offset = np.stack(
-        [radius * np.cos(az), s * (HIP_LATERAL + radius * np.sin(az)), sole_height - pelvis_z], axis=1
-    )
-    swing_anchor = swing_sole[None, :] + vert[:, None] * np.array([0.0, 0.0, 1.0])
-
-    posture = np.tile(g1.DEFAULT_POSE, (T, 1))
-    weight = np.full((T, g1.NUM_DOF), W_LEG)
-    upper_idx = [J[n] for n in _UPPER]
-    posture[:, upper_idx] = upper_track
-    for n in _UPPER:
-        weight[:, J[n]] = W_WAIST if "waist" in n else W_ARM
+    swing_anchor = swing_sole[None, :] + lift[:, None] * np.array([0.0, 0.0, 1.0])
     swing_side = "right" if support == 0 else "left"
-    posture[:, J[f"{swing_side}_ankle_pitch_joint"]] = ankle_track
-    posture[:, J[f"{swing_side}_ankle_roll_joint"]] = 0.0
-    weight[:, J[f"{swing_side}_ankle_pitch_joint"]] += W_ANKLE * beta
-    weight[:, J[f"{swing_side}_ankle_roll_joint"]] += W_ANKLE * beta
-    flat_weight = W_FLAT * (1.0 - beta) ** 2
-
+    predictor = SolePredictor(swing_side)
+    rot = np.stack([_rpy(r) for r in pelvis_rpy])
+    air = np.flatnonzero(beta > 0)
+    offset_raw = np.zeros((T, 3))
+    offset_low = np.zeros((T, 3))
+    leg_track = leg_raw * leg_signs(swing_side)
+    rel_pos, rel_rot = predictor.sole_in_pelvis(leg_track[air])
+    offset_raw[air] = np.einsum("tij,tj->ti", rot[air], rel_pos)
+    foot_rot = np.tile(np.eye(3), (T, 1, 1))
+    foot_rot[air] = np.einsum("tij,tjk->tik", rot[air], rel_rot)
+    hip = np.einsum("tij,j->ti", rot[air], predictor.hip_in_pelvis)
+    offset_low[air, :2] = hip[:, :2]
+    offset_low[air, 2] = clearance - pelvis_z[air]
     params: dict[str, float | int | str] = {
         "stance_width": width,
         "stagger": stagger,
         "n_keys": n_keys,
+        "modes": ",".join(modes),
         "lift_frames": n_lift,
         "lift_clearance": clearance,
-        "height_scale": float(height_scale),
         "pelvis_offset": float(pelvis_offset),
-        "azimuth": ",".join(f"{a:.3f}" for a in azimuth),
-        "extension": ",".join(f"{e:.3f}" for e in extension),
-        "arm_spread": wide,
+        "arm_spread": spread,
     }
-    return Plan(
+    return Design(
         cls=cls,
         support=support,
         pelvis_target=pelvis_target,
@@ -308,9 +405,48 @@ def sample_plan(rng: np.random.Generator, cls: str, support: int, cfg: Generator
         pelvis_rpy=pelvis_rpy,
         beta=beta,
         swing_anchor=swing_anchor,
-        swing_offset=swing_offset,
-        flat_weight=flat_weight,
-        posture=posture,
-        posture_weight=weight,
+        lift=lift,
+        leg_raw=leg_raw,
+        offset_raw=offset_raw,
+        offset_low=offset_low,
+        foot_rot_raw=foot_rot,
+        clearance=clearance,
+        upper=upper,
         params=params,
     )
+
+
+class SolePredictor:
+    """Predicts the swing sole-centre height from the swing-leg joints and a pelvis pose, by forward
+    kinematics of the leg alone (pelvis at the origin)."""
+
+    def __init__(self, swing_side: str) -> None:
+        self.model = kinematics.pin_model()
+        self.data = self.model.createData()
+        self.frame = self.model.getFrameId(f"{swing_side}_ankle_roll_link", pin.FrameType.BODY)
+        self.leg = leg_indices(swing_side)
+        q = np.zeros(self.model.nq)
+        q[6] = 1.0
+        pin.forwardKinematics(self.model, self.data, q)
+        hip = self.model.getFrameId(f"{swing_side}_hip_roll_link", pin.FrameType.BODY)
+        self.hip_in_pelvis = np.asarray(pin.updateFramePlacement(self.model, self.data, hip).translation).copy()
+
+    def sole_in_pelvis(self, leg_q: Array) -> tuple[Array, Array]:
+        """Sole centre ([T, 3]) and foot orientation ([T, 3, 3]) in the pelvis frame for each row of
+        swing-leg joints ([T, 6], joint convention)."""
+        q = np.zeros(self.model.nq)
+        q[6] = 1.0
+        pos = np.empty((leg_q.shape[0], 3))
+        rot = np.empty((leg_q.shape[0], 3, 3))
+        idx = [7 + i for i in self.leg]
+        for k, row in enumerate(leg_q):
+            q[idx] = row
+            pin.forwardKinematics(self.model, self.data, q)
+            placement = pin.updateFramePlacement(self.model, self.data, self.frame)
+            pos[k] = placement.act(feet.SOLE_CENTER_FOOT)
+            rot[k] = placement.rotation
+        return pos, rot
+
+
+def with_changes(design: Design, **changes: object) -> Design:
+    return dataclasses.replace(design, **changes)  # type: ignore[arg-type]

@@ -16,6 +16,8 @@ lowcmd_batch       ``ddc/{robot}/lowcmd_batch``      LowCmdBatch      real-time,
 truth              ``ddc/{robot}/truth``             SimTruth         data-high, drop
 truth_batch        ``ddc/{robot}/truth_batch``       SimTruthBatch    data-high, drop
 episode            ``ddc/{robot}/episode``           Episode          interactive-high, block
+control_status     ``ddc/{robot}/control_status``    ControlStatus    data, drop
+sim_status         ``ddc/{robot}/sim_status``        SimStatus        data, drop
 operator           ``ddc/{robot}/operator``          Operator         interactive-high, block
 rollout            ``ddc/train/rollout/{worker}``    RolloutChunk     data-low, block
 policy             ``ddc/train/policy``              PolicyWeights    data-low, block
@@ -222,6 +224,14 @@ _REGISTRY: tuple[Topic, ...] = (
     Topic(
         name="operator", key="ddc/{robot}/operator", message="Operator", priority="interactive_high",
         congestion="block", doc="operator -> sim worker + controller; start/stop, band, reset, shutdown",
+    ),
+    Topic(
+        name="control_status", key="ddc/{robot}/control_status", message="ControlStatus", priority="data",
+        congestion="drop", doc="controller -> viewers, tests, operators; mode, faults, drops at 50 Hz",
+    ),
+    Topic(
+        name="sim_status", key="ddc/{robot}/sim_status", message="SimStatus", priority="data",
+        congestion="drop", doc="sim worker -> viewers, tests, operators; real-time factor, drops, every second",
     ),
     _bulk(
         "rollout", "ddc/train/rollout/{worker}", "RolloutChunk",

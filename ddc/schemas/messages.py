@@ -25,6 +25,7 @@ from ddc.schemas.spec import (
     Message,
     MessageBatch,
     array_spec,
+    bool_spec,
     float_spec,
     frozen_zeros,
     int_spec,
@@ -39,14 +40,16 @@ __all__ = [
     "NUM_KEYPOINTS",
     "NUM_MOTORS",
     "NV",
-    "SCHEMA_VERSION",
     "OPERATOR_ACTIONS",
+    "SCHEMA_VERSION",
+    "ControlStatus",
     "Episode",
-    "Operator",
     "LowCmd",
     "LowCmdBatch",
     "LowState",
     "LowStateBatch",
+    "Operator",
+    "SimStatus",
     "SimTruth",
     "SimTruthBatch",
 ]
@@ -276,6 +279,64 @@ class Operator(Message):
     """What to do."""
     source: str = field(default="", metadata=str_spec())
     """Who asked (for the log)."""
+
+
+@register_message
+@dataclass(frozen=True, kw_only=True, eq=False)
+class ControlStatus(Message):
+    """The controller's state, published every policy period (50 Hz) for viewers, tests and operators."""
+
+    NAME: ClassVar[str] = "ddc.ControlStatus"
+    VERSION: ClassVar[int] = 1
+
+    time: float = field(metadata=float_spec())
+    """Controller clock (s since start)."""
+    mode: str = field(metadata=str_spec(choices=("wait", "ramp", "hold", "policy", "damping")))
+    """Safety state machine mode."""
+    fault: str = field(metadata=str_spec())
+    """Active fault (``stale_state``, ``tilt``, ``bad_action``) or empty."""
+    fault_time: float = field(metadata=float_spec())
+    """Controller clock when the active fault fired (−1 if none)."""
+    last_state_time: float = field(metadata=float_spec())
+    """Controller clock of the last valid LowState (−1 if none yet)."""
+    fault_counts: NDArray[np.int64] = field(metadata=array_spec("<i8", (3,)))
+    """How often each fault fired: (stale_state, tilt, bad_action)."""
+    state_drops: NDArray[np.int64] = field(metadata=array_spec("<i8", (4,)))
+    """LowStates refused: (undecodable, crc, non_finite, bad_quaternion)."""
+    states_received: int = field(metadata=int_spec("<i8", lo=0))
+    """Valid and invalid LowStates taken so far."""
+    commands_sent: int = field(metadata=int_spec("<i8", lo=0))
+    """LowCmds published so far."""
+    policy_steps: int = field(metadata=int_spec("<i8", lo=0))
+    """Policy evaluations so far."""
+    frame: int = field(metadata=int_spec("<i8"))
+    """Reference frame the policy tracks now."""
+    episode_id: str = field(metadata=str_spec())
+    """Current episode."""
+
+
+@register_message
+@dataclass(frozen=True, kw_only=True, eq=False)
+class SimStatus(Message):
+    """A sim worker's state, published about once a second."""
+
+    NAME: ClassVar[str] = "ddc.SimStatus"
+    VERSION: ClassVar[int] = 1
+
+    sim_time: float = field(metadata=float_spec())
+    """Simulated seconds."""
+    wall_time: float = field(metadata=float_spec())
+    """Wall-clock seconds since start."""
+    real_time_factor: float = field(metadata=float_spec())
+    """sim_time / wall_time over the last report interval."""
+    commands_applied: int = field(metadata=int_spec("<i8", lo=0))
+    """LowCmds applied."""
+    drops: NDArray[np.int64] = field(metadata=array_spec("<i8", (3,)))
+    """LowCmds ignored as the robot would: (crc, mode_machine, malformed)."""
+    damping: bool = field(metadata=bool_spec())
+    """The motors are in the drivers' damping mode (no valid command lately)."""
+    band: bool = field(metadata=bool_spec())
+    """The elastic band holds the torso."""
 
 
 # --------------------------------------------------------------------------------------------------

@@ -10,39 +10,45 @@ At construction, once and static: the floor and the URDF visual meshes of every 
 body frame, the geom's local pose applied). Per message, on the timelines ``tick`` (control tick,
 sequence) and ``sim_time`` (duration, s):
 
-================================  =========================  ============================================
-entity                            archetype                  from
-================================  =========================  ============================================
-``world/robot/<body>``            Transform3D (+ static Mesh3D)  SimTruth qpos → MuJoCo forward kinematics
-``world/com``                     Points3D                   SimTruth true whole-body CoM
-``world/com_ground``              Points3D                   its ground projection
-``world/capture_point``           Points3D                   ξ = c + ċ/ω₀, ω₀ = √(g/h), on the floor
-``world/support/polygon``         LineStrips3D               convex hull of the feet in contact
-``world/support/feet``            LineStrips3D               each contacting foot's sole polygon
-``world/keypoints``               Points3D                   the 12 tracking keypoints
-``truth/com_z``                   Scalars                    CoM height (m)
-``truth/foot_force/{left,right}`` Scalars                    vertical ground-reaction force (N)
-``truth/mos``                     Scalars                    capture point's signed margin to the polygon
-``joints/<joint>/q``              Scalars                    LowState q (selected joints; no ``_joint``)
-``joints/<joint>/q_target``       Scalars                    LowCmd q
-``dyncom/{r_x,r_y,rdot_x,rdot_y}``  Scalars                  on-board DynamicCom from LowState (frame H)
-``dyncom/support``                Scalars                    support mode: 0 double, 1 left, 2 right
-``dyncom/support_mode``           TextLog                    on support-mode transitions
-``control/mode_id``               Scalars                    controller mode as a number (`MODE_IDS`)
-``control/mode``                  TextLog                    on controller-mode transitions
-``control/command``               TextLog                    on LowCmd-state transitions (`command_mode`)
-``events``                        TextLog                    new episodes
-================================  =========================  ============================================
+==================================  ============  =================================================
+entity                              archetype     from
+==================================  ============  =================================================
+``world/robot/<body>``              Transform3D   SimTruth qpos → MuJoCo forward kinematics (the
+                                                  body's visual mesh is a static Mesh3D here)
+``world/com``                       Points3D      SimTruth true whole-body CoM
+``world/com_ground``                Points3D      its ground projection
+``world/capture_point``             Points3D      ξ = c + ċ/ω₀, ω₀ = √(g/h), on the floor
+``world/support/polygon``           LineStrips3D  convex hull of the soles in contact (empty: none)
+``world/support/feet``              LineStrips3D  each contacting foot's sole polygon
+``world/keypoints``                 Points3D      the 12 tracking keypoints
+``world/skeleton``                  LineStrips3D  stick figure, only with ``meshes=False``
+``truth/com_z``                     Scalars       CoM height (m)
+``truth/foot_force/{left,right}``   Scalars       vertical ground-reaction force (N)
+``truth/mos``                       Scalars       capture point's signed margin to the polygon (m,
+                                                  positive inside; only while a foot supports)
+``joints/<joint>/q``                Scalars       LowState q of the selected joints (name without
+                                                  ``_joint``, e.g. ``joints/left_knee/q``)
+``joints/<joint>/q_target``         Scalars       LowCmd q
+``dyncom/{r_x,r_y,rdot_x,rdot_y}``  Scalars       on-board `DynamicCom` from LowState, heading frame
+``dyncom/support``                  Scalars       its support mode: 0 double, 1 left, 2 right
+``dyncom/support_mode``             TextLog       on support-mode transitions
+``control/mode_id``                 Scalars       controller mode as a number (`MODE_IDS`)
+``control/mode``                    TextLog       on controller-mode transitions
+``control/command``                 TextLog       on LowCmd-state transitions (`command_mode`)
+``events``                          TextLog       a new episode (SimTruth ``episode_id`` changed)
+==================================  ============  =================================================
 
 Contact is the benchmark's: a foot supports when its vertical force exceeds 0.05 · m · g (DESIGN §7).
 
 Cost
 ----
-Per message the logger does one ``rr.log`` per entity, ~20–40 µs each (the SDK's Python side dominates):
-about 1.5 ms for a SimTruth, under 1 ms for a LowState with the default 10 leg joints. With
-``LoggerCfg.batch_rows > 1`` the fixed-size rows (transforms, points, scalars) are buffered and sent
-with one ``send_columns`` per entity every ``batch_rows`` messages instead, trading that much latency
-for a few times less CPU. `RobotLogger.timing` measures every call.
+Each row is one ``rr.log``, 20–60 µs of the SDK's Python side. Measured on a 2-core CPU box (500
+ticks, default 10 joints): a control tick of truth + lowstate + lowcmd + mode costs ≈ 4–5 ms
+(SimTruth ≈ 2.5–3 ms, of it 35 body transforms; LowState incl. `DynamicCom` ≈ 0.6 ms). With
+``LoggerCfg.batch_rows = N`` the fixed-size rows (transforms, points, scalars) are buffered per entity
+and sent with one ``send_columns`` per N rows: ≈ 2.6 ms per tick at N = 10, ≈ 1.3 ms at N = 50, at N
+ticks of display latency (spiky: the sends of one tick land together). Every call is timed in
+`RobotLogger.timing`; `timing_summary` gives mean / p50 / p99 / max.
 
 Reading a recording back
 ------------------------
@@ -336,7 +342,7 @@ def default_blueprint(joints: Sequence[int] = JOINT_GROUPS["balance"]) -> rrb.Bl
     ]
     if joint_tabs:
         plots.append(rrb.Tabs(*joint_tabs, name="joint tracking"))
-    plots.append(rrb.TextLogView(origin="/", contents=["control/**", "dyncom/support_mode", "events"],
+    plots.append(rrb.TextLogView(origin="/", contents=["/control/**", "/dyncom/support_mode", "/events"],
                                  name="modes and events"))
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -434,7 +440,7 @@ class _Rows:
         if self._index_key != key:
             self._index_key = key
             self._indexes = [rr.TimeColumn(TIMELINE_TICK, sequence=np.array(col.ticks, dtype=np.int64)),
-                             rr.TimeColumn(TIMELINE_SIM, duration=np.array(col.times, dtype=np.float64))]
+                             rr.TimeColumn(TIMELINE_SIM, duration=_nanos(col.times))]
         self.rec.send_columns(path, indexes=self._indexes, columns=_columns(col.kind, col.values))
         col.ticks.clear()
         col.times.clear()
@@ -444,6 +450,11 @@ class _Rows:
         for path, col in self.columns.items():
             if col.values:
                 self._send(path, col)
+
+
+def _nanos(seconds: list[float]) -> npt.NDArray[np.timedelta64]:
+    """Durations as nanoseconds, rounded like ``set_time`` does (the SDK's float path truncates)."""
+    return np.round(np.asarray(seconds, dtype=np.float64) * 1e9).astype(np.int64).astype("timedelta64[ns]")
 
 
 def _archetype(kind: _Kind, value: Any) -> Any:
@@ -572,6 +583,11 @@ class RobotLogger:
             rec.log(f"dyncom/{name}", rr.SeriesLines(names=name), static=True)
 
     # -- time -----------------------------------------------------------------------------------
+
+    @property
+    def now(self) -> tuple[int, float]:
+        """(tick, sim_time) of the latest message logged."""
+        return self._now
 
     def _set_time(self, tick: int, sim_time: float) -> tuple[int, float]:
         self.rec.set_time(TIMELINE_TICK, sequence=tick)
@@ -798,3 +814,13 @@ def vec3_values(table: Any, column: str) -> Array:
     """(rows, 3) the first 3-vector per row of a list column (``Points3D:positions``,
     ``Transform3D:translation``, ...)."""
     return np.array([row[0] for row in _rows(table, column)], dtype=np.float64).reshape(-1, 3)
+
+
+def time_values(table: Any, timeline: str = TIMELINE_SIM) -> Array:
+    """(rows,) a timeline column as numbers: seconds for a duration timeline, the value for a sequence."""
+    import pyarrow as pa
+
+    column = table.column(timeline)
+    if pa.types.is_duration(column.type):
+        return column.cast(pa.int64()).to_numpy().astype(np.float64) * 1e-9
+    return column.to_numpy().astype(np.float64)

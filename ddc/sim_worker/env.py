@@ -125,7 +125,6 @@ class SimEnv:
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[:] = plant.stand_qpos() if qpos is None else np.asarray(qpos, dtype=np.float64)
         self.data.qvel[:] = 0.0 if qvel is None else np.asarray(qvel, dtype=np.float64)
-        q0 = self.data.qpos[self.index.qpos_adr].copy()
         # until the first command arrives the motors hold damping (the robot boots passive)
         self._set_damping()
         self.damping = True
@@ -135,7 +134,6 @@ class SimEnv:
         self.tick = 0
         self.episode_id = episode_id
         self.last_cmd_time = self.data.time
-        del q0
 
     def set_band(self, on: bool) -> None:
         """Switch the elastic band; switching it on anchors it above the torso's current position."""
@@ -145,19 +143,28 @@ class SimEnv:
         self.band_on = on
 
     # -- commands -------------------------------------------------------------------------------
-    def apply_lowcmd(self, cmd: LowCmd) -> bool:
-        """Apply a LowCmd as the robot would; returns False (and counts) if the robot would ignore it."""
+    def check_lowcmd(self, cmd: LowCmd) -> bool:
+        """Would the robot take this command? Counts the reason in `drops` if not (thread-safe enough
+        for one receiving thread: it only increments counters)."""
         if cmd.mode_machine != self.cfg.mode_machine:
             self.drops.mode_machine += 1
             return False
         if not crc.crc_ok(cmd):
             self.drops.crc += 1
             return False
-        n = g1.NUM_DOF
-        values = [np.asarray(a[:n], dtype=np.float64) for a in (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau)]
-        if not all(np.all(np.isfinite(v)) for v in values):
+        values = (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau)
+        if not all(np.all(np.isfinite(np.asarray(v[: g1.NUM_DOF]))) for v in values):
             self.drops.malformed += 1
             return False
+        return True
+
+    def apply_lowcmd(self, cmd: LowCmd, *, checked: bool = False) -> bool:
+        """Apply a LowCmd as the robot would; returns False (and counts) if the robot would ignore it.
+        ``checked``: `check_lowcmd` already passed (the realtime receiver checks on arrival)."""
+        if not checked and not self.check_lowcmd(cmd):
+            return False
+        n = g1.NUM_DOF
+        values = [np.asarray(a[:n], dtype=np.float64) for a in (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau)]
         q, dq, kp, kd, tau = values
         enabled = np.asarray(cmd.mode[:n]) == 1
         self._enabled = enabled

@@ -24,11 +24,22 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from ddc.robot.plant import PlantCfg
 from ddc.runtime.topics import Node
 from ddc.schemas import crc
 from ddc.schemas.build import LOCKSTEP_EPOCH_WORD, LOCKSTEP_TICK_WORD, lockstep_stamp
-from ddc.schemas.messages import Episode, LowCmd, LowCmdBatch, LowState, LowStateBatch, Operator, SimTruthBatch
+from ddc.schemas.messages import (
+    Episode,
+    LowCmd,
+    LowCmdBatch,
+    LowState,
+    LowStateBatch,
+    Operator,
+    SimStatus,
+    SimTruthBatch,
+)
 from ddc.sim_worker.config import SimCfg
 from ddc.sim_worker.env import BandCfg, EnvCfg, SimEnv
 
@@ -99,7 +110,6 @@ def run(cfg: SimCfg, session: Any, *, stop: threading.Event | None = None) -> Si
         stopper.install()
         stop = stopper.event
     node = Node(session, robot=cfg.robot_name)
-    node.declare_alive("sim", cfg.robot_name)
     try:
         if cfg.mode == "realtime":
             return _run_realtime(cfg, node, stop)
@@ -116,15 +126,28 @@ def _run_realtime(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
     lock = threading.Lock()
 
     def on_cmd(cmd: LowCmd) -> None:
-        with lock:
-            latest[0] = cmd
-            stats.commands_received += 1
+        # every command is checked on arrival, so a bad one is counted even if a good one follows
+        # within the same physics step; only the latest valid one is applied
+        stats.commands_received += 1
+        if env.check_lowcmd(cmd):
+            with lock:
+                latest[0] = cmd
 
     node.subscribe("lowcmd", on_cmd)
     node.subscribe("episode", inbox.put)
     node.subscribe("operator", inbox.put)
+    node.declare_alive("sim", cfg.robot_name)  # after subscribing: alive means listening
+
+    def publish_status(wall: float, rtf: float) -> None:
+        d = env.drops
+        node.publish("sim_status", SimStatus(
+            sim_time=float(env.data.time), wall_time=float(wall), real_time_factor=float(rtf),
+            commands_applied=env.commands_applied, drops=np.array([d.crc, d.mode_machine, d.malformed], np.int64),
+            damping=bool(env.damping), band=bool(env.band_on)))
 
     dt = env.model.opt.timestep
+    next_status = 1.0
+    status_mark = (0.0, 0.0)
     state_every = max(1, round(cfg.physics_hz / cfg.state_hz))
     tick_every = env.cfg.decimation
     t0 = time.perf_counter()
@@ -146,7 +169,7 @@ def _run_realtime(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
         with lock:
             cmd, latest[0] = latest[0], None
         if cmd is not None:
-            env.apply_lowcmd(cmd)
+            env.apply_lowcmd(cmd, checked=True)
         env.step(1, check_timeout=True)
         step += 1
         if step % state_every == 0:
@@ -161,6 +184,11 @@ def _run_realtime(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
             time.sleep(target - wall)
         elif wall - target > 5 * dt:
             stats.late_steps += 1
+        if wall >= next_status:
+            next_status += 1.0
+            rtf_now = (target - status_mark[1]) / max(wall - status_mark[0], 1e-9)
+            status_mark = (wall, target)
+            publish_status(wall, rtf_now)
         if cfg.report_every and wall >= next_report:
             next_report += cfg.report_every
             log.info("rtf %.3f  states %d  commands %d/%d  drops %s  band %s", target / max(wall, 1e-9),
@@ -170,6 +198,7 @@ def _run_realtime(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
             break
     stats.wall_time = time.perf_counter() - t0
     stats.sim_time = step * dt
+    publish_status(stats.wall_time, stats.real_time_factor if stats.wall_time else 0.0)
     stats.physics_steps = step
     stats.commands_applied = env.commands_applied
     stats.drops = dataclasses.asdict(env.drops)
@@ -193,6 +222,7 @@ def _run_lockstep(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
     node.subscribe("lowcmd_batch", inbox.put)
     node.subscribe("episode", inbox.put)
     node.subscribe("operator", inbox.put)
+    node.declare_alive("sim", cfg.robot_name)  # after subscribing: alive means listening
     t0 = time.perf_counter()
 
     def publish_state() -> None:

@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ddc.controller.safety import Fault, Mode, MotorTargets, SafetyCfg, SafetyMachine, clamp_to_limits, tilt_of
+from ddc.controller.safety import (
+    Fault,
+    Mode,
+    MotorTargets,
+    SafetyCfg,
+    SafetyMachine,
+    clamp_to_limits,
+    tilt_of,
+)
 from ddc.robot import g1, kinematics
 
 UPRIGHT = np.array([1.0, 0.0, 0.0, 0.0])

@@ -366,3 +366,26 @@ def test_router_only_serves_roles_started_by_hand(tmp_path: pathlib.Path) -> Non
             if p.poll() is None:
                 os.killpg(p.pid, signal.SIGKILL)
                 p.wait()
+
+
+def test_a_program_that_cannot_start_fails_the_stack(tmp_path: pathlib.Path, launches: list[Launch]) -> None:
+    stack = write_stack(
+        tmp_path / "missing.toml",
+        [
+            {
+                "name": "ghost",
+                "argv": [str(tmp_path / "no-such-program")],
+                "restart": "on-failure",
+                "max_restarts": 1,
+                "backoff_s": 0.05,
+            }
+        ],
+        router=False,
+    )
+    launch = Launch(stack)
+    launches.append(launch)
+    rc = launch.wait()
+    out = launch.output
+    assert rc == 1, out
+    assert out.count("could not start") == 2, out
+    assert re.search(r"ghost\s+-\s+2\s+1\s+127\s+failed", out), out

@@ -87,3 +87,18 @@ def test_wiring_error_refuses_before_starting(tmp_path: pathlib.Path, capsys) ->
     assert cli.main([str(f)]) == EXIT_BAD_STACK
     err = capsys.readouterr().err
     assert "refusing to launch" in err and "LowStateBatch" in err and "started" not in err
+
+
+def test_importing_the_runtime_does_nothing() -> None:
+    import subprocess
+
+    code = (
+        "import sys, threading\n"
+        "import ddc.runtime, ddc.runtime.cli, ddc.runtime.launcher, ddc.runtime._watchdog\n"
+        "assert threading.active_count() == 1, threading.enumerate()\n"
+        "assert 'ddc.schemas' not in sys.modules, 'the registry must resolve message types lazily'\n"
+        "print('ok')\n"
+    )
+    root = pathlib.Path(__file__).resolve().parents[2]
+    res = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr

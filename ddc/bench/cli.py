@@ -1,0 +1,27 @@
+"""``ddc bench <what>`` — speed figures printed as ratios against a baseline measured in the same run.
+
+Never a pass/fail threshold: these machines are shared and noisy; the ratios are what to compare.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="ddc bench", description=__doc__)
+    sub = parser.add_subparsers(dest="what", required=True)
+    m = sub.add_parser("model", help="raw mj_step rate, dynamic-CoM, CRC, LowState encode/decode")
+    m.add_argument("--seconds", type=float, default=1.0, help="length of the mj_step measurement (s)")
+    lp = sub.add_parser("loop", help="LowState→LowCmd latency over Zenoh; lockstep ticks/s for K envs")
+    lp.add_argument("--seconds", type=float, default=5.0, help="length of the realtime latency run (s)")
+    lp.add_argument("--ticks", type=int, default=300, help="lockstep ticks per measurement")
+    lp.add_argument("--envs", type=int, nargs="*", default=[1, 16], help="lockstep batch sizes K")
+    args = parser.parse_args(argv)
+    if args.what == "model":
+        from ddc.bench import model
+
+        return model.main(args.seconds)
+    from ddc.bench import loop
+
+    return loop.main(seconds=args.seconds, ticks=args.ticks, envs=tuple(args.envs))

@@ -1,0 +1,162 @@
+"""Generate one valid clip of a given class: design → IK over all frames → class check → validity,
+with rejection sampling until a clip passes.
+
+Per-clip randomness comes from ``SeedSequence((seed, class index, clip index))`` only, so a clip does not
+depend on which worker makes it or in which order.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from ddc.motions import classes
+from ddc.motions.config import GeneratorCfg
+from ddc.motions.design import Design, Plan, sample_design
+from ddc.motions.ik import IKSettings, SupportFootIK
+from ddc.motions.validity import ClipMeasures, class_axes, measure, violations
+from ddc.robot import g1
+
+Array = npt.NDArray[np.float64]
+
+MIN_AIR_HEIGHT = 0.06
+"""Designs whose swing sole centre would pass lower than this (m) once fully in the air are redrawn."""
+CONSTRAINT_TOL = 1e-9
+"""Max hard-constraint residual (m / rad) accepted from the IK at any frame."""
+
+
+class GenerationError(RuntimeError):
+    """No valid clip after the configured number of attempts."""
+
+
+@dataclass
+class Solved:
+    """The solved configurations of one plan."""
+
+    q: Array
+    """[T, 36] pinocchio configurations (base xyz, quat xyzw, 29 joints)."""
+    ok: bool
+    failed_frame: int = -1
+    iters: float = 0.0
+
+
+def solve_plan(plan: Plan, settings: IKSettings | None = None) -> Solved:
+    """Run the IK frame by frame, warm-started by linear extrapolation of the previous two frames."""
+    d = plan.design
+    ik = SupportFootIK(d.support, d.support_pose, settings)
+    T = plan.num_frames
+    Q = np.empty((T, 36))
+    qj = g1.DEFAULT_POSE.copy()
+    iters = 0
+    first = IKSettings(max_iters=200) if settings is None else settings
+    for k in range(T):
+        if k >= 2:
+            guess = 2.0 * Q[k - 1, 7:] - Q[k - 2, 7:]
+        elif k == 1:
+            guess = Q[0, 7:]
+        else:
+            guess = qj
+        if k == 0:
+            ik.settings = first
+        res = ik.solve(guess, plan.targets(k))
+        if k == 0:
+            ik.settings = settings or IKSettings()
+        iters += res.iters
+        if res.constraint_residual > CONSTRAINT_TOL or not np.all(np.isfinite(res.q)):
+            return Solved(q=Q[:k], ok=False, failed_frame=k, iters=iters / (k + 1))
+        Q[k] = res.q
+    return Solved(q=Q, ok=True, iters=iters / T)
+
+
+@dataclass
+class Outcome:
+    """A generated clip and what it took to make it."""
+
+    q: Array
+    design: Design
+    lift_scale: float
+    measures: ClipMeasures
+    attempts: int
+    """IK solves that were rejected before this one was accepted, plus one."""
+    draws: int
+    """Designs drawn (including those rejected before any IK because they cannot reach the class)."""
+    rejections: Counter[str] = field(default_factory=Counter)
+    seconds: float = 0.0
+
+
+def clip_rng(seed: int, class_index: int, clip_index: int) -> np.random.Generator:
+    """The random generator of clip ``clip_index`` of class ``class_index`` under ``seed``."""
+    return np.random.default_rng(np.random.SeedSequence((seed, class_index, clip_index)))
+
+
+def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = None) -> Outcome:
+    """Make clip ``index`` of class ``cls``: support side alternates with the index (even = left)."""
+    cfg = cfg or GeneratorCfg()
+    t0 = time.perf_counter()
+    rng = clip_rng(seed, classes.CLASS_NAMES.index(cls), index)
+    support = index % 2
+    (p_lo, p_hi), (f_lo, f_hi) = classes.bin_range(cls)
+    rejections: Counter[str] = Counter()
+    attempts = 0
+    draws = 0
+    while attempts < cfg.max_attempts:
+        draws += 1
+        if draws > 50 * cfg.max_attempts:
+            break
+        design = sample_design(rng, cls, support, cfg)
+        lam = design.lift_for(design.swing_target)
+        if not 0.0 <= lam <= 1.0:
+            rejections["unreachable"] += 1
+            continue
+        if float(design.sole_height(lam)[design.beta >= 1.0].min()) < MIN_AIR_HEIGHT:
+            rejections["design-low-foot"] += 1
+            continue
+        attempts += 1
+        solved = solve_plan(design.plan(lam))
+        if not solved.ok:
+            rejections["ik"] += 1
+            continue
+        pelvis_mean, swing_mean = class_axes(solved.q, support)
+        if not (f_lo <= swing_mean < f_hi):
+            # the IK tracked the design imperfectly: correct the lift by the observed bias, once
+            bias = swing_mean - float(design.sole_height(lam).mean())
+            lam2 = design.lift_for(design.swing_target - bias)
+            if not 0.0 <= lam2 <= 1.0:
+                rejections["swing-bin"] += 1
+                continue
+            attempts += 1
+            lam = lam2
+            solved = solve_plan(design.plan(lam))
+            if not solved.ok:
+                rejections["ik"] += 1
+                continue
+            pelvis_mean, swing_mean = class_axes(solved.q, support)
+        if not (p_lo <= pelvis_mean < p_hi):
+            rejections["pelvis-bin"] += 1
+            continue
+        if not (f_lo <= swing_mean < f_hi):
+            rejections["swing-bin"] += 1
+            continue
+        m = measure(solved.q, design, cfg)
+        bad = violations(m, cfg)
+        if bad:
+            for reason in bad:
+                rejections[reason] += 1
+            continue
+        return Outcome(
+            q=solved.q,
+            design=design,
+            lift_scale=lam,
+            measures=m,
+            attempts=attempts,
+            draws=draws,
+            rejections=rejections,
+            seconds=time.perf_counter() - t0,
+        )
+    raise GenerationError(
+        f"no valid clip for class {cls} index {index} after {attempts} attempts ({dict(rejections)})"
+    )

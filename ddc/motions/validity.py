@@ -1,0 +1,239 @@
+"""What makes a clip valid, measured on the clip's own arrays (so the same checks run on generated
+clips, on clips loaded back from disk and on AMS clips).
+
+Rules (thresholds in `GeneratorCfg`):
+
+- a foot flagged in contact is flat on the floor (its four support-polygon vertices at height 0) and
+  fixed (its pose equal to its pose at the start of the contact interval), within ``contact_tol``;
+- nothing penetrates the floor; every link other than the two feet stays ``min_body_clearance`` above it;
+  the swing foot is strictly above the floor throughout single support;
+- no self-collision of the real meshes (`collision.BodyGeometry`);
+- joint positions within the URDF limits; |joint velocity| and |joint acceleration| bounded;
+- the true whole-body CoM (pinocchio `centerOfMass`) projects inside the support polygon with
+  ``com_margin_ss`` in single support, and inside the two-foot convex hull with ``com_margin_ds`` in
+  double support (quasi-static feasibility);
+- the support flags read double → single → double support with the single-support window stored in
+  the clip.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import numpy.typing as npt
+import pinocchio as pin
+
+from ddc.motions.collision import body_geometry
+from ddc.motions.config import GeneratorCfg
+from ddc.robot import feet, g1, kinematics
+
+Array = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ClipMeasures:
+    """Per-clip figures: the two class axes and every validity measure."""
+
+    pelvis_height: float
+    """Mean pelvis (root) height over the clip (m)."""
+    swing_height: float
+    """Mean height of the swing foot's sole centre over the clip (m)."""
+    min_com_margin_ss: float
+    """Min signed distance of the CoM projection inside the support polygon, single support (m)."""
+    min_com_margin_ds: float
+    """Min signed distance of the CoM projection inside the two-foot hull, double support (m)."""
+    min_body_clearance: float
+    """Min height above the floor of any link but the feet (m)."""
+    min_floor_height: float
+    """Min height of any collision geometry (≥ 0: no penetration) (m)."""
+    min_swing_clearance: float
+    """Min height of the swing foot's contact spheres in single support (m)."""
+    max_contact_slip: float
+    """Max drift of a foot in contact from its pose at the start of the contact (m, or rad)."""
+    max_contact_tilt: float
+    """Max height of a support-polygon vertex of a foot in contact (m): 0 = flat on the floor."""
+    self_collision_frames: int
+    """Frames with any pair of meshes in collision."""
+    first_collision: str
+    """The first colliding pair, for diagnostics ('' when none)."""
+    max_limit_violation: float
+    """Max excursion beyond a joint limit (rad); ≤ 0 means within limits."""
+    max_joint_vel: float
+    """Max |joint velocity| (rad/s)."""
+    max_joint_acc: float
+    """Max |joint acceleration| (rad/s²)."""
+    phases_ok: bool
+    """Flags read double → single (the stored window) → double support."""
+
+    def as_dict(self) -> dict[str, float | int | str | bool]:
+        return {k: (float(v) if isinstance(v, np.floating) else v) for k, v in asdict(self).items()}
+
+
+def violations(m: ClipMeasures, cfg: GeneratorCfg) -> list[str]:
+    """Names of the rules ``m`` breaks (empty when valid)."""
+    bad = []
+    if not m.phases_ok:
+        bad.append("phases")
+    if m.min_com_margin_ss < cfg.com_margin_ss:
+        bad.append("com-margin-ss")
+    if m.min_com_margin_ds < cfg.com_margin_ds:
+        bad.append("com-margin-ds")
+    if m.min_body_clearance < cfg.min_body_clearance:
+        bad.append("body-clearance")
+    if m.min_floor_height < -cfg.contact_tol:
+        bad.append("floor-penetration")
+    if m.min_swing_clearance <= 0.0:
+        bad.append("swing-touches-floor")
+    if m.max_contact_slip > cfg.contact_tol:
+        bad.append("support-slip")
+    if m.max_contact_tilt > cfg.contact_tol:
+        bad.append("support-not-flat")
+    if m.self_collision_frames > 0:
+        bad.append("self-collision")
+    if m.max_limit_violation > 0.0:
+        bad.append("joint-limits")
+    if m.max_joint_vel > cfg.max_joint_vel:
+        bad.append("joint-velocity")
+    if m.max_joint_acc > cfg.max_joint_acc:
+        bad.append("joint-acceleration")
+    return bad
+
+
+def contact_intervals(flags: npt.ArrayLike) -> list[tuple[int, int]]:
+    """Runs ``[start, end)`` of True in a boolean sequence."""
+    f = np.asarray(flags, dtype=bool)
+    edges = np.diff(np.concatenate([[0], f.astype(np.int8), [0]]))
+    starts = np.flatnonzero(edges == 1)
+    ends = np.flatnonzero(edges == -1)
+    return list(zip(starts.tolist(), ends.tolist()))
+
+
+def measure_arrays(
+    root_pos: Array,
+    root_quat_wxyz: Array,
+    joint_pos: Array,
+    support: npt.NDArray[np.bool_],
+    ss_window: tuple[int, int],
+    support_side: int,
+    fps: float,
+    cfg: GeneratorCfg | None = None,
+    *,
+    check_collisions: bool = True,
+) -> ClipMeasures:
+    """Measure a clip given as arrays (root position, root quaternion w x y z, joints, support flags
+    [T, 2] (left, right), single-support window, support side 0 = left / 1 = right, fps)."""
+    cfg = cfg or GeneratorCfg()
+    T = joint_pos.shape[0]
+    q = np.concatenate([root_pos, root_quat_wxyz[:, 1:4], root_quat_wxyz[:, 0:1], joint_pos], axis=1)
+    geo = body_geometry(cfg.self_collision_margin)
+    model = kinematics.pin_model()
+    data = model.createData()
+    foot_ids = [model.getFrameId(b, pin.FrameType.BODY) for b in g1.FOOT_BODIES]
+    swing = 1 - support_side
+    foot_geoms = [i for i, b in enumerate(geo.bodies) if b in g1.FOOT_BODIES]
+    swing_geoms = [i for i, b in enumerate(geo.bodies) if b == g1.FOOT_BODIES[swing]]
+    body_geoms = [i for i, b in enumerate(geo.bodies) if b not in g1.FOOT_BODIES]
+    ss0, ss1 = ss_window
+
+    com = np.empty((T, 3))
+    foot_pos = np.empty((T, 2, 3))
+    foot_rot = np.empty((T, 2, 3, 3))
+    lowest = np.empty((T, len(geo.infos)))
+    collision_frames = 0
+    first = ""
+    for k in range(T):
+        pin.framesForwardKinematics(model, data, q[k])
+        com[k] = pin.centerOfMass(model, data, q[k], False)
+        for j, fid in enumerate(foot_ids):
+            foot_pos[k, j] = data.oMf[fid].translation
+            foot_rot[k, j] = data.oMf[fid].rotation
+        if check_collisions:
+            hits = geo.self_collisions(q[k])
+            if hits:
+                collision_frames += 1
+                first = first or f"{hits[0][0]}|{hits[0][1]}@{k}"
+            lowest[k] = geo.lowest_points()
+        else:
+            lowest[k] = geo.lowest_points(q[k])
+
+    sole_swing = foot_pos[:, swing] + np.einsum("tij,j->ti", foot_rot[:, swing], feet.SOLE_CENTER_FOOT)
+    poly = feet.support_polygon_world  # alias for brevity
+    margins_ss: list[float] = []
+    margins_ds: list[float] = []
+    slip = 0.0
+    tilt = 0.0
+    for j in range(2):
+        for a, b in contact_intervals(support[:, j]):
+            ref_p, ref_r = foot_pos[a, j], foot_rot[a, j]
+            for k in range(a, b):
+                slip = max(
+                    slip,
+                    float(np.abs(foot_pos[k, j] - ref_p).max()),
+                    float(np.abs(pin.log3(foot_rot[k, j] @ ref_r.T)).max()),
+                )
+                tilt = max(tilt, float(np.abs(poly(foot_pos[k, j], foot_rot[k, j])[:, 2]).max()))
+    for k in range(T):
+        in_contact = [j for j in range(2) if support[k, j]]
+        if len(in_contact) == 2:
+            pts = np.vstack([poly(foot_pos[k, j], foot_rot[k, j]) for j in range(2)])
+            margins_ds.append(feet.signed_distance_to_polygon(com[k], feet.convex_hull_xy(pts)))
+        elif len(in_contact) == 1:
+            j = in_contact[0]
+            margins_ss.append(feet.signed_distance_to_polygon(com[k], poly(foot_pos[k, j], foot_rot[k, j])))
+
+    expected = np.ones((T, 2), dtype=bool)
+    expected[ss0:ss1, swing] = False
+    phases_ok = bool(0 < ss0 < ss1 < T and np.array_equal(np.asarray(support, dtype=bool), expected))
+
+    lo, hi = kinematics.joint_limits()
+    dt = 1.0 / fps
+    vel = np.gradient(joint_pos, dt, axis=0)
+    acc = np.diff(joint_pos, 2, axis=0) / dt**2
+    body_low = lowest[:, body_geoms]
+    swing_low = lowest[ss0:ss1][:, swing_geoms]
+    floor_low = np.nanmin(lowest[:, [*body_geoms, *foot_geoms]])
+    return ClipMeasures(
+        pelvis_height=float(root_pos[:, 2].mean()),
+        swing_height=float(sole_swing[:, 2].mean()),
+        min_com_margin_ss=float(min(margins_ss)) if margins_ss else float("nan"),
+        min_com_margin_ds=float(min(margins_ds)) if margins_ds else float("nan"),
+        min_body_clearance=float(np.nanmin(body_low)),
+        min_floor_height=float(floor_low),
+        min_swing_clearance=float(np.nanmin(swing_low)) if swing_low.size else float("nan"),
+        max_contact_slip=slip,
+        max_contact_tilt=tilt,
+        self_collision_frames=collision_frames,
+        first_collision=first,
+        max_limit_violation=float(max((lo - joint_pos).max(), (joint_pos - hi).max())),
+        max_joint_vel=float(np.abs(vel).max()),
+        max_joint_acc=float(np.abs(acc).max()) if T > 2 else 0.0,
+        phases_ok=phases_ok,
+    )
+
+
+def class_axes(q: Array, support_side: int) -> tuple[float, float]:
+    """(mean pelvis height, mean swing sole-centre height) of pinocchio configurations ``q`` [T, 36]."""
+    model = kinematics.pin_model()
+    data = model.createData()
+    fid = model.getFrameId(g1.FOOT_BODIES[1 - support_side], pin.FrameType.BODY)
+    z = np.empty(q.shape[0])
+    for k, qk in enumerate(q):
+        pin.forwardKinematics(model, data, qk)
+        z[k] = pin.updateFramePlacement(model, data, fid).act(feet.SOLE_CENTER_FOOT)[2]
+    return float(q[:, 2].mean()), float(z.mean())
+
+
+def measure(q: Array, design: object, cfg: GeneratorCfg | None = None) -> ClipMeasures:
+    """Measure solved pinocchio configurations ``q`` [T, 36] of a `design.Design`."""
+    from ddc.motions.design import Design
+
+    assert isinstance(design, Design)
+    cfg = cfg or GeneratorCfg()
+    T = q.shape[0]
+    support = np.ones((T, 2), dtype=bool)
+    support[design.ss_start : design.ss_end, 1 - design.support] = False
+    quat = np.concatenate([q[:, 6:7], q[:, 3:6]], axis=1)
+    return measure_arrays(
+        q[:, :3], quat, q[:, 7:], support, (design.ss_start, design.ss_end), design.support, cfg.fps, cfg
+    )

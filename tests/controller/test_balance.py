@@ -1,0 +1,269 @@
+"""The model-based balance controller: its feedforward is right, and closed loop it does the work.
+
+Closed loop in process: `ControllerCore` around the runner, `SimEnv` as the robot, LowCmd/LowState between
+them exactly as over Zenoh (no Zenoh here). The single-leg reference is built in this file with a small
+pinocchio IK, so the test does not depend on the motion set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from ddc.controller.balance import (
+    BalanceCfg,
+    BalanceController,
+    balance_model,
+    project_into_polygon,
+    static_contact_torques,
+)
+from ddc.controller.core import ControllerCore
+from ddc.controller.obs import Proprio
+from ddc.controller.policies import HoldPolicy, Policy, StepInput
+from ddc.controller.reference import Reference
+from ddc.controller.safety import tilt_of
+from ddc.robot import feet, g1, kinematics, plant
+from ddc.schemas.messages import SimTruth
+from ddc.sim_worker.env import SimEnv
+
+MG = kinematics.total_mass() * 9.81
+
+
+# --------------------------------------------------------------------------------------------------
+# helpers
+
+
+def _pin_q(qpos: np.ndarray) -> np.ndarray:
+    return kinematics.mj_to_pin_q(qpos)
+
+
+def _closed_loop(policy: Policy, reference: Reference, qpos: np.ndarray, ticks: int,
+                 *, stop_on_fall: bool = False) -> list[SimTruth]:
+    """Run ``ticks`` control ticks of policy + robot; the truth after each tick."""
+    env = SimEnv()
+    core = ControllerCore(policy=policy)
+    env.reset(qpos)
+    t = 0.0
+    core.on_lowstate(t, env.lowstate())
+    core.start_episode(t, 0, reference, skip_ramp=True)
+    out = []
+    for _ in range(ticks):
+        core.on_lowstate(t, env.lowstate())
+        cmd = core.step(t)[0]
+        env.control_tick(cmd)
+        t += 0.02
+        out.append(env.truth())
+        if stop_on_fall and _fallen(out[-1]):
+            break
+    return out
+
+
+def _fallen(tr: SimTruth) -> bool:
+    return bool(tr.base_pos[2] <= 0.7 or tilt_of(tr.base_quat) >= 0.2)
+
+
+def _com_margin(tr: SimTruth, foot: int) -> float:
+    """Signed distance (m) of the true CoM's ground projection to a foot's support polygon."""
+    poly = feet.support_polygon_world(tr.foot_pos[foot], kinematics.quat_wxyz_to_matrix(tr.foot_quat[foot]))
+    return feet.signed_distance_to_polygon(tr.com_pos[:2], poly[:, :2])
+
+
+def _ik(q: np.ndarray, soles: list[pin.SE3], com_xy: np.ndarray, pelvis_z: float) -> np.ndarray:
+    """Gauss–Newton IK over the base and the 12 leg joints: both sole frames at their poses, the CoM's
+    ground projection at ``com_xy``, the pelvis level at height ``pelvis_z``."""
+    model, sole_ids = balance_model()
+    data = model.createData()
+    pelvis = model.getFrameId("pelvis", pin.FrameType.BODY)
+    cols = np.r_[0:18]
+    q = q.copy()
+    for _ in range(40):
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        J_c = pin.jacobianCenterOfMass(model, data, False)
+        J_p = pin.getFrameJacobian(model, data, pelvis, pin.LOCAL_WORLD_ALIGNED)
+        rows = [pin.getFrameJacobian(model, data, f, pin.LOCAL) for f in sole_ids] + [J_c[:2], J_p[2:6]]
+        errs = [pin.log6(data.oMf[f].inverse() * T).vector for f, T in zip(sole_ids, soles)]
+        errs += [com_xy - data.com[0][:2], [pelvis_z - data.oMf[pelvis].translation[2]],
+                 -pin.log3(data.oMf[pelvis].rotation)]
+        A = np.vstack(rows)[:, cols]
+        reg = np.diag(np.r_[np.zeros(6), np.full(12, 1e-3)])
+        step = np.linalg.solve(A.T @ A + reg + 1e-9 * np.eye(18), A.T @ np.concatenate(errs))
+        full = np.zeros(model.nv)
+        full[cols] = step
+        q = pin.integrate(model, q, full)
+    return q
+
+
+@dataclass(frozen=True)
+class SingleLeg:
+    reference: Reference
+    qpos: np.ndarray
+    stance: int
+    lift_window: tuple[int, int]
+    """Frames during which the swing foot is fully up."""
+
+
+def single_leg_reference(stance: str = "left", lift: float = 0.10, hold_s: float = 2.5) -> SingleLeg:
+    """Stand 0.5 s; shift the CoM over the stance sole in double support (1 s); settle 0.5 s; lift the
+    other foot ``lift`` m (0.5 s), hold ``hold_s``, put it down (0.5 s); settle; shift back (1 s)."""
+    model, sole_ids = balance_model()
+    data = model.createData()
+    q0 = _pin_q(plant.stand_qpos())
+    pin.framesForwardKinematics(model, data, q0)
+    soles = [data.oMf[f].copy() for f in sole_ids]
+    i = 0 if stance == "left" else 1
+    com_xy = soles[i].translation[:2].copy()
+    q_shift = _ik(q0, soles, com_xy, q0[2] - 0.01)
+    lifted = [s.copy() for s in soles]
+    lifted[1 - i].translation[2] += lift
+    q_lift = _ik(q_shift, lifted, com_xy, q0[2] - 0.01)
+    hold = int(round(hold_s * 50))
+    segments = [(25, q0, q0), (50, q0, q_shift), (25, q_shift, q_shift), (25, q_shift, q_lift),
+                (hold, q_lift, q_lift), (25, q_lift, q_shift), (25, q_shift, q_shift), (50, q_shift, q0),
+                (25, q0, q0)]
+    qs = [q0]
+    for n, a, b in segments:
+        for k in range(1, n + 1):
+            s = k / n
+            qs.append(pin.interpolate(model, a, b, 10 * s**3 - 15 * s**4 + 6 * s**5))
+    Q = np.array(qs)
+    lift_start = 25 + 50 + 25 + 25
+    ss = (25 + 50 + 25 + 1, lift_start + hold + 25)
+    support = np.ones((len(Q), 2))
+    support[ss[0]:ss[1], 1 - i] = 0.0
+    qpos = kinematics.pin_to_mj_q(Q)
+    ref = Reference(joint_pos=Q[:, 7:], joint_vel=np.gradient(Q[:, 7:], 1 / 50, axis=0),
+                    root_quat=qpos[:, 3:7], root_pos=Q[:, :3], support=support,
+                    clip_id=f"single_leg_{stance}", ss_window=ss)
+    return SingleLeg(reference=ref, qpos=qpos[0], stance=i, lift_window=(lift_start, lift_start + hold))
+
+
+# --------------------------------------------------------------------------------------------------
+# feedforward
+
+
+@pytest.mark.parametrize("weights", [(0.5, 0.5), (0.8, 0.2), (1.0, 0.0), (0.0, 1.0)])
+def test_feedforward_balances_gravity(weights: tuple[float, float]) -> None:
+    """τ and the contact wrenches together balance gravity in every row of the floating-base dynamics
+    (pinocchio), and pinocchio's gravity is MuJoCo's (``mj_rne``) in MuJoCo's conventions."""
+    rng = np.random.default_rng(3)
+    model, sole_ids = balance_model()
+    data = model.createData()
+    q = g1.DEFAULT_POSE + rng.uniform(-0.1, 0.1, g1.NUM_DOF)
+    quat = np.array([0.99, 0.03, -0.05, 0.02])
+    quat /= np.linalg.norm(quat)
+    sol = static_contact_torques(q, quat, weights)
+
+    qp = _pin_q(np.r_[0.0, 0.0, 0.0, quat, q])
+    g = pin.computeGeneralizedGravity(model, data, qp)
+    pin.computeJointJacobians(model, data, qp)
+    pin.updateFramePlacements(model, data)
+    generalized = np.r_[np.zeros(6), sol.tau]
+    for f, lam in zip(sole_ids, sol.wrenches):
+        generalized += pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED).T @ lam
+    np.testing.assert_allclose(generalized, g, atol=1e-9)
+    # the feet carry the weight as asked: vertical forces by the weights, none horizontal
+    np.testing.assert_allclose(sol.wrenches[:, 2], np.asarray(weights) * MG, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(sol.wrenches[:, :2], 0.0, atol=1e-9)
+
+    # MuJoCo: the bias force at rest is gravity; joint rows equal, base rows map (R F, N)
+    mj = plant.build_model(plant.PlantCfg(visual_meshes=False))
+    md = mujoco.MjData(mj)
+    md.qpos[:] = np.r_[0.0, 0.0, 0.8, quat, q]
+    mujoco.mj_forward(mj, md)
+    R = kinematics.quat_wxyz_to_matrix(quat)
+    np.testing.assert_allclose(md.qfrc_bias[6:], g[6:], atol=1e-6)
+    np.testing.assert_allclose(md.qfrc_bias[0:3], R @ g[0:3], atol=1e-6)
+    np.testing.assert_allclose(md.qfrc_bias[3:6], g[3:6], atol=1e-6)
+
+
+def test_feedforward_single_support_cop_is_com_projection() -> None:
+    """Holding still on one foot, the sole's CoP is the CoM's ground projection."""
+    model, sole_ids = balance_model()
+    data = model.createData()
+    q = g1.DEFAULT_POSE.copy()
+    quat = np.array([1.0, 0.0, 0.0, 0.0])
+    sol = static_contact_torques(q, quat, (1.0, 0.0))
+    qp = _pin_q(np.r_[0.0, 0.0, 0.0, quat, q])
+    com = pin.centerOfMass(model, data, qp)
+    pin.updateFramePlacements(model, data)
+    sole = data.oMf[sole_ids[0]].translation
+    f, n = sol.wrenches[0, :3], sol.wrenches[0, 3:]
+    cop = sole[:2] + np.array([-n[1], n[0]]) / f[2]
+    np.testing.assert_allclose(cop, com[:2], atol=1e-9)
+
+
+def test_project_into_polygon() -> None:
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    np.testing.assert_allclose(project_into_polygon(np.array([0.3, 0.4]), square), [0.3, 0.4])
+    np.testing.assert_allclose(project_into_polygon(np.array([2.0, 0.5]), square), [1.0, 0.5])
+    np.testing.assert_allclose(project_into_polygon(np.array([-1.0, -2.0]), square), [0.0, 0.0])
+
+
+# --------------------------------------------------------------------------------------------------
+# the runner
+
+
+def test_runner_interface_and_identity() -> None:
+    ctrl = BalanceController()
+    assert ctrl.name == "balance" and ctrl.needs_obs is False
+    ident = ctrl.identity()
+    assert ident.startswith("builtin:balance:") and ident == BalanceController().identity()
+    assert BalanceController(BalanceCfg(dcm_gain=2.0)).identity() != ident
+    ref = Reference.hold(frames=3)
+    prop = Proprio(q=g1.DEFAULT_POSE.copy(), dq=np.zeros(g1.NUM_DOF), gyro=np.zeros(3),
+                   quat=np.array([1.0, 0.0, 0.0, 0.0]))
+    steps = [StepInput(proprio=prop, reference=ref, frame=k, obs=None) for k in range(2)]
+    targets, actions = ctrl.act(steps)
+    assert len(targets) == 2 and actions.shape == (2, g1.NUM_DOF)
+    for t in targets:
+        assert np.all(np.isfinite(t.tau)) and np.all(np.abs(t.tau) <= g1.EFFORT_LIMIT)
+        assert np.all(t.kp >= 0) and np.all(t.kd >= 0) and t.enable
+    with pytest.raises(ValueError):
+        BalanceCfg(kp_stance=(1.0, 2.0))
+    with pytest.raises(ValueError):
+        BalanceCfg(com_target="nowhere")
+
+
+# --------------------------------------------------------------------------------------------------
+# closed loop
+
+
+def test_holds_the_default_stand_where_pd_alone_falls() -> None:
+    """10 s of the default stand: the balance controller holds it; the default PD alone does not."""
+    ref = Reference.hold(frames=1)
+    held = _closed_loop(BalanceController(), ref, plant.stand_qpos(), 500)
+    assert min(tr.base_pos[2] for tr in held) > 0.7
+    assert max(tilt_of(tr.base_quat) for tr in held) < 0.2
+    np.testing.assert_allclose(held[-1].foot_force_z.sum(), MG, rtol=0.05)
+
+    pd = _closed_loop(HoldPolicy(), ref, plant.stand_qpos(), 500, stop_on_fall=True)
+    assert _fallen(pd[-1]), "the default PD alone was expected to fall (G1_FACTS §4)"
+
+
+@pytest.mark.parametrize("stance", ["left", "right"])
+def test_single_leg_stance(stance: str) -> None:
+    """Shift onto one foot, lift the other 10 cm for ~3 s, put it down, shift back: the robot ends
+    standing, the stance foot carries the weight while the other is up, and the true CoM stays over the
+    stance sole through single support."""
+    case = single_leg_reference(stance)
+    ref = case.reference
+    log = _closed_loop(BalanceController(), ref, case.qpos, ref.num_frames + 25)
+    i, o = case.stance, 1 - case.stance
+
+    assert all(tr.base_pos[2] > 0.65 for tr in log)
+    assert max(tilt_of(tr.base_quat) for tr in log) < 0.2
+    end = log[-1]
+    assert not _fallen(end) and end.foot_force_z.min() > 0.3 * MG  # back on two feet
+
+    lift = log[case.lift_window[0]:case.lift_window[1]]
+    assert min(tr.foot_force_z[i] for tr in lift) > 0.85 * MG
+    assert max(tr.foot_force_z[o] for tr in lift) < 0.05 * MG
+
+    a, b = ref.ss_window or (0, 0)
+    margins = np.array([_com_margin(tr, i) for tr in log[a:b]])
+    assert np.mean(margins > 0.0) > 0.9
