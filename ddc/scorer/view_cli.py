@@ -27,7 +27,7 @@ from ddc.scorer.rerun_view import LoggerCfg, RobotLogger, default_blueprint, ope
 if TYPE_CHECKING:
     import zenoh
 
-    from ddc.schemas.messages import LowCmd, LowState, SimTruth
+    from ddc.schemas.messages import ControlStatus, LowCmd, LowState, SimTruth
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -153,8 +153,14 @@ def serve_topics(
             logger.log_lowcmd(msg)
             summary.logged["lowcmd"] += 1
 
+    def on_status(msg: ControlStatus) -> None:
+        with lock:  # the controller's mode on the robot's clock (its status carries no sim time)
+            logger.log_control(msg.mode)
+            summary.logged["control_status"] += 1
+
     with node_cls(session, robot=cfg.robot) as node:
         node.subscribe("truth", on_truth)
+        node.subscribe("control_status", on_status)
         node.subscribe("lowstate", on_lowstate)
         node.subscribe("lowcmd", on_lowcmd)
         if ready is not None:
