@@ -99,11 +99,12 @@ class BalanceCfg:
     inverse dynamics, on the joints that do not carry weight (swing leg, waist, arms)."""
     velocity_terms: bool = True
     """Include the Coriolis/centrifugal terms of the measured joint and angular velocities."""
-    target_velocity: float = 0.0
-    """Weight of the reference CoM velocity in the capture-point target ``ξ_d = r_d + w ṙ_d/ω``. Kinematic
-    clips rarely respect the CoP limits (a 1 s, 12 cm min-jerk weight shift needs the CoP ≈ 5 cm beyond
-    the CoM as it decelerates, off the foot), so the default steers to the reference CoM *position*
-    alone: the DCM then follows it with a first-order lag of ``1/(k_ξ ω)`` and cannot overshoot."""
+    preview: bool = True
+    """Steer the capture point along the DCM of the reference (`dcm_preview`: the DCM whose CMP follows
+    the reference CoM's ground projection, which looks ahead ≈ 1/ω) rather than to the reference CoM
+    itself. Kinematic clips rarely respect the CoP limits — a 0.8 s, 11 cm weight shift followed at once
+    by a lift needs the CoP centimetres off the foot if the CoM must follow it — the preview moves the CoM
+    early and smoothly instead, and arrives over the stance foot by lift-off."""
     com_target: str = "reference"
     """``'reference'``: steer the capture point to the reference's own CoM offset from its support;
     ``'support'``: to the support centre (sole centre, or the middle of the two soles)."""
@@ -342,34 +343,63 @@ class ReferenceTable:
 
     com_in_sole: Array
     """(T, 2, 3) the reference's CoM relative to each sole centre, in that sole's frame (m)."""
-    com_vel_in_sole: Array
-    """(T, 2, 3) its time derivative (m/s)."""
+    dcm_in_sole: Array
+    """(T, 2, 3) the capture-point target relative to each sole centre, in that sole's frame (m): the
+    DCM whose CMP follows the reference CoM's ground projection (`dcm_preview`), at the CoM's height."""
     joint_acc: Array
     """(T, 29) reference joint accelerations (rad/s²), from the joint velocities."""
 
 
-def reference_table(reference: Reference) -> ReferenceTable:
-    """Precompute the CoM targets and joint accelerations of a reference (≈ 20 µs per frame)."""
+def dcm_preview(cmp: Array, omega: Array, dt: float) -> Array:
+    """The divergent component of motion whose centroidal moment pivot follows ``cmp``.
+
+    Integrates ``ξ̇ = ω (ξ − p)`` backwards from ``ξ(T) = p(T)`` with ``p`` held over each step:
+    ``ξ_k = p_k + (ξ_{k+1} − p_k) e^{−ω_k dt}``, i.e. ξ is an exponentially weighted average of the
+    *future* CMP with time constant 1/ω. Steering the robot's ξ along it makes the CoM move before the
+    reference does (the anticipatory postural adjustment) and stay within a feasible CoP throughout,
+    where tracking a kinematic clip's CoM directly can demand CoPs far off the foot.
+
+    Args:
+        cmp: (T, 2) CMP trajectory (m).
+        omega: (T,) pendulum frequency per frame (rad/s).
+        dt: frame period (s).
+
+    Returns:
+        (T, 2) the DCM trajectory.
+    """
+    xi = np.empty_like(cmp)
+    xi[-1] = cmp[-1]
+    decay = np.exp(-omega * dt)
+    for k in range(len(cmp) - 2, -1, -1):
+        xi[k] = cmp[k] + (xi[k + 1] - cmp[k]) * decay[k]
+    return xi
+
+
+def reference_table(reference: Reference, *, gravity: float = 9.81) -> ReferenceTable:
+    """Precompute a clip's CoM and capture-point targets and joint accelerations (≈ 20 µs per frame)."""
     model, soles = balance_model()
     data = model.createData()
     T = reference.num_frames
-    com = np.zeros((T, 2, 3))
+    com_w = np.zeros((T, 3))
+    sole_pos = np.zeros((T, 2, 3))
+    sole_rot = np.zeros((T, 2, 3, 3))
     for t in range(T):
         qp = _pin_q(reference.joint_pos[t], reference.root_quat[t])
-        c = pin.centerOfMass(model, data, qp, False)
+        qp[:3] = reference.root_pos[t]
+        com_w[t] = pin.centerOfMass(model, data, qp, False)
         pin.updateFramePlacements(model, data)
         for i, f in enumerate(soles):
-            M = data.oMf[f]
-            com[t, i] = M.rotation.T @ (c - M.translation)
-    if T > 1:
-        com_vel = np.gradient(com, 1.0 / FPS, axis=0)
-        acc = np.gradient(reference.joint_vel, 1.0 / FPS, axis=0)
-    else:
-        com_vel = np.zeros_like(com)
-        acc = np.zeros_like(reference.joint_vel)
-    for arr in (com, com_vel, acc):
+            sole_pos[t, i] = data.oMf[f].translation
+            sole_rot[t, i] = data.oMf[f].rotation
+    height = np.maximum(com_w[:, 2] - sole_pos[:, :, 2].min(axis=1), 0.2)
+    xi = com_w.copy()
+    xi[:, :2] = dcm_preview(com_w[:, :2], np.sqrt(gravity / height), 1.0 / FPS)
+    com = np.einsum("tiba,tib->tia", sole_rot, com_w[:, None, :] - sole_pos)
+    dcm = np.einsum("tiba,tib->tia", sole_rot, xi[:, None, :] - sole_pos)
+    acc = np.gradient(reference.joint_vel, 1.0 / FPS, axis=0) if T > 1 else np.zeros_like(reference.joint_vel)
+    for arr in (com, dcm, acc):
         arr.flags.writeable = False
-    return ReferenceTable(com_in_sole=com, com_vel_in_sole=com_vel, joint_acc=acc)
+    return ReferenceTable(com_in_sole=com, dcm_in_sole=dcm, joint_acc=acc)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -499,12 +529,13 @@ class BalanceController:
         omega = math.sqrt(cfg.gravity / h)
         xi = r[:2] + rdot[:2] / omega
         if cfg.com_target == "reference":
+            table_t = table.dcm_in_sole if cfg.preview else table.com_in_sole
             c_t = weights[0] * (pos[0] + rot[0] @ table.com_in_sole[f, 0]) + weights[1] * (
                 pos[1] + rot[1] @ table.com_in_sole[f, 1])
-            cdot_t = weights[0] * (rot[0] @ table.com_vel_in_sole[f, 0]) + weights[1] * (
-                rot[1] @ table.com_vel_in_sole[f, 1])
+            x_t = weights[0] * (pos[0] + rot[0] @ table_t[f, 0]) + weights[1] * (
+                pos[1] + rot[1] @ table_t[f, 1])
             r_t = c_t[:2] - s[:2]
-            xi_t = r_t + cfg.target_velocity * cdot_t[:2] / omega
+            xi_t = x_t[:2] - s[:2]
         else:
             r_t = np.zeros(2)
             xi_t = np.zeros(2)

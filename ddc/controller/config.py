@@ -22,6 +22,9 @@ class ControlCfg:
     each episode message."""
     motions: str = ""
     """Motion-set folder to resolve clip ids in (default: the built default set)."""
+    protocol: Literal["clean", "noisy"] = "clean"
+    """Observation protocol: clean, or noisy (OU IMU-orientation error on gyro and projected gravity,
+    one-step-delayed joint-velocity noise; seeded by each episode's seed)."""
     autostart: bool = False
     """Start the policy as soon as the ramp to the default pose ends (otherwise wait for an
     operator `start`)."""

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from ddc.controller.noise import NoiseCfg, ObservationNoise
 from ddc.controller.obs import ObservationBuilder, Proprio
 from ddc.controller.policies import Policy, StepInput
 from ddc.controller.reference import Reference
@@ -71,6 +72,7 @@ class EnvSlot:
     mode_machine: int | None = None
     proprio: Proprio | None = None
     episode_id: str = ""
+    noise: ObservationNoise | None = None
 
 
 @dataclass
@@ -81,8 +83,8 @@ class ControllerCore:
     num_envs: int = 1
     safety_cfg: SafetyCfg = field(default_factory=SafetyCfg)
     reference: Reference | None = None
-    obs_noise: object | None = None
-    """An observation corruption stage with ``__call__(env, obs_fields) -> obs_fields`` (noisy protocol)."""
+    noise: NoiseCfg | None = None
+    """The noisy protocol's observation corruption (None: clean). Seeded per episode."""
     slots: list[EnvSlot] = field(init=False)
     _last_targets: dict[int, MotorTargets] = field(init=False, default_factory=dict)
     drops: StateDrops = field(default_factory=StateDrops)
@@ -95,7 +97,9 @@ class ControllerCore:
         self.slots = []
         for i in range(self.num_envs):
             builder = builder0 if i == 0 else ObservationBuilder(reference=ref, dyncom=builder0.dyncom)
-            self.slots.append(EnvSlot(safety=SafetyMachine(cfg=self.safety_cfg), builder=builder, reference=ref))
+            noise = ObservationNoise(self.noise) if self.noise is not None else None
+            self.slots.append(EnvSlot(safety=SafetyMachine(cfg=self.safety_cfg), builder=builder, reference=ref,
+                                      noise=noise))
 
     # -- inputs ---------------------------------------------------------------------------------
     def on_lowstate(self, now: float, st: LowState, env: int = 0) -> bool:
@@ -114,12 +118,14 @@ class ControllerCore:
         self.drops.undecodable += 1
 
     def start_episode(self, now: float, env: int, reference: Reference, *, start_frame: int = 0,
-                      episode_id: str = "", skip_ramp: bool = True) -> None:
+                      episode_id: str = "", skip_ramp: bool = True, seed: int = 0) -> None:
         """A new episode: new reference, previous action cleared, policy (re)started."""
         slot = self.slots[env]
         slot.reference = reference
         slot.frame = start_frame
         self._last_targets.pop(env, None)
+        if slot.noise is not None:
+            slot.noise.reset(seed)
         slot.episode_id = episode_id
         self.policy.reset(env)
         if slot.proprio is not None:
@@ -152,8 +158,9 @@ class ControllerCore:
             for i in active:
                 slot = self.slots[i]
                 assert slot.proprio is not None
-                obs = slot.builder.actor(slot.proprio, slot.frame) if self.policy.needs_obs else None
-                steps.append(StepInput(proprio=slot.proprio, reference=slot.reference, frame=slot.frame, obs=obs))
+                seen = slot.noise(slot.proprio) if slot.noise is not None else slot.proprio
+                obs = slot.builder.actor(seen, slot.frame) if self.policy.needs_obs else None
+                steps.append(StepInput(proprio=seen, reference=slot.reference, frame=slot.frame, obs=obs))
             targets, actions = self.policy.act(steps)
             self.policy_steps += 1
             for i, pt, a in zip(active, targets, actions):

@@ -26,6 +26,7 @@ import numpy as np
 
 from ddc.controller.config import ControlCfg
 from ddc.controller.core import ControllerCore
+from ddc.controller.noise import NoiseCfg
 from ddc.controller.policies import load_policy
 from ddc.controller.reference import Reference, resolve_reference
 from ddc.controller.safety import Mode, SafetyCfg
@@ -76,7 +77,7 @@ def _stop_event(stop: threading.Event | None) -> threading.Event:
 def make_core(cfg: ControlCfg, num_envs: int, reference: Reference | None = None) -> ControllerCore:
     safety = SafetyCfg(ramp_time=cfg.ramp_time, stale_periods=cfg.stale_periods, max_tilt=cfg.max_tilt)
     return ControllerCore(policy=load_policy(cfg.policy), num_envs=num_envs, safety_cfg=safety,
-                          reference=reference)
+                          reference=reference, noise=NoiseCfg() if cfg.protocol == "noisy" else None)
 
 
 def run(cfg: ControlCfg, session: Any, *, stop: threading.Event | None = None) -> ControlStats:
@@ -219,7 +220,8 @@ def _run_lockstep(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
         for ep in pending_episodes:
             if ep.env < k:
                 core.start_episode(now, ep.env, resolve_reference(ep.clip_id, cfg.motions or None),
-                                   start_frame=ep.start_frame, episode_id=ep.episode_id, skip_ramp=True)
+                                   start_frame=ep.start_frame, episode_id=ep.episode_id, skip_ramp=True,
+                                   seed=int(ep.seed))
         pending_episodes.clear()
         c0 = time.perf_counter()
         cmds = core.step(now, stamps=[np.asarray(st.reserve, np.uint32) for st in states])

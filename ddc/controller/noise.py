@@ -1,0 +1,101 @@
+"""Observation corruption for the benchmark's noisy protocol (DESIGN §7) — observations only.
+
+What a real G1's sensors add, applied to the proprioception the *policy* sees (the scorer grades the
+true state; the safety machine sees the measured state as on the robot):
+
+- IMU orientation error: a temporally correlated (Ornstein–Uhlenbeck) small rotation ``e`` (rad, 3-d)
+  that tilts the IMU attitude (hence projected gravity, the heading-frame projection of the dynamic CoM
+  and the reference orientation term) and whose rate ``ė`` corrupts the gyro, plus an independent OU
+  bias on the gyro;
+- joint velocities: white noise per control step, delivered one step late (``dq_obs(t) = dq(t−1) + n``),
+  as a filtered encoder derivative would be.
+
+The paper gives no magnitudes for this protocol; the defaults are typical of MEMS IMUs on humanoids
+(≈ 1–2° attitude wander with a 0.5 s correlation time, 0.05 rad/s gyro bias wander) and of
+differentiated 14-bit encoders at 50 Hz (0.2 rad/s). Each episode's noise is seeded from its seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from ddc.controller.obs import Proprio
+
+
+@dataclass(frozen=True, kw_only=True)
+class NoiseCfg:
+    """Magnitudes of the noisy protocol."""
+
+    dt: float = 0.02
+    """Control period (s) the processes are stepped at."""
+    orientation_std: float = 0.025
+    """Stationary standard deviation of the OU IMU-orientation error, per axis (rad)."""
+    orientation_tau: float = 0.5
+    """Correlation time of the orientation error (s)."""
+    gyro_bias_std: float = 0.05
+    """Stationary standard deviation of the OU gyro bias, per axis (rad/s)."""
+    gyro_bias_tau: float = 1.0
+    """Correlation time of the gyro bias (s)."""
+    dof_vel_std: float = 0.2
+    """Per-step joint-velocity noise (rad/s), applied with a one-step delay."""
+
+    def __post_init__(self) -> None:
+        if min(self.dt, self.orientation_tau, self.gyro_bias_tau) <= 0:
+            raise ValueError("NoiseCfg: dt and correlation times must be positive")
+        if min(self.orientation_std, self.gyro_bias_std, self.dof_vel_std) < 0:
+            raise ValueError("NoiseCfg: standard deviations must be ≥ 0")
+
+
+def _ou_step(x: np.ndarray, rng: np.random.Generator, std: float, tau: float, dt: float) -> np.ndarray:
+    """Exact discretisation of dx = −x/τ dt + σ√(2/τ) dW (stationary std σ)."""
+    a = np.exp(-dt / tau)
+    return a * x + std * np.sqrt(1.0 - a * a) * rng.standard_normal(x.shape)
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    ])
+
+
+def _quat_exp(rotvec: np.ndarray) -> np.ndarray:
+    angle = float(np.linalg.norm(rotvec))
+    if angle < 1e-12:
+        return np.array([1.0, *(0.5 * rotvec)])
+    axis = rotvec / angle
+    return np.array([np.cos(angle / 2), *(np.sin(angle / 2) * axis)])
+
+
+class ObservationNoise:
+    """The noisy protocol's corruption for one env; `reset` with the episode seed."""
+
+    def __init__(self, cfg: NoiseCfg | None = None, seed: int = 0) -> None:
+        self.cfg = cfg or NoiseCfg()
+        self.reset(seed)
+
+    def reset(self, seed: int) -> None:
+        self.rng = np.random.default_rng(np.random.SeedSequence([seed, 0xDDC]))
+        c = self.cfg
+        self.orientation = c.orientation_std * self.rng.standard_normal(3)
+        self.gyro_bias = c.gyro_bias_std * self.rng.standard_normal(3)
+        self.prev_dq: np.ndarray | None = None
+
+    def __call__(self, p: Proprio) -> Proprio:
+        c = self.cfg
+        prev_orientation = self.orientation
+        self.orientation = _ou_step(self.orientation, self.rng, c.orientation_std, c.orientation_tau, c.dt)
+        self.gyro_bias = _ou_step(self.gyro_bias, self.rng, c.gyro_bias_std, c.gyro_bias_tau, c.dt)
+        quat = _quat_mul(p.quat, _quat_exp(self.orientation))  # error in the body frame
+        gyro = p.gyro + (self.orientation - prev_orientation) / c.dt + self.gyro_bias
+        delayed = p.dq if self.prev_dq is None else self.prev_dq
+        self.prev_dq = p.dq.copy()
+        dq = delayed + c.dof_vel_std * self.rng.standard_normal(p.dq.shape)
+        return dataclasses.replace(p, quat=quat / np.linalg.norm(quat), gyro=gyro, dq=dq)
