@@ -1,0 +1,266 @@
+"""Running benchmark trials through the real path: a lockstep sim worker and the controller process,
+over Zenoh, the policy behind the controller's runner interface.
+
+A `TrialRunner` owns one pair of processes for one (policy, protocol): ``ddc sim --mode lockstep`` with
+K envs and ``ddc control --mode lockstep --policy P --protocol X``, on a Zenoh router (its own, or one
+it is pointed at). `TrialRunner.run` plays up to K (clip, seed) episodes at once — one `Episode` per
+env, each starting from the clip's first frame — collects every env's `SimTruth` for the clip's length,
+and turns them into `Trial`s for the metric suite. The scorer never sees anything the controller
+computes: it grades only the simulator's true state.
+
+Each env's trajectory depends only on its own episode (the lockstep stamps make the command sequence
+independent of message timing), so a trial's result does not depend on which other trials share its
+batch, on how many workers there are, or on the machine's load.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from ddc.scorer.trial import Trial
+
+PROTOCOL_SEEDS: dict[str, tuple[int, ...]] = {"clean": (0,), "noisy": tuple(range(10))}
+"""The benchmark's protocols: clean K = 1 (deterministic), noisy K = 10 (seeds 0–9)."""
+
+
+@dataclass(frozen=True)
+class ClipEpisode:
+    """What a trial needs from a clip (made by `clip_episode` from the motion set)."""
+
+    clip_id: str
+    clip_class: str
+    support_side: Literal["left", "right"]
+    init_qpos: npt.NDArray[np.float64]
+    init_qvel: npt.NDArray[np.float64]
+    ref_keypoint_pos: npt.NDArray[np.float64]
+    """(T, 12, 3) reference keypoints, world frame."""
+    ss_window: tuple[int, int]
+    """[start, end) frames of the single-support window."""
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.ref_keypoint_pos.shape[0])
+
+
+def clip_episode(clip_id: str, motions_dir: str | None = None) -> ClipEpisode:
+    """The episode data of a clip, through the one loader every role uses."""
+    from ddc.motions import episode_for_clip
+
+    return episode_for_clip(clip_id, motions_dir)  # type: ignore[no-any-return]
+
+
+def nominal_base_height() -> float:
+    """Pelvis height of the nominal stand (default pose, feet flat): the fall rule's reference."""
+    from ddc.robot.plant import stand_qpos
+
+    return float(stand_qpos()[2])
+
+
+def config_hash(protocol: str, num_envs: int, extra: dict[str, Any] | None = None) -> str:
+    """Hash of everything that changes a trial's outcome besides policy, clip and seed."""
+    from ddc.controller.noise import NoiseCfg
+    from ddc.scorer.metrics import DEFAULT_CFG
+
+    payload = {"protocol": protocol, "noise": vars(NoiseCfg()) if protocol == "noisy" else None,
+               "metrics": vars(DEFAULT_CFG), "dt": 0.02, "physics_dt": 0.005, **(extra or {})}
+    del num_envs  # batch size does not change results (see module docstring)
+    return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _wait(cond: Any, timeout: float, poll: float = 0.01) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(poll)
+    return bool(cond())
+
+
+@dataclass
+class _Collect:
+    """SimTruth per (env, episode), deduplicated by tick."""
+
+    want: dict[int, str] = field(default_factory=dict)
+    frames: dict[int, int] = field(default_factory=dict)
+    truths: dict[int, dict[int, Any]] = field(default_factory=dict)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def __call__(self, batch: Any) -> None:
+        items = batch.unbatch()
+        with self.lock:
+            for env, truth in enumerate(items):
+                if self.want.get(env) != truth.episode_id:
+                    continue
+                tick = int(truth.tick)
+                if tick < self.frames[env]:
+                    self.truths[env].setdefault(tick, truth)
+
+    def done(self) -> bool:
+        with self.lock:
+            return all(len(self.truths[e]) >= self.frames[e] for e in self.want)
+
+
+class TrialRunner:
+    """One lockstep sim worker + one controller process for a (policy, protocol), K envs."""
+
+    def __init__(self, policy: str, protocol: str = "clean", *, num_envs: int = 8, endpoint: str | None = None,
+                 motions_dir: str | None = None, timeout_s: float = 600.0) -> None:
+        if protocol not in PROTOCOL_SEEDS:
+            raise ValueError(f"unknown protocol {protocol!r}: expected one of {sorted(PROTOCOL_SEEDS)}")
+        self.policy = policy
+        self.protocol = protocol
+        self.num_envs = num_envs
+        self.motions_dir = motions_dir
+        self.timeout_s = timeout_s
+        self.robot = f"score-{uuid.uuid4().hex[:8]}"
+        self._endpoint = endpoint
+        self._router: Any = None
+        self._session: Any = None
+        self._node: Any = None
+        self._procs: list[subprocess.Popen[bytes]] = []
+        self._collect = _Collect()
+        self._episodes = 0
+        self._clips: dict[str, ClipEpisode] = {}
+
+    # -- lifetime -------------------------------------------------------------------------------
+    def __enter__(self) -> TrialRunner:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def start(self) -> None:
+        from ddc.runtime.session import ZenohCfg, free_tcp_endpoint, open_session, start_router, wait_for_endpoint
+        from ddc.runtime.topics import Node, list_alive
+
+        if self._endpoint is None:
+            self._endpoint = free_tcp_endpoint()
+            self._router = start_router(self._endpoint)
+            if not wait_for_endpoint(self._endpoint, 30.0):
+                raise RuntimeError("the scorer's Zenoh router did not come up")
+        env = dict(os.environ, DDC_ZENOH_CONNECT=self._endpoint, DDC_ZENOH_LISTEN="tcp/127.0.0.1:0",
+                   DDC_ZENOH_MODE="peer")
+        common = ["--mode", "lockstep", "--robot", self.robot]
+        argvs = [
+            ["sim", *common, "--num-envs", str(self.num_envs)],
+            ["control", *common, "--policy", self.policy, "--protocol", self.protocol, "--report-every", "0"]
+            + (["--motions", self.motions_dir] if self.motions_dir else []),
+        ]
+        for argv in argvs:
+            self._procs.append(subprocess.Popen([sys.executable, "-m", "ddc", *argv], env=env,
+                                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                                start_new_session=True))
+        self._session = open_session(ZenohCfg(connect=(self._endpoint,)))
+        self._node = Node(self._session, robot=self.robot)
+        self._node.subscribe("truth_batch", self._collect)
+
+        def up() -> bool:
+            self._check_procs()
+            ids = {(r, i) for r, i in list_alive(self._session, timeout_s=0.3)}
+            return {("sim", self.robot), ("control", self.robot)} <= ids
+
+        if not _wait(up, 120.0, poll=0.1):
+            raise RuntimeError(f"sim worker / controller for {self.policy} did not come up")
+
+    def _check_procs(self) -> None:
+        for proc in self._procs:
+            if proc.poll() is not None:
+                err = proc.stderr.read().decode(errors="replace")[-2000:] if proc.stderr else ""
+                raise RuntimeError(f"{proc.args[3]} process exited with {proc.returncode}:\n{err}")
+
+    def close(self) -> None:
+        if self._node is not None:
+            from ddc.schemas.messages import Operator
+
+            with contextlib.suppress(Exception):
+                self._node.publish("operator", Operator(action="shutdown", source="scorer"))
+        for proc in self._procs:
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        self._procs.clear()
+        if self._node is not None:
+            self._node.close()
+            self._node = None
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+        if self._router is not None:
+            self._router.close()
+            self._router = None
+
+    # -- trials ---------------------------------------------------------------------------------
+    def episode(self, clip_id: str) -> ClipEpisode:
+        if clip_id not in self._clips:
+            self._clips[clip_id] = clip_episode(clip_id, self.motions_dir)
+        return self._clips[clip_id]
+
+    def run(self, jobs: Sequence[tuple[str, int]]) -> list[Trial]:
+        """Play the (clip_id, seed) jobs, up to K at a time; one `Trial` per job, in order."""
+        out: list[Trial] = []
+        for i in range(0, len(jobs), self.num_envs):
+            out += self._run_batch(jobs[i : i + self.num_envs])
+        return out
+
+    def _run_batch(self, jobs: Sequence[tuple[str, int]]) -> list[Trial]:
+        from ddc.schemas.messages import Episode
+
+        assert self._node is not None and 0 < len(jobs) <= self.num_envs
+        padded = list(jobs) + [jobs[-1]] * (self.num_envs - len(jobs))  # every env gets an episode
+        eps = [self.episode(c) for c, _ in padded]
+        c = self._collect
+        with c.lock:
+            c.want.clear()
+            for env, ((clip_id, seed), ep) in enumerate(zip(padded, eps)):
+                self._episodes += 1
+                c.want[env] = f"{clip_id}#{seed}#{self._episodes}"
+                c.frames[env] = ep.num_frames
+                c.truths[env] = {}
+        for env, ((_, seed), ep) in enumerate(zip(padded, eps)):
+            self._node.publish("episode", Episode(
+                episode_id=c.want[env], clip_id=ep.clip_id, seed=int(seed), support_side=ep.support_side,
+                start_frame=0, init_qpos=ep.init_qpos, init_qvel=ep.init_qvel, env=env))
+
+        def finished() -> bool:
+            self._check_procs()
+            return c.done()
+
+        if not _wait(finished, self.timeout_s, poll=0.02):
+            raise RuntimeError(f"trials {list(jobs)} did not finish within {self.timeout_s:.0f} s")
+        height = nominal_base_height()
+        trials = []
+        for env, ((clip_id, seed), ep) in enumerate(zip(jobs, eps)):
+            truths = [c.truths[env][t] for t in range(ep.num_frames)]
+            trials.append(Trial.from_truths(truths, ep.ref_keypoint_pos, support_side=ep.support_side,
+                                            ss_window=ep.ss_window, nominal_base_height=height, clip_id=clip_id,
+                                            seed=int(seed), policy=self.policy))
+        return trials
+
+
+def policy_hash(policy: str) -> str:
+    """Stable identity of a policy: the built-in's name, or the hash of the ONNX file's bytes."""
+    import pathlib
+
+    path = pathlib.Path(policy)
+    if path.is_file():
+        return "onnx:" + hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    return f"builtin:{policy}"
