@@ -70,6 +70,7 @@ Array = npt.NDArray[np.float64]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _NB = 6  # floating-base velocity coordinates in pinocchio's v
 _LEGS = [*g1.LEFT_LEG, *g1.RIGHT_LEG]
+_EXCESS_CAP = 0.03
 
 
 def _leg(hip_pitch: float, hip_roll: float, hip_yaw: float, knee: float, ankle_pitch: float,
@@ -90,6 +91,9 @@ class BalanceCfg:
     hip_strategy: float = 1.0
     """Fraction of the CoP the foot cannot deliver (clipping excess) asked of the horizontal ground force
     instead (angular momentum / hip strategy); 0 disables it."""
+    hip_excess_max: float = 0.03
+    """Cap (m) on the CoP excess the hip strategy takes over: the upper body can only give a bounded
+    burst of angular momentum (M g · 3 cm ≈ 10 N·m)."""
     horizontal_force: float = 1.0
     """Scale of the inverted-pendulum horizontal ground force ``M ω² (c − p)`` added to the contact
     wrench, which gives the stance-leg joints the torques that move the CoM as a rigid body; 0 keeps
@@ -105,6 +109,14 @@ class BalanceCfg:
     itself. Kinematic clips rarely respect the CoP limits — a 0.8 s, 11 cm weight shift followed at once
     by a lift needs the CoP centimetres off the foot if the CoM must follow it — the preview moves the CoM
     early and smoothly instead, and arrives over the stance foot by lift-off."""
+    shaping_hz: float = 0.0
+    """Natural frequency (Hz) of the critically damped filter the swing leg, waist and arm references
+    pass through (0: track the clip as it is). Clips may swing a leg half a metre in 0.4 s, a reaction
+    no foot can take; the filtered motion spreads it out at the price of some lag (the benchmark's
+    tracking tolerance is 0.5 m)."""
+    momentum_preview: bool = True
+    """Shift the previewed CMP by how far the clip's own ZMP leaves the stance sole (`reference_table`),
+    so the CoM leans against a fast swing's reaction before it comes."""
     com_target: str = "reference"
     """``'reference'``: steer the capture point to the reference's own CoM offset from its support;
     ``'support'``: to the support centre (sole centre, or the middle of the two soles)."""
@@ -130,6 +142,12 @@ class BalanceCfg:
     """Arm damping per arm."""
     kp_double: tuple[float, ...] = _leg(250.0, 300.0, 150.0, 300.0, 40.0, 40.0)
     """Leg stiffness while both feet support (the two legs and the floor close a kinematic loop)."""
+    whole_body_dynamics: bool = True
+    """Compute the feedforward from the full floating-base dynamics (mass matrix, the joint accelerations
+    the commanded contact wrench implies) instead of the quasi-static inverse dynamics."""
+    accel_weights: tuple[float, ...] = (5.0, 5.0, 5.0, 20.0, 1.0, 1.0, 5.0, 50.0)
+    """Costs of joint acceleration for `whole_body_dynamics`: stance hip pitch, roll, yaw, knee, ankle
+    pitch, roll; waist; every other joint (which follows its reference acceleration)."""
     double_support_com_release: bool = True
     """In double support, shift the legs' PD targets along the CoM direction (feet fixed, pelvis
     orientation kept) so they hold the *measured* CoM offset: the two legs and the floor close a
@@ -144,8 +162,8 @@ class BalanceCfg:
     """Gravitational acceleration (m/s²)."""
 
     def __post_init__(self) -> None:
-        for name, n in (("kp_stance", 6), ("kp_double", 6), ("kd_stance", 6), ("kp_swing", 6), ("kd_swing", 6),
-                        ("kp_waist", 3), ("kd_waist", 3), ("kp_arm", 7), ("kd_arm", 7)):
+        for name, n in (("kp_stance", 6), ("kd_stance", 6), ("kp_double", 6), ("kp_swing", 6), ("kd_swing", 6),
+                        ("kp_waist", 3), ("kd_waist", 3), ("kp_arm", 7), ("kd_arm", 7), ("accel_weights", 8)):
             value = getattr(self, name)
             if len(value) != n or min(value) < 0.0:
                 raise ValueError(f"BalanceCfg.{name} needs {n} non-negative gains, got {value!r}")
@@ -155,6 +173,16 @@ class BalanceCfg:
             raise ValueError("BalanceCfg.effort_fraction must be in (0, 1]")
         if self.com_target not in ("reference", "support"):
             raise ValueError(f"BalanceCfg.com_target must be 'reference' or 'support', got {self.com_target!r}")
+
+    def accel_weight_vector(self, stance: tuple[bool, bool]) -> Array:
+        """Per-joint cost of deviating from the desired joint acceleration (see `accel_weights`)."""
+        w_leg, w_waist, w_free = self.accel_weights[:6], self.accel_weights[6], self.accel_weights[7]
+        w = np.full(g1.NUM_DOF, w_free)
+        for leg, on in zip((g1.LEFT_LEG, g1.RIGHT_LEG), stance):
+            if on:
+                w[list(leg)] = w_leg
+        w[list(g1.WAIST)] = w_waist
+        return w
 
     def gains(self, stance: tuple[bool, bool]) -> tuple[Array, Array]:
         """Per-joint (kp, kd) for a support state (left, right in stance)."""
@@ -346,8 +374,12 @@ class ReferenceTable:
     dcm_in_sole: Array
     """(T, 2, 3) the capture-point target relative to each sole centre, in that sole's frame (m): the
     DCM whose CMP follows the reference CoM's ground projection (`dcm_preview`), at the CoM's height."""
+    joint_pos: Array
+    """(T, 29) joint targets for the joints that do not carry weight (shaped, see `BalanceCfg.shaping_hz`)."""
+    joint_vel: Array
+    """(T, 29) their velocities (rad/s)."""
     joint_acc: Array
-    """(T, 29) reference joint accelerations (rad/s²), from the joint velocities."""
+    """(T, 29) their accelerations (rad/s²)."""
 
 
 def dcm_preview(cmp: Array, omega: Array, dt: float) -> Array:
@@ -375,31 +407,106 @@ def dcm_preview(cmp: Array, omega: Array, dt: float) -> Array:
     return xi
 
 
-def reference_table(reference: Reference, *, gravity: float = 9.81) -> ReferenceTable:
-    """Precompute a clip's CoM and capture-point targets and joint accelerations (≈ 20 µs per frame)."""
+def shape_trajectory(q: Array, hz: float, dt: float, substeps: int = 8) -> tuple[Array, Array, Array]:
+    """Pass a (T, n) trajectory through a critically damped second-order filter (natural frequency
+    ``hz``), started at rest on the first sample; returns positions, velocities, accelerations."""
+    T = len(q)
+    w = 2.0 * math.pi * hz
+    x = q[0].copy()
+    v = np.zeros_like(x)
+    pos, vel, acc = np.empty_like(q), np.empty_like(q), np.empty_like(q)
+    h = dt / substeps
+    for t in range(T):
+        pos[t], vel[t] = x, v
+        acc[t] = w * w * (q[t] - x) - 2.0 * w * v
+        target = q[min(t + 1, T - 1)]
+        for k in range(substeps):
+            r = q[t] + (target - q[t]) * (k / substeps)
+            v = v + h * (w * w * (r - x) - 2.0 * w * v)
+            x = x + h * v
+    return pos, vel, acc
+
+
+def reference_table(reference: Reference, *, gravity: float = 9.81, cop_margin: float = 0.0,
+                    momentum_preview: bool = True, shaping_hz: float = 0.0) -> ReferenceTable:
+    """Precompute a clip's CoM and capture-point targets and joint accelerations (≈ 60 µs per frame).
+
+    With ``momentum_preview`` the CMP the capture-point target follows is the reference CoM's ground
+    projection, shifted in single support by however far the reference's own ZMP (its full multibody
+    dynamics, `pin.rnea` on the clip's finite-difference velocities and accelerations) leaves the
+    stance sole inset by ``cop_margin``: a fast swing whose reaction would push the CoP off the foot
+    is met by moving the CoM against it beforehand.
+    """
     model, soles = balance_model()
     data = model.createData()
     T = reference.num_frames
+    Q = np.zeros((T, model.nq))
     com_w = np.zeros((T, 3))
     sole_pos = np.zeros((T, 2, 3))
     sole_rot = np.zeros((T, 2, 3, 3))
     for t in range(T):
-        qp = _pin_q(reference.joint_pos[t], reference.root_quat[t])
-        qp[:3] = reference.root_pos[t]
-        com_w[t] = pin.centerOfMass(model, data, qp, False)
+        Q[t] = _pin_q(reference.joint_pos[t], reference.root_quat[t])
+        Q[t, :3] = reference.root_pos[t]
+        com_w[t] = pin.centerOfMass(model, data, Q[t], False)
         pin.updateFramePlacements(model, data)
         for i, f in enumerate(soles):
             sole_pos[t, i] = data.oMf[f].translation
             sole_rot[t, i] = data.oMf[f].rotation
+    if shaping_hz > 0.0:
+        jp, jv, ja = shape_trajectory(reference.joint_pos, shaping_hz, 1.0 / FPS)
+    else:
+        jp, jv = reference.joint_pos.copy(), reference.joint_vel.copy()
+        ja = np.gradient(jv, 1.0 / FPS, axis=0) if T > 1 else np.zeros_like(jv)
     height = np.maximum(com_w[:, 2] - sole_pos[:, :, 2].min(axis=1), 0.2)
+    cmp = com_w[:, :2].copy()
+    if momentum_preview and T > 2:
+        # the motion the robot is asked for: support legs as in the clip, the rest as shaped
+        Q_dyn = Q.copy()
+        for t in range(T):
+            free = np.ones(g1.NUM_DOF, dtype=bool)
+            for leg, on in zip((g1.LEFT_LEG, g1.RIGHT_LEG), reference.support[t] >= 0.5):
+                if on:
+                    free[list(leg)] = False
+            Q_dyn[t, 7:][free] = jp[t, free]
+        cmp += _zmp_excess(reference, Q_dyn, sole_pos, sole_rot, cop_margin)
     xi = com_w.copy()
-    xi[:, :2] = dcm_preview(com_w[:, :2], np.sqrt(gravity / height), 1.0 / FPS)
+    xi[:, :2] = dcm_preview(cmp, np.sqrt(gravity / height), 1.0 / FPS)
     com = np.einsum("tiba,tib->tia", sole_rot, com_w[:, None, :] - sole_pos)
     dcm = np.einsum("tiba,tib->tia", sole_rot, xi[:, None, :] - sole_pos)
-    acc = np.gradient(reference.joint_vel, 1.0 / FPS, axis=0) if T > 1 else np.zeros_like(reference.joint_vel)
-    for arr in (com, dcm, acc):
+    for arr in (com, dcm, jp, jv, ja):
         arr.flags.writeable = False
-    return ReferenceTable(com_in_sole=com, dcm_in_sole=dcm, joint_acc=acc)
+    return ReferenceTable(com_in_sole=com, dcm_in_sole=dcm, joint_pos=jp, joint_vel=jv, joint_acc=ja)
+
+
+def _zmp_excess(reference: Reference, Q: Array, sole_pos: Array, sole_rot: Array, margin: float) -> Array:
+    """(T, 2) how far (world xy) the clip's ZMP must move back to lie in the stance sole, inset by
+    ``margin``, per single-support frame (zero elsewhere)."""
+    model, _ = balance_model()
+    data = model.createData()
+    T = len(Q)
+    dt = 1.0 / FPS
+    V = np.array([pin.difference(model, Q[max(t - 1, 0)], Q[min(t + 1, T - 1)]) / (dt * (min(t + 1, T - 1)
+                  - max(t - 1, 0))) for t in range(T)])
+    A = np.gradient(V, dt, axis=0)
+    poly = _sole_polygon(margin)
+    out = np.zeros((T, 2))
+    for t in range(T):
+        on = reference.support[t] >= 0.5
+        if on.sum() != 1:
+            continue
+        i = int(np.argmax(on))
+        base_rows = pin.rnea(model, data, Q[t], V[t], A[t])[:_NB]
+        R = pin.Quaternion(Q[t, 6], Q[t, 3], Q[t, 4], Q[t, 5]).normalized().toRotationMatrix()
+        w = _net_wrench(base_rows, R, sole_pos[t, i] - Q[t, :3])
+        if w[2] <= 1e-6:
+            continue
+        zmp = np.array([-w[4], w[3]]) / w[2]  # from the sole centre, world axes
+        yaw = _yaw2(sole_rot[t, i])
+        local = yaw.T @ zmp
+        e = project_into_polygon(local, poly) - local
+        n = float(np.linalg.norm(e))
+        out[t] = yaw @ (e * min(1.0, _EXCESS_CAP / max(n, 1e-12)))
+    return out
 
 
 # --------------------------------------------------------------------------------------------------
@@ -447,6 +554,7 @@ class BalanceController:
         self._gains = {st: self.cfg.gains(st) for st in ((True, True), (True, False), (False, True),
                                                            (False, False))}
         self._limit = self.cfg.effort_fraction * g1.EFFORT_LIMIT
+        self._accel_weights = {st: self.cfg.accel_weight_vector(st) for st in self._gains}
         # double-support CoM release: base (6) + leg (12) columns, base-orientation rows, weights
         self._shift_cols = np.r_[0:_NB, [_NB + j for j in _LEGS]]
         self._base_rot_rows = np.zeros((3, len(self._shift_cols)))
@@ -482,7 +590,8 @@ class BalanceController:
         if hit is not None and hit[0] is reference:
             self._tables.move_to_end(key)
             return hit[1]
-        table = reference_table(reference)
+        table = reference_table(reference, gravity=self.cfg.gravity, cop_margin=self.cfg.cop_margin,
+                                momentum_preview=self.cfg.momentum_preview, shaping_hz=self.cfg.shaping_hz)
         self._tables[key] = (reference, table)
         while len(self._tables) > self._table_cache:
             self._tables.popitem(last=False)
@@ -565,17 +674,25 @@ class BalanceController:
         net[3] = fz * cop[1]
         net[4] = -fz * cop[0]
         # inverted-pendulum horizontal force towards the achievable CMP, and beyond it (hip strategy)
-        cmp_force = cmp - (1.0 - cfg.hip_strategy) * excess
+        hip = excess * min(1.0, cfg.hip_excess_max / max(float(np.linalg.norm(excess)), 1e-9))
+        cmp_force = cmp - excess + cfg.hip_strategy * hip
         net[0:2] += cfg.horizontal_force * self._mass * omega**2 * (r[:2] - cmp_force)
         lam = self._distribute(net, s, pos, yaw, stance, cop)
-        tau = tau_full[_NB:] - (J[0][:, _NB:].T @ lam[0] + J[1][:, _NB:].T @ lam[1])
+        if cfg.whole_body_dynamics:
+            tau = self._whole_body_torques(qp, vel, acc[_NB:], J, stance, lam)
+        else:
+            tau = tau_full[_NB:] - (J[0][:, _NB:].T @ lam[0] + J[1][:, _NB:].T @ lam[1])
         tau = np.clip(tau, -self._limit, self._limit)
 
         # 5. joint targets: the reference posture, the stance ankles in torque mode; in double support
         # the posture is shifted along the CoM direction so the PD leaves the CoM to the balance law
         kp, kd = self._gains[stance]
-        q_t = ref.joint_pos[f].copy()
-        dq_t = ref.joint_vel[f].copy()
+        q_t = table.joint_pos[f].copy()
+        dq_t = table.joint_vel[f].copy()
+        for leg, on in zip((g1.LEFT_LEG, g1.RIGHT_LEG), stance):
+            if on:  # a support leg follows the clip itself (its ankles: torque mode below)
+                q_t[list(leg)] = ref.joint_pos[f, list(leg)]
+                dq_t[list(leg)] = ref.joint_vel[f, list(leg)]
         if stance[0] and stance[1] and cfg.double_support_com_release:
             q_t[_LEGS] += self._com_shift(J, J_c, r[:2] - r_t)
         if cfg.ankle_torque_mode:
@@ -588,6 +705,32 @@ class BalanceController:
         diag = BalanceDiagnostics(stance=stance, weights=weights, capture_point=xi, capture_target=xi_t,
                                   cop=cop, cop_excess=excess, wrenches=lam, tau=tau)
         return targets, diag
+
+    def _whole_body_torques(self, qp: Array, vel: Array, acc_des: Array, J: list[Array],
+                            stance: tuple[bool, bool], lam: Array) -> Array:
+        """Joint torques of the full floating-base dynamics for the commanded contact wrenches.
+
+        The wrenches fix the robot's centroidal momentum rate; the joint accelerations that go with it
+        (base rows of ``M a + h = Sᵀ τ + Σ Jᵢᵀ λᵢ`` and the support soles fixed, ``Jᵢ a = 0``) are the
+        weighted least-norm deviation from ``acc_des`` (`BalanceCfg.accel_weights`): cheap stance ankles
+        make the whole body pivot about them (ankle strategy); a CMP the feet cannot provide is found
+        in the next cheapest joints — the stance hip and the waist (hip strategy). Then
+        ``τ = (M a + h)_j − Σ J_{i,j}ᵀ λᵢ``.
+        """
+        model, data = self._model, self._data
+        M = pin.crba(model, data, qp)
+        M = np.triu(M) + np.triu(M, 1).T
+        h = pin.rnea(model, data, qp, vel, np.zeros(model.nv))
+        rows = [i for i in range(2) if stance[i]]
+        K = np.vstack([J[i] for i in rows])
+        wrench_b = sum(J[i][:, :_NB].T @ lam[i] for i in rows)
+        E = np.vstack([M[:_NB], K])
+        d = np.concatenate([wrench_b - h[:_NB], np.zeros(K.shape[0])])
+        x0 = np.concatenate([np.zeros(_NB), acc_des])
+        hinv = np.concatenate([np.full(_NB, 1e3), 1.0 / self._accel_weights[stance]])
+        EH = E * hinv
+        x = x0 + EH.T @ np.linalg.solve(EH @ E.T, d - E @ x0)
+        return np.asarray((M[_NB:] @ x + h[_NB:]) - sum(J[i][:, _NB:].T @ lam[i] for i in rows))
 
     def _com_shift(self, J: list[Array], J_c: Array, d: Array) -> Array:
         """Leg-joint displacement (12,) that moves the CoM horizontally by ``d`` with both soles fixed

@@ -5,25 +5,28 @@ A clip is double support → weight shift → single support on one leg → retu
 - frames ``[0, ss_start)``: both feet flat; the CoM moves (minimum-jerk) from between the feet to over
   the support foot's sole centre; pelvis height, pelvis orientation, waist and arms move from a rest
   posture towards the first key pose;
-- frames ``[ss_start, ss_end)``, the single-support window (≈ 3.3 s): the swing foot rises flat by a few
-  centimetres, then its leg blends into 1–3 key poses (forward raise, side raise, back kick or a mix, with
-  straight or bent knee) and moves between them, and finally comes back down flat onto the spot it
-  left. Pelvis height (squat depth), pelvis orientation, waist and arms move between key values too;
-  the CoM target wanders a few millimetres around the sole centre;
-- frames ``[ss_end, 249)``: both feet flat again, the CoM returns between the feet.
+- frames ``[ss_start, ss_end)``, the single-support window (≈ 3.3 s): the swing foot rises flat, its
+  leg moves into 1–3 key poses (forward raise, side raise, back kick, front-side, knee-up; straight or
+  bent knee) and between them, then comes back down flat onto the spot it left. Pelvis height (squat
+  depth), pelvis orientation, waist and arms move between key values too; the CoM target wanders a few
+  millimetres around the sole centre;
+- frames ``[ss_end, 249)``: both feet flat again; the CoM returns between the feet.
 
-Why the swing leg is keyed in joint space: a key pose drawn as leg joint angles is reachable and
-natural by construction (a Cartesian foot target behind a deep squat, say, is not — the IK then turns
-the whole body around the support hip). Near the floor the swing foot is instead held by a
-floor-anchored Cartesian target (flat, rising vertically); the blend weight β goes 0 → 1 after lift-off
-and back before touch-down.
+How the swing foot is specified. Its keys are drawn as *leg joint angles*: a key pose so drawn is
+reachable and natural by construction (a Cartesian foot target behind a deep squat is not — the IK then
+turns the whole body about the support hip). The leg's path is a minimum-jerk joint-space track that
+starts at the leg's actual pose at lift-off and returns to it at touch-down (so lift-off and landing
+follow the arcs a knee and hip make, not straight lines). The IK, however, tracks the *sole centre* of
+that path in Cartesian space, relative to the pelvis origin in world axes, computed by forward
+kinematics under the designed pelvis orientation; near the floor it is blended (weight β: 0 on the
+floor, 1 in the air) with a floor-anchored target that rises vertically and keeps the foot flat.
 
-Hitting the class: the per-clip mean pelvis height is affine in the pelvis offset and is solved for
-exactly. The swing-foot height depends on where balance puts the pelvis, so the leg keys are scaled by
-a *lift* λ ∈ (0, 1] (λ = 0: the leg hangs just off the floor) chosen so that the predicted mean hits the
-target; the generator re-predicts from the solved pelvis motion and re-solves once if needed.
+Hitting the class. The mean pelvis height is affine in the pelvis offset and is solved for exactly.
+For the swing foot, each frame's sole target is the segment from a low point (under the hip, a few
+centimetres off the floor) to the raw path point, at fraction λ ∈ [0, 1]: the mean sole height is affine
+in λ, so λ is solved for exactly too (λ > 1 means the drawn keys cannot reach the class: redraw).
 
-Every track is a chain of minimum-jerk segments (`trajectory.keyed`), so the targets are C².
+Every track is a chain of minimum-jerk segments (`trajectory.keyed`), so all targets are C².
 """
 
 from __future__ import annotations
@@ -45,69 +48,80 @@ from ddc.robot import feet, g1, kinematics
 Array = npt.NDArray[np.float64]
 
 W_PELVIS_Z = 20.0
+"""Weight of the pelvis-height task (per m²)."""
 W_SWING = 20.0
+"""Weight of the swing sole-centre position task (per m²)."""
 W_FOOT_ROT = 1.0
+"""Weight of the swing-foot orientation task in the air (per rad²)."""
 W_FLAT = 20.0
+"""Extra weight, × (1 − β)², that keeps the swing foot flat near the floor."""
 W_SWING_LEG = 0.05
+"""Posture weight pulling the swing leg towards its key joints in the air (redundancy only)."""
 W_LEG = 1e-3
 W_WAIST = 0.05
 W_ARM = 0.1
 W_PELVIS_ROT = np.array([0.1, 0.1, 0.5])
+"""Pelvis orientation weights (world x, y, z components; low on roll/pitch: balance decides those)."""
+
+PATH_SMOOTHING = 0.03
+"""Width (m) of the smooth max that keeps the raw swing path above the clearance height."""
 
 J = g1.JOINT_INDEX
 LEG_JOINTS = ("hip_pitch", "hip_roll", "hip_yaw", "knee", "ankle_pitch", "ankle_roll")
-HANG = np.array([-0.25, 0.05, 0.0, 0.45, -0.2, 0.0])
-"""Swing-leg joints (hip pitch, hip roll *outward*, hip yaw *outward*, knee, ankle pitch, ankle roll) the
-posture term pulls towards at λ = 0."""
-FLOOR_LEG = np.array([-0.35, 0.05, 0.0, 0.7, -0.35, 0.0])
-"""Swing-leg joints (outward convention) the raw leg track starts from at lift-off and returns to at
-touch-down."""
+LEG_REST = np.array([-0.3, 0.1, 0.08, 0.65, -0.35, 0.0])
+"""Posture reference of both legs (outward convention: hip roll and yaw > 0 turn the leg out), at low
+weight. The slight abduction keeps a deep squat's thighs clear of the pelvis shell."""
 MODES = ("front", "side", "back", "front-side", "knee-up")
+"""Families of swing-leg key poses."""
 
 _UPPER = tuple(n for n in g1.JOINT_NAMES if "shoulder" in n or "elbow" in n or "wrist" in n or "waist" in n)
 
 
 def leg_indices(side: str) -> list[int]:
+    """Joint indices of one leg in `LEG_JOINTS` order."""
     return [J[f"{side}_{n}_joint"] for n in LEG_JOINTS]
 
 
 def leg_signs(side: str) -> Array:
-    """Sign that maps "outward" leg angles (roll, yaw) to the joint convention of ``side``."""
+    """Per-joint sign mapping the outward convention (roll, yaw > 0 turn the leg out) to ``side``'s joints."""
     out = 1.0 if side == "left" else -1.0
     return np.array([1.0, out, out, 1.0, 1.0, out])
 
 
-def _rpy(rpy: Array) -> Array:
+def rpy_matrix(rpy: Array) -> Array:
+    """Rotation matrix of roll, pitch, yaw (pinocchio's convention: R = Rz(yaw) Ry(pitch) Rx(roll))."""
     return np.asarray(pin.rpy.rpyToMatrix(float(rpy[0]), float(rpy[1]), float(rpy[2])))
 
 
 def sample_leg_key(rng: np.random.Generator, mode: str) -> Array:
-    """A raw (λ = 1) swing-leg key in outward convention, for one of `MODES`."""
+    """A raw (λ = 1) swing-leg key in the outward convention, for one of `MODES`."""
     u = rng.uniform
     if mode == "front":
-        leg = [u(-2.35, -0.9), u(0.0, 0.35), u(-0.2, 0.35), u(0.05, 0.9), u(-0.5, 0.3), 0.0]
+        leg = [u(-2.35, -0.9), u(0.05, 0.35), u(-0.1, 0.35), u(0.05, 0.9), u(-0.5, 0.3), 0.0]
     elif mode == "side":
-        leg = [u(-0.7, 0.15), u(0.7, 1.5), u(-0.3, 0.3), u(0.05, 0.9), u(-0.4, 0.3), 0.0]
+        leg = [u(-0.7, 0.15), u(0.7, 1.5), u(-0.2, 0.3), u(0.05, 0.9), u(-0.4, 0.3), 0.0]
     elif mode == "back":
-        leg = [u(0.1, 1.0), u(0.0, 0.35), u(-0.2, 0.3), u(1.0, 2.2), u(-0.4, 0.4), 0.0]
+        leg = [u(0.1, 1.0), u(0.05, 0.35), u(-0.1, 0.3), u(1.0, 2.2), u(-0.4, 0.4), 0.0]
     elif mode == "front-side":
         leg = [u(-1.8, -0.6), u(0.4, 1.1), u(-0.1, 0.5), u(0.05, 1.0), u(-0.5, 0.3), 0.0]
     elif mode == "knee-up":
-        leg = [u(-2.2, -1.3), u(0.0, 0.5), u(-0.2, 0.4), u(1.2, 2.2), u(-0.5, 0.3), 0.0]
+        leg = [u(-2.2, -1.3), u(0.05, 0.5), u(-0.1, 0.4), u(1.2, 2.2), u(-0.5, 0.3), 0.0]
     else:
-        raise ValueError(f"unknown mode {mode!r}")
+        raise ValueError(f"unknown swing-leg mode {mode!r}; expected one of {MODES}")
     return np.array(leg)
 
 
-def _arm_pose(rng: np.random.Generator, spread: float) -> dict[str, float]:
-    """A random arm/waist posture; ``spread`` ∈ [0, 1] scales how far from the rest pose it goes.
+def _arm_pose(rng: np.random.Generator, spread: float, swing_side: str | None = None) -> dict[str, float]:
+    """A random arm and waist posture; ``spread`` ∈ [0, 1] scales how far from the rest pose it goes.
 
-    Arms are kept away from the body (shoulder roll outward) so they do not cut through a raised leg.
+    The arms are kept out from the body (shoulder roll ≥ 0.3, ≥ 0.6 on the swing side) so a hanging
+    hand does not cut through a raised thigh.
     """
     pose: dict[str, float] = {}
     for side, sign in (("left", 1.0), ("right", -1.0)):
         pose[f"{side}_shoulder_pitch_joint"] = float(rng.uniform(0.3 - 1.8 * spread, 0.3 + 0.2 * spread))
-        pose[f"{side}_shoulder_roll_joint"] = sign * float(rng.uniform(0.2 + 0.2 * spread, 0.25 + 1.1 * spread))
+        low = 0.6 if side == swing_side else 0.3 + 0.2 * spread
+        pose[f"{side}_shoulder_roll_joint"] = sign * float(rng.uniform(low, max(low, 0.35 + 1.0 * spread)))
         pose[f"{side}_shoulder_yaw_joint"] = float(rng.uniform(-0.4, 0.4) * spread)
         pose[f"{side}_elbow_joint"] = float(rng.uniform(0.2, 0.6 + 0.8 * spread))
         pose[f"{side}_wrist_roll_joint"] = float(rng.uniform(-0.3, 0.3) * spread)
@@ -123,302 +137,9 @@ def _upper_vector(pose: dict[str, float]) -> Array:
     return np.array([pose[n] for n in _UPPER])
 
 
-@dataclass(frozen=True, kw_only=True)
-class Design:
-    """Everything drawn at random for one clip, before the lift λ is chosen."""
-
-    cls: str
-    support: int
-    """0: the left foot supports (the right swings), 1: the right supports."""
-    pelvis_target: float
-    """Per-clip mean pelvis height the design aims at (m)."""
-    swing_target: float
-    """Per-clip mean swing sole-centre height the design aims at (m)."""
-    ss_start: int
-    ss_end: int
-    """Single-support window ``[ss_start, ss_end)``."""
-    support_pose: pin.SE3
-    """World pose of the support foot's ankle-roll frame (fixed for the whole clip)."""
-    swing_floor_pose: pin.SE3
-    """World pose of the swing foot's ankle-roll frame while it stands on the floor."""
-    com_xy: Array
-    pelvis_z: Array
-    pelvis_rpy: Array
-    beta: Array
-    """0: the swing foot follows the floor-anchored target; 1: its leg follows the key poses."""
-    swing_anchor: Array
-    """Floor-anchored swing sole-centre target (world, [T, 3]): the floor spot plus a vertical lift."""
-    lift: Array
-    """Vertical lift of that anchor ([T], m)."""
-    leg_raw: Array
-    """Raw (λ = 1) swing-leg track, outward convention ([T, 6])."""
-    offset_raw: Array
-    """Swing sole-centre offset from the pelvis origin (world axes, [T, 3]) of the raw leg track under the
-    design's pelvis orientation: the λ = 1 end of the swing path."""
-    offset_low: Array
-    """The λ = 0 end: under the swing hip, ``clearance`` above the floor (world axes, [T, 3])."""
-    foot_rot_raw: Array
-    """Swing-foot orientation (world, [T, 3, 3]) of the raw leg track under the design's pelvis
-    orientation (identity outside the air phase)."""
-    clearance: float
-    """Sole-centre height of the λ = 0 pose (m)."""
-    upper: Array
-    """Waist and arm posture track ([T, len(_UPPER)])."""
-    params: dict[str, float | int | str]
-
-    @property
-    def num_frames(self) -> int:
-        return int(self.pelvis_z.shape[0])
-
-    @property
-    def swing_side(self) -> str:
-        return "right" if self.support == 0 else "left"
-
-    def leg_track(self, lift_scale: float) -> Array:
-        """Swing-leg joint track (joint convention, [T, 6]) for lift λ."""
-        out = HANG + lift_scale * (self.leg_raw - HANG)
-        return out * leg_signs(self.swing_side)
-
-    def swing_offset(self, lift_scale: float) -> Array:
-        """Pelvis-relative swing sole-centre target for lift λ ([T, 3])."""
-        return self.offset_low + lift_scale * (self.offset_raw - self.offset_low)
-
-    def sole_height(self, lift_scale: float) -> Array:
-        """Designed swing sole-centre height per frame ([T]), with the floor-anchored blend."""
-        air = self.pelvis_z + self.swing_offset(lift_scale)[:, 2]
-        return (1.0 - self.beta) * self.lift + self.beta * air
-
-    def lift_for(self, swing_mean: float) -> float:
-        """The λ whose designed per-clip mean swing height is ``swing_mean`` (linear in λ)."""
-        a = float(self.sole_height(0.0).mean())
-        b = float(self.sole_height(1.0).mean()) - a
-        return (swing_mean - a) / b if b > 1e-9 else float("inf")
-
-    def plan(self, lift_scale: float) -> Plan:
-        """The per-frame IK targets for lift λ."""
-        T = self.num_frames
-        posture = np.tile(g1.DEFAULT_POSE, (T, 1))
-        weight = np.full((T, g1.NUM_DOF), W_LEG)
-        upper_idx = [J[n] for n in _UPPER]
-        posture[:, upper_idx] = self.upper
-        for n in _UPPER:
-            weight[:, J[n]] = W_WAIST if "waist" in n else W_ARM
-        leg = leg_indices(self.swing_side)
-        posture[:, leg] = np.where(self.beta[:, None] > 0, self.leg_track(lift_scale), posture[:, leg])
-        weight[:, leg] += W_SWING_LEG * self.beta[:, None]
-        return Plan(
-            design=self,
-            lift_scale=lift_scale,
-            posture=posture,
-            posture_weight=weight,
-            swing_offset=self.swing_offset(lift_scale),
-            foot_rot=self.foot_rot_target(lift_scale),
-        )
-
-    def foot_rot_target(self, lift_scale: float) -> Array:
-        """Swing-foot orientation target per frame: flat on the floor, turning (slerp by β·λ) into the
-        orientation the raw leg pose gives the foot."""
-        out = np.tile(self.swing_floor_pose.rotation, (self.num_frames, 1, 1))
-        flat = pin.Quaternion(self.swing_floor_pose.rotation)
-        for k in np.flatnonzero(self.beta > 0):
-            raw = pin.Quaternion(self.foot_rot_raw[k])
-            out[k] = flat.slerp(float(self.beta[k] * lift_scale), raw).toRotationMatrix()
-        return out
-
-
-@dataclass(frozen=True, kw_only=True)
-class Plan:
-    """A `Design` with its lift chosen: what the IK is asked frame by frame."""
-
-    design: Design
-    lift_scale: float
-    posture: Array
-    posture_weight: Array
-    swing_offset: Array
-    foot_rot: Array
-
-    @property
-    def num_frames(self) -> int:
-        return self.design.num_frames
-
-    def in_double_support(self, k: int) -> bool:
-        return not (self.design.ss_start <= k < self.design.ss_end)
-
-    def targets(self, k: int) -> FrameTargets:
-        """The IK targets of frame ``k``."""
-        d = self.design
-        common = dict(
-            com_xy=d.com_xy[k],
-            posture=self.posture[k],
-            posture_weight=self.posture_weight[k],
-            pelvis_z=float(d.pelvis_z[k]),
-            pelvis_z_weight=W_PELVIS_Z,
-            pelvis_rot=_rpy(d.pelvis_rpy[k]),
-            pelvis_rot_weight=W_PELVIS_ROT,
-        )
-        if self.in_double_support(k):
-            return FrameTargets(**common, swing_pose=d.swing_floor_pose)  # type: ignore[arg-type]
-        return FrameTargets(
-            **common,  # type: ignore[arg-type]
-            swing_pos=self.swing_offset[k],
-            swing_pos_rel=float(d.beta[k]),
-            swing_pos_abs=d.swing_anchor[k],
-            swing_pos_weight=W_SWING,
-            swing_rot=self.foot_rot[k],
-            swing_rot_weight=W_FOOT_ROT + W_FLAT * (1.0 - float(d.beta[k])) ** 2,
-        )
-
-
-def sample_design(rng: np.random.Generator, cls: str, support: int, cfg: GeneratorCfg) -> Design:
-    """Draw one clip design for class ``cls`` with the given support foot (0 left, 1 right)."""
-    T = cfg.num_frames
-    frames = np.arange(T, dtype=np.float64)
-    (p_lo, p_hi), (f_lo, f_hi) = classes.bin_range(cls)
-    inset = 0.003
-    pelvis_target = float(rng.uniform(p_lo + inset, p_hi - inset))
-    swing_target = float(rng.uniform(f_lo + inset, f_hi - inset))
-
-    s = 1.0 if support == 1 else -1.0  # lateral sign of the swing foot
-    width = float(rng.uniform(*cfg.stance_width))
-    stagger = float(rng.uniform(-0.03, 0.03))
-    support_pose = pin.SE3(np.eye(3), np.array([-stagger / 2, -s * width / 2, feet.SOLE_HEIGHT]))
-    swing_floor_pose = pin.SE3(np.eye(3), np.array([stagger / 2, s * width / 2, feet.SOLE_HEIGHT]))
-    sup_sole = np.asarray(support_pose.act(feet.SOLE_CENTER_FOOT))
-    swing_sole = np.asarray(swing_floor_pose.act(feet.SOLE_CENTER_FOOT))
-    mid = 0.5 * (sup_sole + swing_sole)
-
-    ss_start = int(rng.integers(cfg.ss_start[0], cfg.ss_start[1] + 1))
-    ss_end = ss_start + int(rng.integers(cfg.ss_frames[0], cfg.ss_frames[1] + 1))
-    n_lift = int(rng.integers(cfg.lift_frames[0], cfg.lift_frames[1] + 1))
-    clearance = float(rng.uniform(*cfg.lift_clearance))
-    n_vert = max(4, n_lift // 2)
-    up0 = ss_start - 1.0  # the last double-support frame: the foot starts to move right after it
-    down1 = float(ss_end)  # the first double-support frame after the window: the foot is back
-    in_ss = (frames >= ss_start) & (frames < ss_end)
-    lift = clearance * np.minimum(ramp(frames, up0, up0 + n_vert), ramp(-frames, -down1, -(down1 - n_vert)))
-    beta = np.minimum(
-        ramp(frames, up0 + n_vert / 2, up0 + n_vert / 2 + n_lift),
-        ramp(-frames, -(down1 - n_vert / 2), -(down1 - n_vert / 2 - n_lift)),
-    )
-    beta[~in_ss] = 0.0
-    lift[~in_ss] = 0.0
-    first_key = int(math.ceil(up0 + n_vert / 2 + n_lift))
-    last_key = int(math.floor(down1 - n_vert / 2 - n_lift))
-
-    # key times inside the single-support window
-    n_keys = int(rng.choice([1, 2, 2, 3, 3]))
-    span = last_key - first_key
-    transitions = rng.uniform(30, 45, size=n_keys - 1)
-    while n_keys > 1 and transitions.sum() > span - 10 * n_keys:
-        n_keys -= 1
-        transitions = transitions[:-1]
-    holds = rng.dirichlet(np.ones(n_keys)) * (span - transitions.sum())
-    times: list[tuple[float, float]] = []
-    t = float(first_key)
-    for i in range(n_keys):
-        times.append((t, t + float(holds[i])))
-        t = times[-1][1] + (float(transitions[i]) if i < n_keys - 1 else 0.0)
-    times[-1] = (times[-1][0], float(last_key))
-
-    # key values
-    first_mode = str(rng.choice(MODES))
-    modes = [first_mode] + [str(rng.choice(MODES)) if rng.random() < 0.5 else first_mode for _ in range(n_keys - 1)]
-    legs = [sample_leg_key(rng, m) for m in modes]
-    pelvis_dz = rng.uniform(-0.03, 0.03, size=n_keys)
-    depth = float(np.clip(0.72 - pelvis_target, 0.0, 0.35))
-    lean = np.clip(1.1 * depth + rng.uniform(-0.1, 0.15, size=n_keys), -0.1, 0.6)
-    rpy = np.stack(
-        [rng.uniform(-0.06, 0.06, size=n_keys), lean, rng.uniform(-0.2, 0.2, size=n_keys)], axis=1
-    )
-    spread = float(rng.uniform(0.3, 1.0))
-    upper_keys = [_upper_vector(_arm_pose(rng, spread)) for _ in range(n_keys)]
-    com_off = np.stack([rng.uniform(-0.02, 0.015, size=n_keys), rng.uniform(-0.004, 0.004, size=n_keys)], axis=1)
-
-    rest_start = _upper_vector(_arm_pose(rng, 0.1))
-    rest_end = _upper_vector(_arm_pose(rng, 0.1))
-    rest_rpy = np.array([0.0, 1.0 * depth + float(rng.uniform(0.0, 0.1)), 0.0])
-    dz_start, dz_end = rng.uniform(-0.02, 0.02, size=2)
-    end_arrive = min(float(T - 4), float(ss_end) + float(rng.uniform(22, 32)))
-
-    def track(start: npt.ArrayLike, keys: list[Array] | Array, end: npt.ArrayLike) -> Array:
-        ks: list[tuple[float, float, npt.ArrayLike]] = [(0.0, 2.0, start)]
-        ks += [(a, lv, v) for (a, lv), v in zip(times, keys)]
-        ks.append((end_arrive, float(T - 1), end))
-        return keyed(T, ks)
-
-    pelvis_dz_track = track([dz_start], pelvis_dz[:, None], [dz_end])[:, 0]
-    pelvis_offset = pelvis_target - float(pelvis_dz_track.mean())
-    pelvis_z = pelvis_offset + pelvis_dz_track
-    pelvis_rpy = track(rest_rpy, rpy, rest_rpy)
-    upper = track(rest_start, upper_keys, rest_end)
-    # the leg leaves from and returns to a floor pose, so lift-off and touch-down follow natural
-    # (joint-space) arcs rather than straight lines
-    leg_keys: list[tuple[float, float, npt.ArrayLike]] = [(up0, up0, FLOOR_LEG)]
-    leg_keys += [(a, lv, v) for (a, lv), v in zip(times, legs)]
-    leg_keys.append((down1, down1, FLOOR_LEG))
-    leg_raw = keyed(T, leg_keys)
-
-    com_keys: list[tuple[float, float, npt.ArrayLike]] = [(0.0, 3.0, mid[:2])]
-    for i, ((a, lv), off) in enumerate(zip(times, com_off)):
-        arrive = float(ss_start - 5) if i == 0 else a
-        leave = float(ss_end + 3) if i == n_keys - 1 else lv
-        com_keys.append((arrive, leave, sup_sole[:2] + off))
-    com_keys.append((float(T - 5), float(T - 1), mid[:2]))
-    com_xy = keyed(T, com_keys)
-
-    swing_anchor = swing_sole[None, :] + lift[:, None] * np.array([0.0, 0.0, 1.0])
-    swing_side = "right" if support == 0 else "left"
-    predictor = SolePredictor(swing_side)
-    rot = np.stack([_rpy(r) for r in pelvis_rpy])
-    air = np.flatnonzero(beta > 0)
-    offset_raw = np.zeros((T, 3))
-    offset_low = np.zeros((T, 3))
-    leg_track = leg_raw * leg_signs(swing_side)
-    rel_pos, rel_rot = predictor.sole_in_pelvis(leg_track[air])
-    offset_raw[air] = np.einsum("tij,tj->ti", rot[air], rel_pos)
-    foot_rot = np.tile(np.eye(3), (T, 1, 1))
-    foot_rot[air] = np.einsum("tij,tjk->tik", rot[air], rel_rot)
-    hip = np.einsum("tij,j->ti", rot[air], predictor.hip_in_pelvis)
-    offset_low[air, :2] = hip[:, :2]
-    offset_low[air, 2] = clearance - pelvis_z[air]
-    params: dict[str, float | int | str] = {
-        "stance_width": width,
-        "stagger": stagger,
-        "n_keys": n_keys,
-        "modes": ",".join(modes),
-        "lift_frames": n_lift,
-        "lift_clearance": clearance,
-        "pelvis_offset": float(pelvis_offset),
-        "arm_spread": spread,
-    }
-    return Design(
-        cls=cls,
-        support=support,
-        pelvis_target=pelvis_target,
-        swing_target=swing_target,
-        ss_start=ss_start,
-        ss_end=ss_end,
-        support_pose=support_pose,
-        swing_floor_pose=swing_floor_pose,
-        com_xy=com_xy,
-        pelvis_z=pelvis_z,
-        pelvis_rpy=pelvis_rpy,
-        beta=beta,
-        swing_anchor=swing_anchor,
-        lift=lift,
-        leg_raw=leg_raw,
-        offset_raw=offset_raw,
-        offset_low=offset_low,
-        foot_rot_raw=foot_rot,
-        clearance=clearance,
-        upper=upper,
-        params=params,
-    )
-
-
 class SolePredictor:
-    """Predicts the swing sole-centre height from the swing-leg joints and a pelvis pose, by forward
-    kinematics of the leg alone (pelvis at the origin)."""
+    """Forward kinematics of one leg with the pelvis at the origin: the swing sole centre and foot
+    orientation in the pelvis frame."""
 
     def __init__(self, swing_side: str) -> None:
         self.model = kinematics.pin_model()
@@ -448,5 +169,333 @@ class SolePredictor:
         return pos, rot
 
 
-def with_changes(design: Design, **changes: object) -> Design:
-    return dataclasses.replace(design, **changes)  # type: ignore[arg-type]
+@dataclass(frozen=True, kw_only=True)
+class Design:
+    """Everything drawn at random for one clip. The swing-leg path (``leg_raw`` and what follows from
+    it) is filled in by `with_lift_off` once the leg's pose at lift-off is known."""
+
+    cls: str
+    support: int
+    """0: the left foot supports (the right swings), 1: the right supports."""
+    pelvis_target: float
+    """Per-clip mean pelvis height the design aims at (m)."""
+    swing_target: float
+    """Per-clip mean swing sole-centre height the design aims at (m)."""
+    ss_start: int
+    ss_end: int
+    """Single-support window ``[ss_start, ss_end)``."""
+    support_pose: pin.SE3
+    """World pose of the support foot's ankle-roll frame (fixed for the whole clip)."""
+    swing_floor_pose: pin.SE3
+    """World pose of the swing foot's ankle-roll frame while it stands on the floor."""
+    com_xy: Array
+    """Horizontal CoM target ([T, 2])."""
+    pelvis_z: Array
+    pelvis_rpy: Array
+    beta: Array
+    """Blend of the swing target: 0 floor-anchored, 1 the leg path ([T])."""
+    swing_anchor: Array
+    """Floor-anchored swing sole-centre target (world, [T, 3]): the floor spot plus a vertical lift."""
+    lift: Array
+    """Vertical lift of that anchor ([T], m)."""
+    clearance: float
+    """Sole-centre height of the λ = 0 end of the swing path (m)."""
+    leg_keys: tuple[tuple[float, float, tuple[float, ...]], ...]
+    """Raw swing-leg keys (arrive, leave, outward-convention joints) inside the window."""
+    upper: Array
+    """Waist and arm posture track ([T, 17])."""
+    params: dict[str, float | int | str]
+    """Scalar design parameters (recorded in the clip metadata)."""
+    leg_raw: Array | None = None
+    """Raw (λ = 1) swing-leg path, outward convention ([T, 6]); None until `with_lift_off`."""
+    offset_raw: Array | None = None
+    """Sole-centre offset from the pelvis origin (world axes, [T, 3]) along the raw path."""
+    offset_low: Array | None = None
+    """The λ = 0 end: under the swing hip, ``clearance`` above the floor (world axes, [T, 3])."""
+    foot_rot_raw: Array | None = None
+    """Swing-foot orientation (world, [T, 3, 3]) along the raw path."""
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.pelvis_z.shape[0])
+
+    @property
+    def swing_side(self) -> str:
+        return "right" if self.support == 0 else "left"
+
+    @property
+    def lift_off_frame(self) -> int:
+        """The last double-support frame before the window: the leg's path starts from its pose there."""
+        return self.ss_start - 1
+
+    def with_lift_off(self, leg_joints: Array) -> Design:
+        """The design with its swing-leg path, starting from and returning to ``leg_joints`` (the swing
+        leg's joint angles at the lift-off frame, joint convention)."""
+        T = self.num_frames
+        signs = leg_signs(self.swing_side)
+        start = np.asarray(leg_joints, dtype=np.float64) * signs
+        up0, down1 = float(self.ss_start - 1), float(self.ss_end)
+        keys: list[tuple[float, float, npt.ArrayLike]] = [(up0, up0, start)]
+        keys += [(a, lv, np.array(v)) for a, lv, v in self.leg_keys]
+        keys.append((down1, down1, start))
+        leg_raw = keyed(T, keys)
+        predictor = SolePredictor(self.swing_side)
+        rot = np.stack([rpy_matrix(r) for r in self.pelvis_rpy])
+        air = np.flatnonzero(self.beta > 0)
+        offset_raw = np.zeros((T, 3))
+        offset_low = np.zeros((T, 3))
+        foot_rot = np.tile(np.eye(3), (T, 1, 1))
+        rel_pos, rel_rot = predictor.sole_in_pelvis((leg_raw * signs)[air])
+        offset_raw[air] = np.einsum("tij,tj->ti", rot[air], rel_pos)
+        # where the joint-space path would dip below the clearance height (a knee straightening right
+        # after lift-off, say), lift it smoothly: h ← c + smax(h − c), smax(x) = (x + √(x² + w²)) / 2
+        height = self.pelvis_z[air] + offset_raw[air, 2] - self.clearance
+        height = 0.5 * (height + np.sqrt(height**2 + PATH_SMOOTHING**2))
+        offset_raw[air, 2] = self.clearance + height - self.pelvis_z[air]
+        foot_rot[air] = np.einsum("tij,tjk->tik", rot[air], rel_rot)
+        hip = np.einsum("tij,j->ti", rot[air], predictor.hip_in_pelvis)
+        offset_low[air, :2] = hip[:, :2]
+        offset_low[air, 2] = self.clearance - self.pelvis_z[air]
+        return dataclasses.replace(
+            self, leg_raw=leg_raw, offset_raw=offset_raw, offset_low=offset_low, foot_rot_raw=foot_rot
+        )
+
+    def _path(self) -> tuple[Array, Array, Array, Array]:
+        if self.leg_raw is None or self.offset_raw is None or self.offset_low is None or self.foot_rot_raw is None:
+            raise RuntimeError("Design.with_lift_off has not been called: the swing-leg path is unknown")
+        return self.leg_raw, self.offset_raw, self.offset_low, self.foot_rot_raw
+
+    def swing_offset(self, lift_scale: float) -> Array:
+        """Pelvis-relative swing sole-centre target for lift λ ([T, 3])."""
+        _, raw, low, _ = self._path()
+        return low + lift_scale * (raw - low)
+
+    def sole_height(self, lift_scale: float) -> Array:
+        """Designed swing sole-centre height per frame ([T]), including the floor-anchored blend."""
+        air = self.pelvis_z + self.swing_offset(lift_scale)[:, 2]
+        return (1.0 - self.beta) * self.lift + self.beta * air
+
+    def lift_for(self, swing_mean: float) -> float:
+        """The λ whose designed per-clip mean swing sole height is ``swing_mean`` (affine in λ)."""
+        a = float(self.sole_height(0.0).mean())
+        b = float(self.sole_height(1.0).mean()) - a
+        return (swing_mean - a) / b if b > 1e-9 else math.inf
+
+    def foot_rot_target(self, lift_scale: float) -> Array:
+        """Swing-foot orientation target per frame: flat on the floor, turning (slerp by β·λ) into the
+        orientation the raw leg path gives the foot."""
+        _, _, _, raw = self._path()
+        out = np.tile(self.swing_floor_pose.rotation, (self.num_frames, 1, 1))
+        flat = pin.Quaternion(self.swing_floor_pose.rotation)
+        for k in np.flatnonzero(self.beta > 0):
+            out[k] = flat.slerp(float(self.beta[k] * lift_scale), pin.Quaternion(raw[k])).toRotationMatrix()
+        return out
+
+    def plan(self, lift_scale: float) -> Plan:
+        """The per-frame IK targets for lift λ."""
+        leg_raw, _, _, _ = self._path()
+        T = self.num_frames
+        posture = np.tile(g1.DEFAULT_POSE, (T, 1))
+        weight = np.full((T, g1.NUM_DOF), W_LEG)
+        for side in ("left", "right"):
+            posture[:, leg_indices(side)] = LEG_REST * leg_signs(side)
+        posture[:, [J[n] for n in _UPPER]] = self.upper
+        for n in _UPPER:
+            weight[:, J[n]] = W_WAIST if "waist" in n else W_ARM
+        leg = leg_indices(self.swing_side)
+        rest = LEG_REST * leg_signs(self.swing_side)
+        swing_leg = (LEG_REST + lift_scale * (leg_raw - LEG_REST)) * leg_signs(self.swing_side)
+        b = self.beta[:, None]
+        posture[:, leg] = (1.0 - b) * rest + b * swing_leg
+        weight[:, leg] += W_SWING_LEG * b
+        return Plan(
+            design=self,
+            lift_scale=lift_scale,
+            posture=posture,
+            posture_weight=weight,
+            swing_offset=self.swing_offset(lift_scale),
+            foot_rot=self.foot_rot_target(lift_scale),
+        )
+
+    def double_support_plan(self) -> Plan:
+        """Targets valid for the frames before the window (they do not depend on the swing path)."""
+        T = self.num_frames
+        posture = np.tile(g1.DEFAULT_POSE, (T, 1))
+        weight = np.full((T, g1.NUM_DOF), W_LEG)
+        for side in ("left", "right"):
+            posture[:, leg_indices(side)] = LEG_REST * leg_signs(side)
+        posture[:, [J[n] for n in _UPPER]] = self.upper
+        for n in _UPPER:
+            weight[:, J[n]] = W_WAIST if "waist" in n else W_ARM
+        return Plan(
+            design=self,
+            lift_scale=0.0,
+            posture=posture,
+            posture_weight=weight,
+            swing_offset=np.zeros((T, 3)),
+            foot_rot=np.tile(np.eye(3), (T, 1, 1)),
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class Plan:
+    """A `Design` with its lift chosen: what the IK is asked, frame by frame."""
+
+    design: Design
+    lift_scale: float
+    posture: Array
+    posture_weight: Array
+    swing_offset: Array
+    foot_rot: Array
+
+    @property
+    def num_frames(self) -> int:
+        return self.design.num_frames
+
+    def in_double_support(self, k: int) -> bool:
+        return not (self.design.ss_start <= k < self.design.ss_end)
+
+    def targets(self, k: int) -> FrameTargets:
+        """The IK targets of frame ``k``."""
+        d = self.design
+        common = dict(
+            com_xy=d.com_xy[k],
+            posture=self.posture[k],
+            posture_weight=self.posture_weight[k],
+            pelvis_z=float(d.pelvis_z[k]),
+            pelvis_z_weight=W_PELVIS_Z,
+            pelvis_rot=rpy_matrix(d.pelvis_rpy[k]),
+            pelvis_rot_weight=W_PELVIS_ROT,
+        )
+        if self.in_double_support(k):
+            return FrameTargets(**common, swing_pose=d.swing_floor_pose)  # type: ignore[arg-type]
+        beta = float(d.beta[k])
+        return FrameTargets(
+            **common,  # type: ignore[arg-type]
+            swing_pos=self.swing_offset[k],
+            swing_pos_rel=beta,
+            swing_pos_abs=d.swing_anchor[k],
+            swing_pos_weight=W_SWING,
+            swing_rot=self.foot_rot[k],
+            swing_rot_weight=W_FOOT_ROT + W_FLAT * (1.0 - beta) ** 2,
+        )
+
+
+def sample_design(rng: np.random.Generator, cls: str, support: int, cfg: GeneratorCfg) -> Design:
+    """Draw one clip design for class ``cls`` with the given support foot (0 left, 1 right)."""
+    T = cfg.num_frames
+    frames = np.arange(T, dtype=np.float64)
+    (p_lo, p_hi), (f_lo, f_hi) = classes.bin_range(cls)
+    inset = 0.003
+    pelvis_target = float(rng.uniform(p_lo + inset, p_hi - inset))
+    swing_target = float(rng.uniform(f_lo + inset, f_hi - inset))
+
+    s = 1.0 if support == 1 else -1.0  # lateral sign of the swing foot
+    width = float(rng.uniform(*cfg.stance_width))
+    stagger = float(rng.uniform(-0.03, 0.03))
+    support_pose = pin.SE3(np.eye(3), np.array([-stagger / 2, -s * width / 2, feet.SOLE_HEIGHT]))
+    swing_floor_pose = pin.SE3(np.eye(3), np.array([stagger / 2, s * width / 2, feet.SOLE_HEIGHT]))
+    sup_sole = np.asarray(support_pose.act(feet.SOLE_CENTER_FOOT))
+    swing_sole = np.asarray(swing_floor_pose.act(feet.SOLE_CENTER_FOOT))
+    mid = 0.5 * (sup_sole + swing_sole)
+
+    ss_start = int(rng.integers(cfg.ss_start[0], cfg.ss_start[1] + 1))
+    ss_end = ss_start + int(rng.integers(cfg.ss_frames[0], cfg.ss_frames[1] + 1))
+    n_lift = int(rng.integers(cfg.lift_frames[0], cfg.lift_frames[1] + 1))
+    clearance = float(rng.uniform(*cfg.lift_clearance))
+    n_vert = max(6, n_lift // 2)
+    up0 = ss_start - 1.0  # the last double-support frame: the foot starts to move right after it
+    down1 = float(ss_end)  # the first double-support frame after the window: the foot is back
+    in_ss = (frames >= ss_start) & (frames < ss_end)
+    lift = clearance * np.minimum(ramp(frames, up0, up0 + n_vert), ramp(-frames, -down1, -(down1 - n_vert)))
+    n_beta = max(n_vert, int(round(0.75 * n_lift)))
+    beta = np.minimum(ramp(frames, up0, up0 + n_beta), ramp(-frames, -down1, -(down1 - n_beta)))
+    beta[~in_ss] = 0.0
+    lift[~in_ss] = 0.0
+    first_key = up0 + n_lift
+    last_key = down1 - n_lift
+
+    # key times inside the single-support window
+    n_keys = int(rng.choice([1, 2, 2, 3, 3]))
+    span = last_key - first_key
+    transitions = rng.uniform(30, 45, size=n_keys - 1)
+    while n_keys > 1 and transitions.sum() > span - 10 * n_keys:
+        n_keys -= 1
+        transitions = transitions[:-1]
+    holds = rng.dirichlet(np.ones(n_keys)) * (span - transitions.sum())
+    times: list[tuple[float, float]] = []
+    t = float(first_key)
+    for i in range(n_keys):
+        times.append((t, t + float(holds[i])))
+        t = times[-1][1] + (float(transitions[i]) if i < n_keys - 1 else 0.0)
+    times[-1] = (times[-1][0], float(last_key))
+
+    # key values
+    first_mode = str(rng.choice(MODES))
+    modes = [first_mode] + [str(rng.choice(MODES)) if rng.random() < 0.5 else first_mode for _ in range(n_keys - 1)]
+    legs = [sample_leg_key(rng, m) for m in modes]
+    pelvis_dz = rng.uniform(-0.03, 0.03, size=n_keys)
+    depth = float(np.clip(0.72 - pelvis_target, 0.0, 0.35))
+    lean = np.clip(1.1 * depth + rng.uniform(-0.1, 0.15, size=n_keys), -0.1, 0.6)
+    rpy = np.stack([rng.uniform(-0.06, 0.06, size=n_keys), lean, rng.uniform(-0.2, 0.2, size=n_keys)], axis=1)
+    spread = float(rng.uniform(0.3, 1.0))
+    swing_side = "right" if support == 0 else "left"
+    upper_keys = [_upper_vector(_arm_pose(rng, spread, swing_side)) for _ in range(n_keys)]
+    com_off = np.stack([rng.uniform(-0.02, 0.015, size=n_keys), rng.uniform(-0.004, 0.004, size=n_keys)], axis=1)
+
+    rest_start = _upper_vector(_arm_pose(rng, 0.1))
+    rest_end = _upper_vector(_arm_pose(rng, 0.1))
+    rest_rpy = np.array([0.0, 1.0 * depth + float(rng.uniform(0.0, 0.1)), 0.0])
+    dz_start, dz_end = rng.uniform(-0.02, 0.02, size=2)
+    end_arrive = min(float(T - 4), float(ss_end) + float(rng.uniform(22, 32)))
+
+    def track(start: npt.ArrayLike, keys: list[Array] | Array, end: npt.ArrayLike) -> Array:
+        ks: list[tuple[float, float, npt.ArrayLike]] = [(0.0, 2.0, start)]
+        ks += [(a, lv, v) for (a, lv), v in zip(times, keys)]
+        ks.append((end_arrive, float(T - 1), end))
+        return keyed(T, ks)
+
+    pelvis_dz_track = track([dz_start], pelvis_dz[:, None], [dz_end])[:, 0]
+    pelvis_offset = pelvis_target - float(pelvis_dz_track.mean())
+    pelvis_z = pelvis_offset + pelvis_dz_track
+    pelvis_rpy = track(rest_rpy, rpy, rest_rpy)
+    upper = track(rest_start, upper_keys, rest_end)
+
+    com_keys: list[tuple[float, float, npt.ArrayLike]] = [(0.0, 3.0, mid[:2])]
+    for i, ((a, lv), off) in enumerate(zip(times, com_off)):
+        arrive = float(ss_start - 5) if i == 0 else a
+        leave = float(ss_end + 3) if i == n_keys - 1 else lv
+        com_keys.append((arrive, leave, sup_sole[:2] + off))
+    com_keys.append((float(T - 5), float(T - 1), mid[:2]))
+    com_xy = keyed(T, com_keys)
+
+    params: dict[str, float | int | str] = {
+        "stance_width": width,
+        "stagger": stagger,
+        "n_keys": n_keys,
+        "modes": ",".join(modes),
+        "lift_frames": n_lift,
+        "lift_clearance": clearance,
+        "pelvis_offset": float(pelvis_offset),
+        "arm_spread": spread,
+    }
+    return Design(
+        cls=cls,
+        support=support,
+        pelvis_target=pelvis_target,
+        swing_target=swing_target,
+        ss_start=ss_start,
+        ss_end=ss_end,
+        support_pose=support_pose,
+        swing_floor_pose=swing_floor_pose,
+        com_xy=com_xy,
+        pelvis_z=pelvis_z,
+        pelvis_rpy=pelvis_rpy,
+        beta=beta,
+        swing_anchor=swing_sole[None, :] + lift[:, None] * np.array([0.0, 0.0, 1.0]),
+        lift=lift,
+        clearance=clearance,
+        leg_keys=tuple((a, lv, tuple(float(x) for x in v)) for (a, lv), v in zip(times, legs)),
+        upper=upper,
+        params=params,
+    )

@@ -16,7 +16,7 @@ import numpy.typing as npt
 
 from ddc.motions import classes
 from ddc.motions.config import GeneratorCfg
-from ddc.motions.design import Design, Plan, sample_design
+from ddc.motions.design import Design, Plan, leg_indices, sample_design
 from ddc.motions.ik import IKSettings, SupportFootIK
 from ddc.motions.validity import ClipMeasures, class_axes, measure, violations
 from ddc.robot import g1
@@ -44,32 +44,28 @@ class Solved:
     iters: float = 0.0
 
 
-def solve_plan(plan: Plan, settings: IKSettings | None = None) -> Solved:
-    """Run the IK frame by frame, warm-started by linear extrapolation of the previous two frames."""
+def solve_frames(plan: Plan, q: Array, start: int, stop: int, settings: IKSettings | None = None) -> Solved:
+    """Solve frames ``[start, stop)`` of ``plan`` into ``q`` (rows before ``start`` must hold the solved
+    earlier frames), each warm-started by linear extrapolation of the previous two."""
     d = plan.design
+    settings = settings or IKSettings()
     ik = SupportFootIK(d.support, d.support_pose, settings)
-    T = plan.num_frames
-    Q = np.empty((T, 36))
-    qj = g1.DEFAULT_POSE.copy()
     iters = 0
-    first = IKSettings(max_iters=200) if settings is None else settings
-    for k in range(T):
+    for k in range(start, stop):
         if k >= 2:
-            guess = 2.0 * Q[k - 1, 7:] - Q[k - 2, 7:]
+            guess = 2.0 * q[k - 1, 7:] - q[k - 2, 7:]
         elif k == 1:
-            guess = Q[0, 7:]
+            guess = q[0, 7:]
         else:
-            guess = qj
-        if k == 0:
-            ik.settings = first
+            guess = g1.DEFAULT_POSE.copy()
+            ik.settings = IKSettings(max_iters=300)
         res = ik.solve(guess, plan.targets(k))
-        if k == 0:
-            ik.settings = settings or IKSettings()
+        ik.settings = settings
         iters += res.iters
         if res.constraint_residual > CONSTRAINT_TOL or not np.all(np.isfinite(res.q)):
-            return Solved(q=Q[:k], ok=False, failed_frame=k, iters=iters / (k + 1))
-        Q[k] = res.q
-    return Solved(q=Q, ok=True, iters=iters / T)
+            return Solved(q=q[:k], ok=False, failed_frame=k, iters=iters / (k - start + 1))
+        q[k] = res.q
+    return Solved(q=q, ok=True, iters=iters / max(1, stop - start))
 
 
 @dataclass
@@ -88,6 +84,11 @@ class Outcome:
     seconds: float = 0.0
 
 
+def design_leg_joints(design: Design, q: Array) -> Array:
+    """The swing leg's 6 joint angles in configuration ``q`` (joint convention)."""
+    return q[7:][leg_indices(design.swing_side)].copy()
+
+
 def clip_rng(seed: int, class_index: int, clip_index: int) -> np.random.Generator:
     """The random generator of clip ``clip_index`` of class ``class_index`` under ``seed``."""
     return np.random.default_rng(np.random.SeedSequence((seed, class_index, clip_index)))
@@ -103,11 +104,22 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
     rejections: Counter[str] = Counter()
     attempts = 0
     draws = 0
+    T = cfg.num_frames
     while attempts < cfg.max_attempts:
         draws += 1
-        if draws > 50 * cfg.max_attempts:
+        if draws > 20 * cfg.max_attempts:
             break
         design = sample_design(rng, cls, support, cfg)
+        # double support before the window does not depend on the swing path: solve it first, then
+        # start the leg's path from its actual pose at lift-off
+        q = np.empty((T, 36))
+        attempts += 1
+        solved = solve_frames(design.double_support_plan(), q, 0, design.ss_start)
+        if not solved.ok:
+            rejections["ik"] += 1
+            continue
+        leg = design_leg_joints(design, q[design.lift_off_frame])
+        design = design.with_lift_off(leg)
         lam = design.lift_for(design.swing_target)
         if not 0.0 <= lam <= 1.0:
             rejections["unreachable"] += 1
@@ -115,12 +127,11 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
         if float(design.sole_height(lam)[design.beta >= 1.0].min()) < MIN_AIR_HEIGHT:
             rejections["design-low-foot"] += 1
             continue
-        attempts += 1
-        solved = solve_plan(design.plan(lam))
+        solved = solve_frames(design.plan(lam), q, design.ss_start, T)
         if not solved.ok:
             rejections["ik"] += 1
             continue
-        pelvis_mean, swing_mean = class_axes(solved.q, support)
+        pelvis_mean, swing_mean = class_axes(q, support)
         if not (f_lo <= swing_mean < f_hi):
             # the IK tracked the design imperfectly: correct the lift by the observed bias, once
             bias = swing_mean - float(design.sole_height(lam).mean())
@@ -128,27 +139,26 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
             if not 0.0 <= lam2 <= 1.0:
                 rejections["swing-bin"] += 1
                 continue
-            attempts += 1
             lam = lam2
-            solved = solve_plan(design.plan(lam))
+            solved = solve_frames(design.plan(lam), q, design.ss_start, T)
             if not solved.ok:
                 rejections["ik"] += 1
                 continue
-            pelvis_mean, swing_mean = class_axes(solved.q, support)
+            pelvis_mean, swing_mean = class_axes(q, support)
         if not (p_lo <= pelvis_mean < p_hi):
             rejections["pelvis-bin"] += 1
             continue
         if not (f_lo <= swing_mean < f_hi):
             rejections["swing-bin"] += 1
             continue
-        m = measure(solved.q, design, cfg)
+        m = measure(q, design, cfg)
         bad = violations(m, cfg)
         if bad:
             for reason in bad:
                 rejections[reason] += 1
             continue
         return Outcome(
-            q=solved.q,
+            q=q,
             design=design,
             lift_scale=lam,
             measures=m,

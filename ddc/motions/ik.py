@@ -113,6 +113,28 @@ class IKSettings:
     limit_weight: float = 50.0
     """Weight w of the barrier, w·d³ at depth d into the band."""
     projection_iters: int = 6
+    coupled_zone: float = 0.08
+    """Band (rad) of the barrier on the coupled joint limits (`COUPLED_LIMITS`)."""
+
+
+def _coupled_limits() -> tuple[Array, Array]:
+    """Linear joint-space limits ``A q ≥ b`` that the URDF's per-joint ranges miss.
+
+    The pelvis shell wraps the hip joints: measured with the real meshes (`collision.BodyGeometry`), a
+    hip flexed by f rad collides with it once adducted beyond about −0.15 rad at f = 1.5, −0.05 at 1.8,
+    0 up to 2.45. The limit ``roll_out ≥ (f − 1.2)/3 − 0.2`` (one row per leg) keeps 0.05 rad from that
+    boundary; ``roll_out`` is hip roll turned outward (+ left, − right), ``f = −hip_pitch``.
+    """
+    rows = []
+    for side, out in (("left", 1.0), ("right", -1.0)):
+        a = np.zeros(N)
+        a[g1.JOINT_INDEX[f"{side}_hip_roll_joint"]] = out
+        a[g1.JOINT_INDEX[f"{side}_hip_pitch_joint"]] = 1.0 / 3.0
+        rows.append(a)
+    return np.array(rows), np.full(2, -1.2 / 3.0 - 0.2)
+
+
+COUPLED_LIMITS = _coupled_limits()
 
 
 @dataclass
@@ -248,6 +270,14 @@ class SupportFootIK:
             Jb = np.zeros((active.size, N))
             Jb[np.arange(active.size), active] = rb * 1.5 * np.sqrt(d) * sign
             Jrows.append(Jb)
+        Ac, bc = COUPLED_LIMITS
+        depth = bc + s.coupled_zone - Ac @ qj
+        hot = depth > 0
+        if hot.any():
+            rb = np.sqrt(s.limit_weight)
+            d = depth[hot]
+            es.append(-rb * d**1.5)
+            Jrows.append(-rb * 1.5 * np.sqrt(d)[:, None] * Ac[hot])
         return np.concatenate(es), np.vstack(Jrows), c, A, q
 
     # -- solve -------------------------------------------------------------------------------------

@@ -9,7 +9,7 @@
 Importing does nothing beyond defining classes (no I/O; CRC tables are built on first use).
 """
 
-#TMP from ddc.schemas import score  # noqa: F401  (registers ScoreJob, ScoreLease, ScoreResult, ScoreHeartbeat)
+from ddc.schemas import score  # noqa: F401  (registers ScoreJob, ScoreLease, ScoreResult, ScoreHeartbeat)
 from ddc.schemas.codec import decode, encode
 from ddc.schemas.crc import (
     LOWCMD_IMAGE_SIZE,

@@ -1,0 +1,47 @@
+"""Configuration of a scoring run (`ddc score`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+from dataclasses import dataclass
+from typing import Literal
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScoreCfg:
+    """Score policies on the benchmark under one protocol."""
+
+    policy: tuple[str, ...] = ("playback",)
+    """Policies to score: built-ins (playback, balance, hold) and/or exported .onnx actors."""
+    split: Literal["train", "val", "test"] = "test"
+    """Motion-set split: val for checkpoint selection, test for reports."""
+    protocol: Literal["clean", "noisy"] = "clean"
+    """clean: one deterministic run per clip; noisy: seeds 0–9 with observation noise."""
+    out: pathlib.Path = pathlib.Path("runs/score")
+    """Output folder: results.json, results.csv, report.md, PNGs, and the per-trial result store."""
+    envs: int = 8
+    """Envs per lockstep sim worker (one batched message per tick for all of them)."""
+    workers: int = 1
+    """Local scoring workers (each a sim worker + controller pair); 2 uses both cores of this machine."""
+    motions: str = ""
+    """Motion-set folder (default: the built default set, built on first use)."""
+    limit: int = 0
+    """Score only the first N clips of the split (0: all) — for quick looks, never for reports."""
+    rrd: pathlib.Path | None = None
+    """Stream per-trial metrics and env 0's robot to this .rrd file while scoring."""
+    serve: bool = False
+    """Also host a Rerun gRPC server for a live viewer while scoring."""
+    resume: bool = True
+    """Reuse results already in the output folder's store (same policy hash, clip, seed, config hash)."""
+
+    def __post_init__(self) -> None:
+        if not self.policy:
+            raise ValueError("give at least one --policy")
+        if self.envs < 1 or self.workers < 1 or self.limit < 0:
+            raise ValueError("--envs and --workers must be ≥ 1, --limit ≥ 0")
+
+
+def score_cfg(**changes: object) -> ScoreCfg:
+    """A variant of the default config, e.g. ``score_cfg(protocol="noisy")``."""
+    return dataclasses.replace(ScoreCfg(), **changes)  # type: ignore[arg-type]
