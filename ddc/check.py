@@ -209,10 +209,7 @@ def _valid_single_leg(model: mujoco.MjModel, data: mujoco.MjData, stance: Litera
     if sole[2] < 0.05 or spheres[:, 2].min() - feet.SPHERE_RADIUS < 0.02:
         return False
     stance_links = {f"{stance}_ankle_pitch_link", f"{stance}_ankle_roll_link"}
-    for b in range(1, model.nbody):
-        if model.body(b).name not in stance_links and data.xpos[b, 2] < 0.05:
-            return False
-    return True
+    return all(model.body(b).name in stance_links or data.xpos[b, 2] >= 0.05 for b in range(1, model.nbody))
 
 
 def balance_poses(cfg: ComCheckCfg, rng: np.random.Generator) -> list[BalancePose]:

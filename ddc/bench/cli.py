@@ -19,9 +19,9 @@ def main(argv: list[str] | None = None) -> int:
     lp.add_argument("--envs", type=int, nargs="*", default=[1, 16], help="lockstep batch sizes K")
     args = parser.parse_args(argv)
     if args.what == "model":
-        from ddc.bench import model
+        import ddc.bench.model as model
 
         return model.main(args.seconds)
-    from ddc.bench import loop
+    import ddc.bench.loop as loop
 
     return loop.main(seconds=args.seconds, ticks=args.ticks, envs=tuple(args.envs))

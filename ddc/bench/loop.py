@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import pathlib
 import signal
@@ -161,7 +162,7 @@ def write_mlp(path: pathlib.Path, hidden: int = 512) -> None:
     rng = np.random.default_rng(0)
     dims = [ACTOR_LAYOUT.dim, hidden, hidden, 29]
     nodes, inits, x = [], [], "obs"
-    for i, (a, b) in enumerate(zip(dims[:-1], dims[1:])):
+    for i, (a, b) in enumerate(itertools.pairwise(dims)):
         w = rng.normal(scale=1 / np.sqrt(a), size=(a, b)).astype(np.float32)
         inits.append(helper.make_tensor(f"W{i}", TensorProto.FLOAT, w.shape, w.flatten().tolist()))
         nodes.append(helper.make_node("MatMul", [x, f"W{i}"], [f"z{i}"]))
@@ -228,7 +229,8 @@ def main(*, seconds: float = 5.0, ticks: int = 300, envs: tuple[int, ...] = (1, 
         ("raw mj_step (same run)", f"{raw:,.0f} steps/s", f"limit {tick_limit:,.0f} env-ticks/s (4 steps per tick)"),
         ("realtime LowState→LowCmd p50", f"{np.percentile(lat, 50):.3f} ms",
          f"{np.percentile(lat, 50) / 2.0:.2f} × the 2 ms period ({lat.size} states)"),
-        ("realtime LowState→LowCmd p99", f"{np.percentile(lat, 99):.3f} ms", f"{np.percentile(lat, 99) / 2.0:.2f} × 2 ms"),
+        ("realtime LowState→LowCmd p99", f"{np.percentile(lat, 99):.3f} ms",
+         f"{np.percentile(lat, 99) / 2.0:.2f} × 2 ms"),
         ("realtime LowState→LowCmd max", f"{lat.max():.3f} ms", f"{lat.max() / 2.0:.2f} × 2 ms"),
     ]
     for k, r in rates.items():

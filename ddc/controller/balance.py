@@ -8,37 +8,42 @@ velocity. Per env and control tick (50 Hz):
 1. **Model state from proprioception.** The pinocchio model of the URDF (true link inertias) is placed
    with its base at the origin, oriented by the IMU quaternion, joints at the encoders. In this
    gravity-aligned frame, with the base twist ``[0, ωᴮ, q̇]``, every *relative* position and velocity
-   is exact without the base linear velocity (it cancels, as in `dyncom`): the CoM ``c`` and the sole
-   centres ``sᵢ``, and ``ṙ = (J_c − J_s) v``. The true-model CoM is used rather than the link-origin
-   proxy of the observation: it is just as deployable (same model, same encoders) and it is the point
-   the contact forces must balance.
+   is exact without the base linear velocity (it cancels, as in `dyncom`): the CoM ``c``, the sole
+   centres ``sᵢ`` and ``ṙ = (J_c − J_s) v`` of ``r = c − s``. The true-model CoM is used rather than
+   the link-origin proxy of the observation: it is just as deployable (same model, same encoders) and
+   it is the point the contact forces must balance.
 2. **Support phase** from the reference's support flags, cross-checked with the on-board rule (the
    gravity-aligned lower sole supports; within `dyncom.DOUBLE_SUPPORT_BAND` both do): where the
-   measurement says one foot is clearly up (or the robot clearly stands on the other foot) the
+   measurement says one foot is clearly up, or the robot clearly stands on the other foot, the
    measurement wins; where it says "both feet near the floor" the reference's single support wins, so
-   the swing foot is unloaded *before* it lifts and the weight stays on the stance foot as it lands.
-3. **Capture point (DCM) control → desired CoP.** With ``ω = √(g / h)`` (``h`` the CoM height above the
-   support), ``ξ = r + ṙ/ω`` relative to the support centre, and the target ``ξ_d`` the reference's own
-   CoM relative to its support (precomputed per clip, in each sole's frame) plus its velocity,
-   ``p = ξ_d − ξ̇_d/ω + (1 + k_ξ)(ξ − ξ_d)`` makes the DCM error decay at rate ``k_ξ ω``
-   (``ξ̇ = ω(ξ − p)``). ``p`` is clipped into the support polygon (the stance sole, or the hull of both
-   soles) inset by a margin: the *ankle strategy*, bounded by what the foot can physically do.
-4. **Desired contact wrench.** The floating-base rows of the inverse dynamics at the measured
-   configuration (``rnea(q, v, a)`` with the reference's accelerations on the joints that do not carry
-   weight) give the net contact wrench that holds the robot quasi-statically; its moment is replaced
-   so the CoP sits at ``p``, and a horizontal force ``M ω² (c − p̂)`` is added, where ``p̂`` is the
-   *unclipped* CoP: the part of the demanded CoP shift the foot cannot deliver is asked of the
-   horizontal ground force, i.e. of angular momentum — the *hip strategy* (``hip_strategy`` scales it).
-   In double support the wrench is split by where ``p`` lies between the soles, each foot's CoP is
-   kept inside its own polygon.
-5. **Joint torques.** ``τ = rnea_j − Σᵢ J_{i,j}ᵀ λᵢ`` (joint rows; the contact Jacobians at the sole
-   centres), sent as ``tau`` feedforward, clipped to the effort limits. This is gravity compensation
-   with the feet carrying the weight, plus the ankle/hip-strategy balance torques, in one formula.
-6. **Joint PD on the reference posture** through the motors' own 200 Hz PD: a stiff stance leg, a
-   compliant swing leg that follows the reference, waist and arms. The stance ankle is
-   torque-controlled: its PD is anchored at the measured angle (``q* = q``, ``q̇* = q̇``), so the motor
-   delivers exactly the balance torque at the sample instant and only resists fast deviations
-   between samples — the CoM, not the ankle angle, is what the ankle regulates.
+   the swing foot is unloaded *before* it lifts and stays unloaded until it is down.
+3. **Capture-point (DCM) law → CMP.** ``ω = √(g / r_z)``, ``ξ = r + ṙ/ω`` (xy, relative to the
+   support centre ``s``). The target ``ξ_d`` is precomputed per clip (`reference_table`): the DCM whose
+   CMP follows the reference CoM's ground projection (`dcm_preview`, a ≈ 1/ω look-ahead of the clip),
+   stored per sole frame and placed on the measured soles, clipped into the support polygon.
+   ``cmp = ξ_d + (1 + k_ξ)(ξ − ξ_d)`` makes the DCM error decay at ``k_ξ ω`` (``ξ̇ = ω(ξ − cmp)``).
+4. **Contact wrench.** The floating-base rows of the inverse dynamics at the measured state (with the
+   reference's accelerations on the joints that carry no weight) give the net contact wrench that
+   holds the robot; its CoP is the CoM projection plus the swing motion's reaction. The commanded CoP
+   is that CoP moved by ``cmp − r``, clipped into the support polygon inset by a margin — the *ankle
+   strategy*, bounded by what the foot can physically do — and the horizontal force of the inverted
+   pendulum, ``M ω² (r − cmp)``, is added. Optionally (``hip_strategy``) a capped share of what the
+   clipping removed is asked of the horizontal force as well, i.e. of angular momentum. In double
+   support the wrench is split between the soles by the lever rule on the CoP, each sole's CoP kept
+   in its own polygon.
+5. **Joint torques** from the full floating-base dynamics: the joint accelerations the wrench implies
+   (base rows of ``M a + h = Sᵀ τ + Σ Jᵢᵀ λᵢ``, support soles fixed) as the weighted least-norm
+   deviation from the reference accelerations, then ``τ = (M a + h)_j − Σ J_{i,j}ᵀ λᵢ`` — gravity and
+   inertia compensation with the feet carrying the weight plus the balance torques, in one formula —
+   sent as ``tau``, clipped to the effort limits.
+6. **Joint PD on the reference posture** through the motors' own 200 Hz PD: a stiff stance leg (a rigid
+   strut), a softer swing leg that follows the reference, waist and arms. The stance ankles are
+   torque-controlled: their PD is anchored at the measured angle (``q* = q``, ``q̇* = q̇``), so the
+   motor delivers exactly the balance torque at the sample instant and only resists fast deviations
+   between samples — the CoM, not the ankle angle, is what the ankle regulates. In double support the
+   legs close a kinematic loop with the floor; their PD targets are shifted along the CoM direction
+   (feet fixed, pelvis orientation kept) to the measured CoM offset, so the PD holds the posture and
+   leaves the CoM to the capture-point law instead of dragging it along the kinematic reference.
 
 Everything is a pure function of the `StepInput` (the runner interface carries no env index, so the
 controller keeps no per-env memory); the only cache is the per-clip reference table.
@@ -71,6 +76,7 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _NB = 6  # floating-base velocity coordinates in pinocchio's v
 _LEGS = [*g1.LEFT_LEG, *g1.RIGHT_LEG]
 _EXCESS_CAP = 0.03
+_MAX_JOINT_STEP = 0.5  # rad per tick: more means the memory is not this env's
 
 
 def _leg(hip_pitch: float, hip_roll: float, hip_yaw: float, knee: float, ankle_pitch: float,
@@ -82,18 +88,23 @@ def _leg(hip_pitch: float, hip_roll: float, hip_yaw: float, knee: float, ankle_p
 class BalanceCfg:
     """Gains and options of `BalanceController` (joint order within a group as in `g1.JOINT_NAMES`)."""
 
-    dcm_gain: float = 1.5
-    """``k_ξ``: the capture-point error decays at rate ``k_ξ ω`` (≈ 5.5 1/s at ω ≈ 3.7 rad/s). 1–3 is the
-    usual range: lower is sluggish, higher saturates the foot's CoP on every small disturbance."""
-    cop_margin: float = 0.012
-    """Inset (m) of the support polygon into which the commanded CoP is clipped; the G1 sole is only
-    ≈ 2.75 cm wide either side, so ≈ 1 cm keeps the foot flat under model error and the 20 ms hold."""
-    hip_strategy: float = 1.0
-    """Fraction of the CoP the foot cannot deliver (clipping excess) asked of the horizontal ground force
-    instead (angular momentum / hip strategy); 0 disables it."""
+    dcm_gain: float = 4.0
+    """``k_ξ``: the capture-point error decays at rate ``k_ξ ω`` (≈ 15 1/s, a 70 ms time constant, at
+    ω ≈ 3.8 rad/s; 3.5 control periods, so the 20 ms sample-and-hold adds little lag). Textbook values
+    are 1–3; single stance on a 5.5 cm wide sole under fast swing motions wants the tight loop: on
+    generated clips 1.5 / 2.5 / 4 / 6 / 8 gave 2 / 6 / 13–14 / 13 / 12 perfect out of 14–16."""
+    cop_margin: float = 0.005
+    """Inset (m) of the support polygon into which the commanded CoP is clipped. The sole is ≈ 2.75 cm
+    wide either side of its centre line; 5 mm keeps the foot flat under model error and the 20 ms hold
+    while leaving ≈ 80 % of the width to the ankle (3 mm and 8 mm measured no better)."""
+    hip_strategy: float = 0.0
+    """Share of the CoP the foot cannot deliver (the clipping excess, capped by `hip_excess_max`) asked
+    of the horizontal ground force instead, i.e. of angular momentum (hip strategy). Off by default:
+    with the stiff stance leg it did not extend lateral push recovery (0.08–0.10 m/s either way) and
+    cost clips (13 vs 14 of 16 at 1.0), because the upper body only rotates against the stance-hip PD."""
     hip_excess_max: float = 0.03
-    """Cap (m) on the CoP excess the hip strategy takes over: the upper body can only give a bounded
-    burst of angular momentum (M g · 3 cm ≈ 10 N·m)."""
+    """Cap (m) on the excess the hip strategy takes over: the upper body can only give a bounded burst
+    of angular momentum (M g · 3 cm ≈ 10 N·m about the CoM)."""
     horizontal_force: float = 1.0
     """Scale of the inverted-pendulum horizontal ground force ``M ω² (c − p)`` added to the contact
     wrench, which gives the stance-leg joints the torques that move the CoM as a rigid body; 0 keeps
@@ -109,11 +120,6 @@ class BalanceCfg:
     itself. Kinematic clips rarely respect the CoP limits — a 0.8 s, 11 cm weight shift followed at once
     by a lift needs the CoP centimetres off the foot if the CoM must follow it — the preview moves the CoM
     early and smoothly instead, and arrives over the stance foot by lift-off."""
-    shaping_hz: float = 0.0
-    """Natural frequency (Hz) of the critically damped filter the swing leg, waist and arm references
-    pass through (0: track the clip as it is). Clips may swing a leg half a metre in 0.4 s, a reaction
-    no foot can take; the filtered motion spreads it out at the price of some lag (the benchmark's
-    tracking tolerance is 0.5 m)."""
     momentum_preview: bool = True
     """Shift the previewed CMP by how far the clip's own ZMP leaves the stance sole (`reference_table`),
     so the CoM leans against a fast swing's reaction before it comes."""
@@ -140,8 +146,6 @@ class BalanceCfg:
     """Arm stiffness per arm (shoulder pitch/roll/yaw, elbow, wrist roll/pitch/yaw)."""
     kd_arm: tuple[float, ...] = (1.5, 1.5, 1.5, 1.5, 1.0, 0.5, 0.5)
     """Arm damping per arm."""
-    kp_double: tuple[float, ...] = _leg(250.0, 300.0, 150.0, 300.0, 40.0, 40.0)
-    """Leg stiffness while both feet support (the two legs and the floor close a kinematic loop)."""
     whole_body_dynamics: bool = True
     """Compute the feedforward from the full floating-base dynamics (mass matrix, the joint accelerations
     the commanded contact wrench implies) instead of the quasi-static inverse dynamics."""
@@ -153,6 +157,17 @@ class BalanceCfg:
     orientation kept) so they hold the *measured* CoM offset: the two legs and the floor close a
     kinematic loop, and stiff PD on reference angles would otherwise drag the CoM along the kinematic
     reference against the capture-point law. The PD keeps the posture in the null space."""
+    kinematic_attitude: bool = True
+    """Take the base attitude from the support soles (flat on the floor, so their axes are the world's)
+    instead of the IMU quaternion: encoders are exact where an IMU wanders (the noisy protocol's 1.4°
+    attitude error moves the CoM projection by ≈ 1.7 cm, most of the sole's half-width)."""
+    tilt_trust: float = 0.25
+    """Angle (rad) between the soles' and the IMU's vertical beyond which the soles are not trusted
+    (a foot rolling onto its edge, a fall) and the IMU attitude is used."""
+    encoder_velocity: bool = True
+    """Take the CoM velocity relative to each support sole from the change of the encoder-only CoM
+    offset over the last tick (that sole is an inertial frame while it stands) instead of
+    ``(J_c − J_s)[0, ω, q̇]`` — the gyro and differentiated joint velocities are the noisy signals."""
     ankle_torque_mode: bool = True
     """Anchor the stance ankles' PD at the measured angle, so they deliver the balance torque (module
     doc, step 6). False: the stance ankles track the reference angle with the stance gains."""
@@ -162,7 +177,7 @@ class BalanceCfg:
     """Gravitational acceleration (m/s²)."""
 
     def __post_init__(self) -> None:
-        for name, n in (("kp_stance", 6), ("kd_stance", 6), ("kp_double", 6), ("kp_swing", 6), ("kd_swing", 6),
+        for name, n in (("kp_stance", 6), ("kd_stance", 6), ("kp_swing", 6), ("kd_swing", 6),
                         ("kp_waist", 3), ("kd_waist", 3), ("kp_arm", 7), ("kd_arm", 7), ("accel_weights", 8)):
             value = getattr(self, name)
             if len(value) != n or min(value) < 0.0:
@@ -189,7 +204,7 @@ class BalanceCfg:
         kp = np.empty(g1.NUM_DOF)
         kd = np.empty(g1.NUM_DOF)
         for leg, on in zip((g1.LEFT_LEG, g1.RIGHT_LEG), stance):
-            kp[list(leg)] = (self.kp_double if all(stance) else self.kp_stance) if on else self.kp_swing
+            kp[list(leg)] = self.kp_stance if on else self.kp_swing
             kd[list(leg)] = self.kd_stance if on else self.kd_swing
         kp[list(g1.WAIST)], kd[list(g1.WAIST)] = self.kp_waist, self.kd_waist
         for arm in (g1.LEFT_ARM, g1.RIGHT_ARM):
@@ -278,6 +293,16 @@ def _quat_matrix(quat_wxyz: Array) -> Array:
     return kinematics.quat_wxyz_to_matrix(quat_wxyz / math.sqrt(float(quat_wxyz @ quat_wxyz)))
 
 
+def _cross(a: Array, b: Array) -> Array:
+    """3-d cross product (``np.cross`` costs ~10 µs of argument handling per call)."""
+    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]))
+
+
+@functools.cache
+def _next_vertex(n: int) -> npt.NDArray[np.int64]:
+    return np.r_[1:n, 0]
+
+
 def _net_wrench(base_rows: Array, R: Array, point: Array) -> Array:
     """The contact wrench (force, moment about ``point``; gravity-aligned axes) whose generalized force
     on the free-flyer rows equals ``base_rows``.
@@ -287,7 +312,7 @@ def _net_wrench(base_rows: Array, R: Array, point: Array) -> Array:
     ``(Rᵀ f, Rᵀ (p × f + n))``. Inverting: ``f = R F``, ``n = R N − p × f``.
     """
     f = R @ base_rows[:3]
-    n = R @ base_rows[3:] - np.cross(point, f)
+    n = R @ base_rows[3:] - _cross(point, f)
     return np.concatenate([f, n])
 
 
@@ -301,7 +326,7 @@ def _split_wrench(net: Array, s: Array, soles: Array, w: Array) -> Array:
         if w[i] <= 0.0:
             continue
         lam[i, :3] = w[i] * f
-        resid -= np.cross(soles[i] - s, w[i] * f)
+        resid -= _cross(soles[i] - s, w[i] * f)
     for i in range(2):
         if w[i] > 0.0:
             lam[i, 3:] = w[i] * resid
@@ -316,8 +341,7 @@ def _inset_polygon(poly: Array, margin: float) -> Array:
     """A convex CCW polygon (n, 2) with every edge moved inwards by ``margin`` (collapses to its
     centroid if the margin is too large)."""
     a = poly
-    b = np.roll(poly, -1, axis=0)
-    e = b - a
+    e = poly[_next_vertex(len(poly))] - a
     normal = np.stack([-e[:, 1], e[:, 0]], axis=1) / np.linalg.norm(e, axis=1)[:, None]
     offset = (a * normal).sum(axis=1) + margin  # half-planes normal·x ≥ offset
     out = np.empty_like(poly)
@@ -330,10 +354,9 @@ def _inset_polygon(poly: Array, margin: float) -> Array:
             continue
         o1, o2 = offset[k - 1], offset[k]
         out[k] = ((o1 * n2[1] - o2 * n1[1]) / det, (n1[0] * o2 - n2[0] * o1) / det)
-    centre = poly.mean(axis=0)
-    inside = ((out[:, None, :] - a[None, :, :]) * normal[None, :, :]).sum(axis=2) >= offset - 1e-12
-    if not np.all(inside):
-        return centre[None, :]
+    # a margin wider than the polygon turns the offset polygon inside out
+    if not np.all(out @ normal.T >= offset[None, :] - 1e-12):
+        return poly.mean(axis=0)[None, :]
     return out
 
 
@@ -342,8 +365,7 @@ def project_into_polygon(point: Array, poly: Array) -> Array:
     if len(poly) == 1:
         return poly[0].copy()
     a = poly
-    b = np.roll(poly, -1, axis=0)
-    e = b - a
+    e = poly[_next_vertex(len(poly))] - a
     normal = np.stack([-e[:, 1], e[:, 0]], axis=1)
     if np.all(((point - a) * normal).sum(axis=1) >= 0.0):
         return point.copy()
@@ -374,12 +396,8 @@ class ReferenceTable:
     dcm_in_sole: Array
     """(T, 2, 3) the capture-point target relative to each sole centre, in that sole's frame (m): the
     DCM whose CMP follows the reference CoM's ground projection (`dcm_preview`), at the CoM's height."""
-    joint_pos: Array
-    """(T, 29) joint targets for the joints that do not carry weight (shaped, see `BalanceCfg.shaping_hz`)."""
-    joint_vel: Array
-    """(T, 29) their velocities (rad/s)."""
     joint_acc: Array
-    """(T, 29) their accelerations (rad/s²)."""
+    """(T, 29) reference joint accelerations (rad/s²), from the joint velocities."""
 
 
 def dcm_preview(cmp: Array, omega: Array, dt: float) -> Array:
@@ -407,28 +425,8 @@ def dcm_preview(cmp: Array, omega: Array, dt: float) -> Array:
     return xi
 
 
-def shape_trajectory(q: Array, hz: float, dt: float, substeps: int = 8) -> tuple[Array, Array, Array]:
-    """Pass a (T, n) trajectory through a critically damped second-order filter (natural frequency
-    ``hz``), started at rest on the first sample; returns positions, velocities, accelerations."""
-    T = len(q)
-    w = 2.0 * math.pi * hz
-    x = q[0].copy()
-    v = np.zeros_like(x)
-    pos, vel, acc = np.empty_like(q), np.empty_like(q), np.empty_like(q)
-    h = dt / substeps
-    for t in range(T):
-        pos[t], vel[t] = x, v
-        acc[t] = w * w * (q[t] - x) - 2.0 * w * v
-        target = q[min(t + 1, T - 1)]
-        for k in range(substeps):
-            r = q[t] + (target - q[t]) * (k / substeps)
-            v = v + h * (w * w * (r - x) - 2.0 * w * v)
-            x = x + h * v
-    return pos, vel, acc
-
-
 def reference_table(reference: Reference, *, gravity: float = 9.81, cop_margin: float = 0.0,
-                    momentum_preview: bool = True, shaping_hz: float = 0.0) -> ReferenceTable:
+                    momentum_preview: bool = True) -> ReferenceTable:
     """Precompute a clip's CoM and capture-point targets and joint accelerations (≈ 60 µs per frame).
 
     With ``momentum_preview`` the CMP the capture-point target follows is the reference CoM's ground
@@ -452,30 +450,18 @@ def reference_table(reference: Reference, *, gravity: float = 9.81, cop_margin: 
         for i, f in enumerate(soles):
             sole_pos[t, i] = data.oMf[f].translation
             sole_rot[t, i] = data.oMf[f].rotation
-    if shaping_hz > 0.0:
-        jp, jv, ja = shape_trajectory(reference.joint_pos, shaping_hz, 1.0 / FPS)
-    else:
-        jp, jv = reference.joint_pos.copy(), reference.joint_vel.copy()
-        ja = np.gradient(jv, 1.0 / FPS, axis=0) if T > 1 else np.zeros_like(jv)
+    ja = np.gradient(reference.joint_vel, 1.0 / FPS, axis=0) if T > 1 else np.zeros_like(reference.joint_vel)
     height = np.maximum(com_w[:, 2] - sole_pos[:, :, 2].min(axis=1), 0.2)
     cmp = com_w[:, :2].copy()
     if momentum_preview and T > 2:
-        # the motion the robot is asked for: support legs as in the clip, the rest as shaped
-        Q_dyn = Q.copy()
-        for t in range(T):
-            free = np.ones(g1.NUM_DOF, dtype=bool)
-            for leg, on in zip((g1.LEFT_LEG, g1.RIGHT_LEG), reference.support[t] >= 0.5):
-                if on:
-                    free[list(leg)] = False
-            Q_dyn[t, 7:][free] = jp[t, free]
-        cmp += _zmp_excess(reference, Q_dyn, sole_pos, sole_rot, cop_margin)
+        cmp += _zmp_excess(reference, Q, sole_pos, sole_rot, cop_margin)
     xi = com_w.copy()
     xi[:, :2] = dcm_preview(cmp, np.sqrt(gravity / height), 1.0 / FPS)
     com = np.einsum("tiba,tib->tia", sole_rot, com_w[:, None, :] - sole_pos)
     dcm = np.einsum("tiba,tib->tia", sole_rot, xi[:, None, :] - sole_pos)
-    for arr in (com, dcm, jp, jv, ja):
+    for arr in (com, dcm, ja):
         arr.flags.writeable = False
-    return ReferenceTable(com_in_sole=com, dcm_in_sole=dcm, joint_pos=jp, joint_vel=jv, joint_acc=ja)
+    return ReferenceTable(com_in_sole=com, dcm_in_sole=dcm, joint_acc=ja)
 
 
 def _zmp_excess(reference: Reference, Q: Array, sole_pos: Array, sole_rot: Array, margin: float) -> Array:
@@ -511,6 +497,17 @@ def _zmp_excess(reference: Reference, Q: Array, sole_pos: Array, sole_rot: Array
 
 # --------------------------------------------------------------------------------------------------
 # The controller
+
+
+@dataclass(frozen=True)
+class _Memory:
+    """What one env's last tick leaves for the next (to difference the encoders)."""
+
+    reference: Reference
+    frame: int
+    q: Array
+    com_in_sole: Array
+    stance: tuple[bool, bool]
 
 
 class BalanceDiagnostics(NamedTuple):
@@ -555,6 +552,9 @@ class BalanceController:
                                                            (False, False))}
         self._limit = self.cfg.effort_fraction * g1.EFFORT_LIMIT
         self._accel_weights = {st: self.cfg.accel_weight_vector(st) for st in self._gains}
+        self._q_base = pin.neutral(self._model)
+        self._cos_trust = math.cos(self.cfg.tilt_trust)
+        self._dt = 1.0 / FPS
         # double-support CoM release: base (6) + leg (12) columns, base-orientation rows, weights
         self._shift_cols = np.r_[0:_NB, [_NB + j for j in _LEGS]]
         self._base_rot_rows = np.zeros((3, len(self._shift_cols)))
@@ -562,10 +562,13 @@ class BalanceController:
         self._shift_hinv = np.r_[np.full(_NB, 1e3), np.ones(len(_LEGS))]
         self.last: list[BalanceDiagnostics] = []
         """Diagnostics of the envs of the last `act` call, in order."""
+        self._memory: list[_Memory | None] = []
 
     # -- Policy interface -----------------------------------------------------------------------
     def reset(self, env: int = 0) -> None:
-        """Nothing per env to clear: the controller is a pure function of each `StepInput`."""
+        """Forget the previous tick (the interface names no env in `act`, so all envs: each just uses
+        the Jacobian CoM velocity for one tick)."""
+        self._memory = []
 
     def identity(self) -> str:
         blob = json.dumps(dataclasses.asdict(self.cfg), sort_keys=True)
@@ -575,10 +578,13 @@ class BalanceController:
         out: list[MotorTargets] = []
         actions = np.zeros((len(steps), g1.NUM_DOF))
         self.last = []
+        memory = self._memory
+        self._memory = []
         for k, step in enumerate(steps):
-            targets, diag = self.compute(step)
+            targets, diag, mem = self.compute(step, memory[k] if k < len(memory) else None)
             out.append(targets)
             self.last.append(diag)
+            self._memory.append(mem)
             actions[k] = (targets.q - g1.DEFAULT_POSE) / g1.ACTION_SCALE
         return out, actions
 
@@ -591,14 +597,16 @@ class BalanceController:
             self._tables.move_to_end(key)
             return hit[1]
         table = reference_table(reference, gravity=self.cfg.gravity, cop_margin=self.cfg.cop_margin,
-                                momentum_preview=self.cfg.momentum_preview, shaping_hz=self.cfg.shaping_hz)
+                                momentum_preview=self.cfg.momentum_preview)
         self._tables[key] = (reference, table)
         while len(self._tables) > self._table_cache:
             self._tables.popitem(last=False)
         return table
 
-    def compute(self, step: StepInput) -> tuple[MotorTargets, BalanceDiagnostics]:
-        """Motor targets for one env at one tick, and what the controller computed on the way."""
+    def compute(self, step: StepInput, memory: _Memory | None = None
+                ) -> tuple[MotorTargets, BalanceDiagnostics, _Memory]:
+        """Motor targets for one env at one tick, what the controller computed on the way, and what it
+        remembers for the next tick (``memory``: that of the previous tick, if any)."""
         cfg = self.cfg
         model, data = self._model, self._data
         ref = step.reference
@@ -608,10 +616,27 @@ class BalanceController:
         dq = np.asarray(step.proprio.dq, dtype=np.float64)
         gyro = np.asarray(step.proprio.gyro, dtype=np.float64)
         quat = np.asarray(step.proprio.quat, dtype=np.float64)
+        R_imu = _quat_matrix(quat)
 
-        # 1. kinematics in the gravity-aligned frame at the base origin
-        qp = _pin_q(q, quat)
-        R = _quat_matrix(quat)
+        # 1. leg kinematics in the base frame: the soles, the CoM offset from each sole in its frame
+        qb = self._q_base
+        qb[7:] = q
+        pin.framesForwardKinematics(model, data, qb)
+        com_b = pin.centerOfMass(model, data, qb, False).copy()
+        sole_b = np.stack([data.oMf[fid].translation for fid in self._soles])
+        rot_b = [np.array(data.oMf[fid].rotation) for fid in self._soles]
+        com_in_sole = np.stack([rot_b[i].T @ (com_b - sole_b[i]) for i in range(2)])
+
+        # 2. support phase (IMU gravity for the lower-foot rule: 3 cm band vs mm-level errors)
+        stance = self._stance(ref.support[f], sole_b @ R_imu[2])
+        if not any(stance):
+            stance = (True, True)
+        weights = np.array(stance, dtype=np.float64) / sum(stance)
+
+        # 3. attitude: a support sole stands flat, so its axes are the world's (IMU if they disagree)
+        R = self._attitude(rot_b, weights, R_imu) if cfg.kinematic_attitude else R_imu
+        qp = qb.copy()
+        qp[3:7] = pin.Quaternion(R).coeffs()
         v = np.zeros(model.nv)
         v[3:6] = gyro
         v[_NB:] = dq
@@ -624,16 +649,14 @@ class BalanceController:
         yaw = [_yaw2(Ri) for Ri in rot]
         J = [pin.getFrameJacobian(model, data, fid, _LWA) for fid in self._soles]
 
-        # 2. support phase
-        stance = self._stance(ref.support[f], pos[:, 2])
-        if not any(stance):
-            stance = (True, True)
-        weights = np.array(stance, dtype=np.float64) / sum(stance)
-
-        # 3. capture point relative to the support centre, and its target
+        # 4. capture point relative to the support centre: the CoM velocity from the encoders' change
+        # over the tick (each support sole is an inertial frame), else from ṙ = (J_c − J_s) v
         s = weights @ pos
         r = c - s
-        rdot = (J_c - (weights[0] * J[0][:3] + weights[1] * J[1][:3])) @ v
+        rdot = self._relative_velocity(memory, step, q, com_in_sole, stance, weights, rot)
+        if rdot is None:
+            rdot = (J_c - (weights[0] * J[0][:3] + weights[1] * J[1][:3])) @ v
+        mem = _Memory(reference=ref, frame=step.frame, q=q.copy(), com_in_sole=com_in_sole, stance=stance)
         h = max(float(r[2]), 0.2)
         omega = math.sqrt(cfg.gravity / h)
         xi = r[:2] + rdot[:2] / omega
@@ -687,12 +710,8 @@ class BalanceController:
         # 5. joint targets: the reference posture, the stance ankles in torque mode; in double support
         # the posture is shifted along the CoM direction so the PD leaves the CoM to the balance law
         kp, kd = self._gains[stance]
-        q_t = table.joint_pos[f].copy()
-        dq_t = table.joint_vel[f].copy()
-        for leg, on in zip((g1.LEFT_LEG, g1.RIGHT_LEG), stance):
-            if on:  # a support leg follows the clip itself (its ankles: torque mode below)
-                q_t[list(leg)] = ref.joint_pos[f, list(leg)]
-                dq_t[list(leg)] = ref.joint_vel[f, list(leg)]
+        q_t = ref.joint_pos[f].copy()
+        dq_t = ref.joint_vel[f].copy()
         if stance[0] and stance[1] and cfg.double_support_com_release:
             q_t[_LEGS] += self._com_shift(J, J_c, r[:2] - r_t)
         if cfg.ankle_torque_mode:
@@ -700,11 +719,37 @@ class BalanceController:
                 if on:
                     ankle = list(leg[4:6])
                     q_t[ankle] = q[ankle]
-                    dq_t[ankle] = dq[ankle]
+                    dq_t[ankle] = 0.0  # damping only: no (noisy) velocity estimate in the command
         targets = MotorTargets(q=q_t, dq=dq_t, kp=kp.copy(), kd=kd.copy(), tau=tau, enable=True)
         diag = BalanceDiagnostics(stance=stance, weights=weights, capture_point=xi, capture_target=xi_t,
                                   cop=cop, cop_excess=excess, wrenches=lam, tau=tau)
-        return targets, diag
+        return targets, diag, mem
+
+    def _attitude(self, rot_b: list[Array], weights: Array, R_imu: Array) -> Array:
+        """Base → world rotation with the support soles taken as level (world z = their normal, heading
+        along their x axes); the IMU's where that disagrees with it by more than `tilt_trust`."""
+        up = weights[0] * rot_b[0][:, 2] + weights[1] * rot_b[1][:, 2]
+        up /= np.linalg.norm(up)
+        if float(up @ R_imu[2]) < self._cos_trust:
+            return R_imu
+        x = weights[0] * rot_b[0][:, 0] + weights[1] * rot_b[1][:, 0]
+        x -= (x @ up) * up
+        x /= np.linalg.norm(x)
+        return np.stack([x, _cross(up, x), up])  # rows: world axes in base coordinates
+
+    def _relative_velocity(self, memory: _Memory | None, step: StepInput, q: Array, com_in_sole: Array,
+                           stance: tuple[bool, bool], weights: Array, rot: list[Array]) -> Array | None:
+        """``ṙ`` from the change of the CoM offset in each support sole's frame since the last tick,
+        or None when that is not available (first tick, another episode, a sole just landed)."""
+        if (not self.cfg.encoder_velocity or memory is None or memory.reference is not step.reference
+                or memory.frame + 1 != step.frame or float(np.abs(q - memory.q).max()) > _MAX_JOINT_STEP):
+            return None
+        both = [i for i in range(2) if stance[i] and memory.stance[i]]
+        if not both:
+            return None
+        w = weights[both] / weights[both].sum()
+        rate = (com_in_sole - memory.com_in_sole) / self._dt
+        return np.asarray(sum(wi * (rot[i] @ rate[i]) for wi, i in zip(w, both)))
 
     def _whole_body_torques(self, qp: Array, vel: Array, acc_des: Array, J: list[Array],
                             stance: tuple[bool, bool], lam: Array) -> Array:

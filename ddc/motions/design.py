@@ -55,6 +55,9 @@ W_FOOT_ROT = 1.0
 """Weight of the swing-foot orientation task in the air (per rad²)."""
 W_FLAT = 20.0
 """Extra weight, × (1 − β)², that keeps the swing foot flat near the floor."""
+W_NEAR_FLOOR = 1000.0
+"""Extra weight, × (1 − lift/clearance)⁴, that holds the foot exactly flat in its first and last
+millimetres above the floor (a 1 mrad tilt there would put the toe 0.1 mm into the floor)."""
 W_SWING_LEG = 0.05
 """Posture weight pulling the swing leg towards its key joints in the air (redundancy only)."""
 W_LEG = 1e-3
@@ -93,22 +96,31 @@ def rpy_matrix(rpy: Array) -> Array:
     return np.asarray(pin.rpy.rpyToMatrix(float(rpy[0]), float(rpy[1]), float(rpy[2])))
 
 
-def sample_leg_key(rng: np.random.Generator, mode: str) -> Array:
+# Per mode: the swing-leg pose (outward convention) at the low and the high end of its range; a key is
+# drawn at an intensity u ∈ [0, 1] between them, plus jitter. High = the foot as high as the mode goes.
+_MODE_RANGE: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
+    "front": ((-0.8, 0.1, 0.0, 0.9, -0.2, 0.0), (-2.3, 0.2, 0.1, 0.05, 0.1, 0.0)),
+    "side": ((-0.1, 0.6, 0.0, 0.8, -0.2, 0.0), (-0.5, 1.5, 0.1, 0.05, 0.0, 0.0)),
+    "back": ((0.1, 0.1, 0.0, 1.0, -0.2, 0.0), (1.0, 0.15, 0.1, 2.0, 0.2, 0.0)),
+    "front-side": ((-0.6, 0.4, 0.1, 1.0, -0.2, 0.0), (-1.8, 1.0, 0.3, 0.05, 0.0, 0.0)),
+    "knee-up": ((-1.3, 0.1, 0.0, 2.2, -0.3, 0.0), (-2.3, 0.4, 0.2, 1.3, 0.1, 0.0)),
+}
+_JITTER = np.array([0.12, 0.08, 0.12, 0.15, 0.2, 0.0])
+_INTENSITY = ((0.5, 1.0), (0.7, 1.0), (0.85, 1.0))
+"""Range of the key intensity per swing-foot bin (F0, F1, F2): higher classes draw higher keys."""
+_LEAN = {"front": -0.25, "side": 0.05, "back": 0.35, "front-side": -0.1, "knee-up": -0.15}
+"""Pelvis pitch (forward lean) added per mode at full intensity: a forward raise leans back, a back
+kick leans forward — as a person does, and what lets the foot rise."""
+
+
+def sample_leg_key(rng: np.random.Generator, mode: str, intensity: float) -> Array:
     """A raw (λ = 1) swing-leg key in the outward convention, for one of `MODES`."""
-    u = rng.uniform
-    if mode == "front":
-        leg = [u(-2.35, -0.9), u(0.05, 0.35), u(-0.1, 0.35), u(0.05, 0.9), u(-0.5, 0.3), 0.0]
-    elif mode == "side":
-        leg = [u(-0.7, 0.15), u(0.7, 1.5), u(-0.2, 0.3), u(0.05, 0.9), u(-0.4, 0.3), 0.0]
-    elif mode == "back":
-        leg = [u(0.1, 1.0), u(0.05, 0.35), u(-0.1, 0.3), u(1.0, 2.2), u(-0.4, 0.4), 0.0]
-    elif mode == "front-side":
-        leg = [u(-1.8, -0.6), u(0.4, 1.1), u(-0.1, 0.5), u(0.05, 1.0), u(-0.5, 0.3), 0.0]
-    elif mode == "knee-up":
-        leg = [u(-2.2, -1.3), u(0.05, 0.5), u(-0.1, 0.4), u(1.2, 2.2), u(-0.5, 0.3), 0.0]
-    else:
+    if mode not in _MODE_RANGE:
         raise ValueError(f"unknown swing-leg mode {mode!r}; expected one of {MODES}")
-    return np.array(leg)
+    low, high = (np.array(x) for x in _MODE_RANGE[mode])
+    key = low + intensity * (high - low) + rng.uniform(-1.0, 1.0, size=6) * _JITTER
+    key[3] = max(key[3], 0.05)  # knee
+    return key
 
 
 def _arm_pose(rng: np.random.Generator, spread: float, swing_side: str | None = None) -> dict[str, float]:
@@ -200,8 +212,12 @@ class Design:
     """Vertical lift of that anchor ([T], m)."""
     clearance: float
     """Sole-centre height of the λ = 0 end of the swing path (m)."""
-    leg_keys: tuple[tuple[float, float, tuple[float, ...]], ...]
-    """Raw swing-leg keys (arrive, leave, outward-convention joints) inside the window."""
+    key_times: tuple[tuple[float, float], ...]
+    """(arrive, leave) frames of the key poses inside the window."""
+    intensity: tuple[float, ...]
+    """Intensity u ∈ [0, 1] of each key (how high its mode takes the foot)."""
+    leg_keys: tuple[tuple[float, ...], ...] = ()
+    """Raw (λ = 1) swing-leg key of each key time (outward convention); empty until `draw_leg_keys`."""
     upper: Array
     """Waist and arm posture track ([T, 17])."""
     params: dict[str, float | int | str]
@@ -236,7 +252,9 @@ class Design:
         start = np.asarray(leg_joints, dtype=np.float64) * signs
         up0, down1 = float(self.ss_start - 1), float(self.ss_end)
         keys: list[tuple[float, float, npt.ArrayLike]] = [(up0, up0, start)]
-        keys += [(a, lv, np.array(v)) for a, lv, v in self.leg_keys]
+        if len(self.leg_keys) != len(self.key_times):
+            raise RuntimeError("Design.draw_leg_keys has not been called")
+        keys += [(a, lv, np.array(v)) for (a, lv), v in zip(self.key_times, self.leg_keys)]
         keys.append((down1, down1, start))
         leg_raw = keyed(T, keys)
         predictor = SolePredictor(self.swing_side)
@@ -282,13 +300,13 @@ class Design:
         return (swing_mean - a) / b if b > 1e-9 else math.inf
 
     def foot_rot_target(self, lift_scale: float) -> Array:
-        """Swing-foot orientation target per frame: flat on the floor, turning (slerp by β·λ) into the
-        orientation the raw leg path gives the foot."""
+        """Swing-foot orientation target per frame: the orientation the raw leg path gives the foot
+        (which starts and ends flat, at the lift-off pose), scaled towards flat by λ (slerp)."""
         _, _, _, raw = self._path()
         out = np.tile(self.swing_floor_pose.rotation, (self.num_frames, 1, 1))
         flat = pin.Quaternion(self.swing_floor_pose.rotation)
         for k in np.flatnonzero(self.beta > 0):
-            out[k] = flat.slerp(float(self.beta[k] * lift_scale), pin.Quaternion(raw[k])).toRotationMatrix()
+            out[k] = flat.slerp(float(lift_scale), pin.Quaternion(raw[k])).toRotationMatrix()
         return out
 
     def plan(self, lift_scale: float) -> Plan:
@@ -377,8 +395,19 @@ class Plan:
             swing_pos_abs=d.swing_anchor[k],
             swing_pos_weight=W_SWING,
             swing_rot=self.foot_rot[k],
-            swing_rot_weight=W_FOOT_ROT + W_FLAT * (1.0 - beta) ** 2,
+            swing_rot_weight=W_FOOT_ROT
+            + W_FLAT * (1.0 - beta) ** 2
+            + W_NEAR_FLOOR * (1.0 - float(d.lift[k]) / d.clearance) ** 4,
         )
+
+
+def draw_leg_keys(rng: np.random.Generator, design: Design) -> Design:
+    """The design with freshly drawn (jittered) swing-leg keys for its modes and intensities."""
+    modes = str(design.params["modes"]).split(",")
+    keys = tuple(
+        tuple(float(x) for x in sample_leg_key(rng, m, u)) for m, u in zip(modes, design.intensity)
+    )
+    return dataclasses.replace(design, leg_keys=keys)
 
 
 def sample_design(rng: np.random.Generator, cls: str, support: int, cfg: GeneratorCfg) -> Design:
@@ -430,13 +459,15 @@ def sample_design(rng: np.random.Generator, cls: str, support: int, cfg: Generat
         t = times[-1][1] + (float(transitions[i]) if i < n_keys - 1 else 0.0)
     times[-1] = (times[-1][0], float(last_key))
 
-    # key values
-    first_mode = str(rng.choice(MODES))
-    modes = [first_mode] + [str(rng.choice(MODES)) if rng.random() < 0.5 else first_mode for _ in range(n_keys - 1)]
-    legs = [sample_leg_key(rng, m) for m in modes]
+    # key values (the swing-leg keys are drawn separately: `draw_leg_keys`)
     pelvis_dz = rng.uniform(-0.03, 0.03, size=n_keys)
     depth = float(np.clip(0.72 - pelvis_target, 0.0, 0.35))
-    lean = np.clip(1.1 * depth + rng.uniform(-0.1, 0.15, size=n_keys), -0.1, 0.6)
+    first = str(rng.choice(MODES))
+    modes = [first] + [str(rng.choice(MODES)) if rng.random() < 0.5 else first for _ in range(n_keys - 1)]
+    intensity = rng.uniform(*_INTENSITY[classes.class_bins(cls)[1]], size=n_keys)
+    lean = 1.1 * depth + rng.uniform(-0.1, 0.1, size=n_keys)
+    lean += np.array([_LEAN[m] for m in modes]) * intensity
+    lean = np.clip(lean, -0.35, 0.7)
     rpy = np.stack([rng.uniform(-0.06, 0.06, size=n_keys), lean, rng.uniform(-0.2, 0.2, size=n_keys)], axis=1)
     spread = float(rng.uniform(0.3, 1.0))
     swing_side = "right" if support == 0 else "left"
@@ -495,7 +526,8 @@ def sample_design(rng: np.random.Generator, cls: str, support: int, cfg: Generat
         swing_anchor=swing_sole[None, :] + lift[:, None] * np.array([0.0, 0.0, 1.0]),
         lift=lift,
         clearance=clearance,
-        leg_keys=tuple((a, lv, tuple(float(x) for x in v)) for (a, lv), v in zip(times, legs)),
+        key_times=tuple(times),
+        intensity=tuple(float(u) for u in intensity),
         upper=upper,
         params=params,
     )

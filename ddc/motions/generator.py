@@ -16,15 +16,16 @@ import numpy.typing as npt
 
 from ddc.motions import classes
 from ddc.motions.config import GeneratorCfg
-from ddc.motions.design import Design, Plan, leg_indices, sample_design
+from ddc.motions.design import Design, Plan, draw_leg_keys, leg_indices, sample_design
 from ddc.motions.ik import IKSettings, SupportFootIK
 from ddc.motions.validity import ClipMeasures, class_axes, measure, violations
 from ddc.robot import g1
 
 Array = npt.NDArray[np.float64]
 
-MIN_AIR_HEIGHT = 0.06
-"""Designs whose swing sole centre would pass lower than this (m) once fully in the air are redrawn."""
+DEBUG = False
+LEG_DRAWS = 10
+"""Swing-leg key draws per design before the design is given up."""
 CONSTRAINT_TOL = 1e-9
 """Max hard-constraint residual (m / rad) accepted from the IK at any frame."""
 
@@ -113,20 +114,25 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
         # double support before the window does not depend on the swing path: solve it first, then
         # start the leg's path from its actual pose at lift-off
         q = np.empty((T, 36))
-        attempts += 1
         solved = solve_frames(design.double_support_plan(), q, 0, design.ss_start)
         if not solved.ok:
-            rejections["ik"] += 1
+            rejections["ik-double-support"] += 1
             continue
         leg = design_leg_joints(design, q[design.lift_off_frame])
-        design = design.with_lift_off(leg)
-        lam = design.lift_for(design.swing_target)
-        if not 0.0 <= lam <= 1.0:
-            rejections["unreachable"] += 1
+        # leg keys are cheap to redraw (forward kinematics only): draw until they can reach the class
+        found = None
+        for _ in range(LEG_DRAWS):
+            candidate = draw_leg_keys(rng, design).with_lift_off(leg)
+            lam = candidate.lift_for(candidate.swing_target)
+            if not 0.0 <= lam <= 1.0:
+                rejections["leg-keys-unreachable"] += 1
+                continue
+            found = candidate
+            break
+        if found is None:
             continue
-        if float(design.sole_height(lam)[design.beta >= 1.0].min()) < MIN_AIR_HEIGHT:
-            rejections["design-low-foot"] += 1
-            continue
+        design = found
+        attempts += 1
         solved = solve_frames(design.plan(lam), q, design.ss_start, T)
         if not solved.ok:
             rejections["ik"] += 1
@@ -153,6 +159,8 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
             continue
         m = measure(q, design, cfg)
         bad = violations(m, cfg)
+        if bad and DEBUG:
+            print("rejected", bad, m.worst, m.first_collision, design.params["modes"], f"{m.max_joint_acc:.0f}")
         if bad:
             for reason in bad:
                 rejections[reason] += 1

@@ -103,7 +103,9 @@ class IKSettings:
     """Penalty weight of the hard constraints before the final projection."""
     max_iters: int = 30
     tol: float = 1e-9
-    """Converged when the step's max-norm is below this (rad)."""
+    """Converged when the step's max-norm is below this (rad) ..."""
+    rel_tol: float = 1e-8
+    """... or when a step lowers the cost by less than this fraction."""
     lm_init: float = 1e-6
     """Initial Levenberg–Marquardt damping (relative to the diagonal of JᵀJ)."""
     limit_margin: float = 0.01
@@ -291,28 +293,30 @@ class SupportFootIK:
         lam = s.lm_init
         converged = False
         it = 0
-        step = np.inf
-        dq = np.zeros(N)
         for it in range(1, s.max_iters + 1):  # noqa: B007
             JtJ = J.T @ J
             g = J.T @ e
             diag = np.diag(JtJ).copy() + 1e-9
             accepted = False
-            for _ in range(12):
-                H = JtJ + np.diag(lam * diag)
-                dq = np.linalg.solve(H, g)
+            small = False
+            for _ in range(10):
+                dq = np.linalg.solve(JtJ + np.diag(lam * diag), g)
+                predicted = float(dq @ g)  # the Gauss–Newton model's cost decrease (≈ twice, for λ → 0)
+                if float(np.abs(dq).max()) < s.tol or predicted <= s.rel_tol * cost:
+                    break
                 trial = np.clip(qj + dq, self.lo, self.hi)
                 e2, J2, c2, A2, q2 = self._evaluate(trial, t)
                 cost2 = float(e2 @ e2)
-                if cost2 <= cost:
+                if cost2 <= cost * (1.0 + 1e-12):
                     accepted = True
-                    step = float(np.abs(trial - qj).max())
+                    small = cost - cost2 <= s.rel_tol * cost
                     qj, e, J, c, A, q, cost = trial, e2, J2, c2, A2, q2, cost2
-                    lam = max(lam / 4.0, 1e-12)
+                    lam = max(lam / 4.0, 1e-9)
                     break
                 lam *= 8.0
-            if not accepted or step < s.tol:
-                converged = accepted or float(np.abs(dq).max()) < s.tol
+            if not accepted or small:
+                # the step is below tolerance, or no meaningful descent is left
+                converged = True
                 break
         qj, c, q = self._project(qj, t, c, A, q)
         return IKResult(q=q, converged=converged, iters=it, constraint_residual=float(np.abs(c).max()))

@@ -61,10 +61,14 @@ class ClipMeasures:
     """Max excursion beyond a joint limit (rad); ≤ 0 means within limits."""
     max_joint_vel: float
     """Max |joint velocity| (rad/s)."""
+    max_joint_vel_fraction: float
+    """Max over joints of |joint velocity| / the motor's velocity limit."""
     max_joint_acc: float
     """Max |joint acceleration| (rad/s²)."""
     phases_ok: bool
     """Flags read double → single (the stored window) → double support."""
+    worst: str = ""
+    """Diagnostics: where the floor, velocity and acceleration extremes occur (body/joint @ frame)."""
 
     def as_dict(self) -> dict[str, float | int | str | bool]:
         return {k: (float(v) if isinstance(v, np.floating) else v) for k, v in asdict(self).items()}
@@ -93,7 +97,7 @@ def violations(m: ClipMeasures, cfg: GeneratorCfg) -> list[str]:
         bad.append("self-collision")
     if m.max_limit_violation > 0.0:
         bad.append("joint-limits")
-    if m.max_joint_vel > cfg.max_joint_vel:
+    if m.max_joint_vel_fraction > cfg.max_joint_vel_fraction:
         bad.append("joint-velocity")
     if m.max_joint_acc > cfg.max_joint_acc:
         bad.append("joint-acceleration")
@@ -192,7 +196,14 @@ def measure_arrays(
     acc = np.diff(joint_pos, 2, axis=0) / dt**2
     body_low = lowest[:, body_geoms]
     swing_low = lowest[ss0:ss1][:, swing_geoms]
-    floor_low = np.nanmin(lowest[:, [*body_geoms, *foot_geoms]])
+    floor_cols = [*body_geoms, *foot_geoms]
+    floor_low = np.nanmin(lowest[:, floor_cols])
+    kf, gf = np.unravel_index(np.nanargmin(lowest[:, floor_cols]), (T, len(floor_cols)))
+    kv, jv = np.unravel_index(np.argmax(np.abs(vel) / g1.VELOCITY_LIMIT), vel.shape)
+    worst = f"floor {geo.bodies[floor_cols[gf]]}@{kf}; vel {g1.JOINT_NAMES[jv]}@{kv}"
+    if T > 2:
+        ka, ja = np.unravel_index(np.argmax(np.abs(acc)), acc.shape)
+        worst += f"; acc {g1.JOINT_NAMES[ja]}@{ka + 1}"
     return ClipMeasures(
         pelvis_height=float(root_pos[:, 2].mean()),
         swing_height=float(sole_swing[:, 2].mean()),
@@ -207,8 +218,10 @@ def measure_arrays(
         first_collision=first,
         max_limit_violation=float(max((lo - joint_pos).max(), (joint_pos - hi).max())),
         max_joint_vel=float(np.abs(vel).max()),
+        max_joint_vel_fraction=float((np.abs(vel) / g1.VELOCITY_LIMIT).max()),
         max_joint_acc=float(np.abs(acc).max()) if T > 2 else 0.0,
         phases_ok=phases_ok,
+        worst=worst,
     )
 
 

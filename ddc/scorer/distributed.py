@@ -396,6 +396,7 @@ class _Worker:
     alive: bool = True
     leases: set[str] = field(default_factory=set)
     last_grant: float = -math.inf
+    token_gone: bool = False
     counts: dict[str, int] = field(
         default_factory=lambda: {"granted": 0, "stored": 0, "errors": 0, "duplicates": 0, "released": 0}
     )
@@ -490,14 +491,23 @@ class JobBoard:
     # -- workers ---------------------------------------------------------------------------------
 
     def seen(self, worker_id: str, capacity: int, now: float) -> _Worker:
-        """Note a sign of life from ``worker_id`` with its capacity."""
+        """Note a sign of life from ``worker_id`` with its capacity. A worker whose liveliness token went
+        away stays dead whatever messages of it are still in flight, until its token is back
+        (:meth:`worker_back`)."""
         w = self.workers.get(worker_id)
         if w is None:
             w = self.workers[worker_id] = _Worker(worker_id)
         w.capacity = max(0, int(capacity))
         w.last_seen = now
-        w.alive = True
+        w.alive = not w.token_gone
         return w
+
+    def worker_back(self, worker_id: str, now: float) -> None:
+        """``worker_id``'s liveliness token is there (again): its messages count as signs of life."""
+        w = self.workers.get(worker_id)
+        if w is not None and w.token_gone:
+            w.token_gone = False
+            w.last_seen = now
 
     def heartbeat(self, hb: ScoreHeartbeat, now: float) -> list[Revoke]:
         """Renew the leases ``hb`` lists that this board holds for its worker; count misses of the others."""
@@ -530,7 +540,11 @@ class JobBoard:
     def worker_gone(self, worker_id: str, reason: ReissueReason, now: float) -> list[Revoke]:
         """``worker_id`` is presumed dead: re-issue all its leases and grant it nothing until heard again."""
         w = self.workers.get(worker_id)
-        if w is None or not w.alive:
+        if w is None:
+            return []
+        if reason == "worker_gone":
+            w.token_gone = True
+        if not w.alive:
             return []
         w.alive = False
         return [self._requeue(self.jobs[job_id], reason) for job_id in sorted(w.leases)]
@@ -659,8 +673,8 @@ class JobBoard:
         return Verdict("store", revokes)
 
     def note_stored(self, outcome: PutOutcome) -> None:
-        """Record what the store made of a result the board said to store (duplicate: another process
-        stored the key first; conflict: and its record differs)."""
+        """Record what the store made of a result handed to it (``duplicate``: the same record was there
+        already; ``conflict``: a different one was, and was kept)."""
         if outcome == "conflict":
             self.conflicts += 1
 
@@ -740,8 +754,8 @@ class Coordinator:
         """The bookkeeping of the current (or last) run."""
 
     def stop(self) -> None:
-        """Ask :meth:`run` to return early (thread- and signal-safe). Leases out stay with their workers;
-        their results are lost unless a coordinator is running when they arrive."""
+        """Make the current (or next) :meth:`run` return early; thread- and signal-safe, and final. Leases
+        out stay with their workers; their results are lost unless a coordinator runs when they arrive."""
         self._stop.set()
         self._inbox.put(("stop",))
 
@@ -842,7 +856,9 @@ class Coordinator:
             return True
         if kind == "alive":
             _, worker_id, alive = event
-            if not alive:
+            if alive:
+                board.worker_back(worker_id, now)
+            else:
                 revokes = board.worker_gone(worker_id, "worker_gone", now)
                 if revokes:
                     log.warning("worker %s is gone; re-issuing %d job(s)", worker_id, len(revokes))
@@ -858,8 +874,9 @@ class Coordinator:
             except ValueError as exc:  # result_json unreadable: treat as the executor's failure
                 res = dataclasses.replace(res, ok=False, error=f"bad result_json: {exc}", result_json="{}")
         verdict = board.result(res, now)
-        if verdict.action == "store":
-            assert record is not None
+        if verdict.action in ("store", "duplicate") and record is not None:
+            # a duplicate goes to the store too, which only compares it with the first (and counts and keeps a
+            # differing one aside): a trial that does not reproduce is worth knowing about
             meta = {
                 "policy": res.policy,
                 "worker_id": res.worker_id,
@@ -1031,7 +1048,6 @@ class ScoringWorker:
         self.max_jobs = max_jobs
         self.drain_s = float(drain_s)
         self._inbox: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
-        self._stop_reason: str | None = None
 
     def stop(self, reason: str = "told to stop") -> None:
         """Ask :meth:`run` to finish running jobs, release unstarted ones and return (thread-safe)."""
@@ -1224,15 +1240,12 @@ class ScoringWorker:
     def _maybe_start_batch(self, st: _WorkerState, now: float) -> None:
         if not self.batch or not st.ready or st.running or st.stopping is not None:
             return
-        if len(st.ready) < self._batch_target(st) and now - st.ready_since < self.batch_wait_s:
+        if len(st.ready) < self.capacity and now - st.ready_since < self.batch_wait_s:
             return
         jobs = [st.held[j] for j in st.ready if j in st.held]
         st.ready = []
         if jobs:
             self._start(st, jobs)
-
-    def _batch_target(self, st: _WorkerState) -> int:
-        return self.capacity
 
     def _start(self, st: _WorkerState, jobs: list[ScoreJob]) -> None:
         for job in jobs:

@@ -22,6 +22,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 import uuid
@@ -133,6 +134,7 @@ class TrialRunner:
         self._session: Any = None
         self._node: Any = None
         self._procs: list[subprocess.Popen[bytes]] = []
+        self._logs: list[Any] = []
         self._collect = _Collect()
         self._episodes = 0
         self._clips: dict[str, ClipEpisode] = {}
@@ -163,9 +165,10 @@ class TrialRunner:
             + (["--motions", self.motions_dir] if self.motions_dir else []),
         ]
         for argv in argvs:
+            log = tempfile.TemporaryFile()  # a file, not a pipe: a chatty child can never block on it
+            self._logs.append(log)
             self._procs.append(subprocess.Popen([sys.executable, "-m", "ddc", *argv], env=env,
-                                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                                start_new_session=True))
+                                                stdout=log, stderr=subprocess.STDOUT, start_new_session=True))
         self._session = open_session(ZenohCfg(connect=(self._endpoint,)))
         self._node = Node(self._session, robot=self.robot)
         self._node.subscribe("truth_batch", self._collect)
@@ -179,10 +182,11 @@ class TrialRunner:
             raise RuntimeError(f"sim worker / controller for {self.policy} did not come up")
 
     def _check_procs(self) -> None:
-        for proc in self._procs:
+        for name, proc, log in zip(("sim worker", "controller"), self._procs, self._logs):
             if proc.poll() is not None:
-                err = proc.stderr.read().decode(errors="replace")[-2000:] if proc.stderr else ""
-                raise RuntimeError(f"{proc.args[3]} process exited with {proc.returncode}:\n{err}")
+                log.seek(0)
+                err = log.read().decode(errors="replace")[-2000:]
+                raise RuntimeError(f"{name} process for {self.policy} exited with {proc.returncode}:\n{err}")
 
     def close(self) -> None:
         if self._node is not None:
@@ -198,6 +202,9 @@ class TrialRunner:
                     os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
         self._procs.clear()
+        for log in self._logs:
+            log.close()
+        self._logs.clear()
         if self._node is not None:
             self._node.close()
             self._node = None

@@ -54,6 +54,11 @@ HANG_AFTER_ENV = "DDC_TEST_HANG_AFTER"
 """When set to N in a worker's environment, that process's job number N + 1 never finishes (it sleeps
 until the process is killed): a deterministic way to kill a worker while it holds a lease."""
 
+SLOW_AFTER_ENV = "DDC_TEST_SLOW_AFTER"
+"""When set to N, that process's job number N + 1 first sleeps ``DDC_TEST_SLOW_S`` seconds (default 2): a
+window in which a test can freeze the worker (SIGSTOP) while it holds a lease, and let it finish later."""
+SLOW_S_ENV = "DDC_TEST_SLOW_S"
+
 _executed = 0
 
 
@@ -65,6 +70,9 @@ def execute(job: ScoreJob) -> dict[str, Any]:
     hang_after = os.environ.get(HANG_AFTER_ENV)
     if hang_after is not None and _executed > int(hang_after):
         time.sleep(3600)
+    slow_after = os.environ.get(SLOW_AFTER_ENV)
+    if slow_after is not None and _executed == int(slow_after) + 1:
+        time.sleep(float(os.environ.get(SLOW_S_ENV, "2")))
     time.sleep(_sleep_for(job))
     if job.clip_id in job.payload.get("fail_clips", ()):
         _log(job, "fail")

@@ -16,7 +16,7 @@ import pytest
 
 from ddc.runtime.session import free_tcp_port
 from ddc.scorer.store import ResultKey, ResultStore
-from tests.e2e.dist_executor import HANG_AFTER_ENV, read_log, result_for
+from tests.e2e.dist_executor import HANG_AFTER_ENV, SLOW_AFTER_ENV, SLOW_S_ENV, read_log, result_for
 from tests.e2e.dist_util import NetNs, dist_stack, make_jobs, netns_unavailable, wait_until
 
 pytestmark = pytest.mark.e2e
@@ -73,6 +73,41 @@ def test_killed_worker_costs_no_data(tmp_path: pathlib.Path) -> None:
     ends, starts = _counts(log, "end"), _counts(log, "start")
     assert all(ends[j.job_id] == 1 for j in jobs), ends  # every trial finished exactly once
     assert starts[held] == 2  # started by the victim, then again by the survivor
+
+
+def test_a_frozen_worker_is_presumed_dead_and_its_late_result_is_harmless(tmp_path: pathlib.Path) -> None:
+    """A worker frozen (SIGSTOP) mid-job keeps its Zenoh link and liveliness token but stops heart-beating:
+    its lease is re-issued to the other worker after the heartbeat timeout. Thawed, it finishes the job
+    anyway; of the two results for that key exactly one is stored and the other is ignored."""
+    log = tmp_path / "exec.log"
+    jobs = make_jobs(30, log, sleep_s=0.15, jitter_s=0.05)
+    with dist_stack(tmp_path) as s:
+        frozen = s.worker("frozen", env={SLOW_AFTER_ENV: "2", SLOW_S_ENV: "1.0"})
+        steady = s.worker("steady")
+        coord = s.coordinator("coord", jobs, tmp_path / "store", "--lease-s", "6", "--heartbeat-timeout-s", "2",
+                              "--stop-workers", "--timeout-s", "80")
+
+        def third_job() -> str | None:
+            started = [j for e, j, pid in read_log(log) if pid == frozen.pid and e == "start"]
+            return started[2] if len(started) >= 3 else None
+
+        assert wait_until(lambda: third_job() is not None, 60), s.outputs()
+        frozen.signal(signal.SIGSTOP)
+        held = third_job()
+        try:  # thaw it only once the survivor has the job: then the key gets two results
+            assert wait_until(lambda: ("start", held, steady.pid) in read_log(log), 30), s.outputs()
+        finally:
+            frozen.signal(signal.SIGCONT)
+        assert coord.wait(80) == 0, s.outputs()
+        for w in (frozen, steady):
+            assert w.wait(30) == 0, s.outputs()
+        summary = s.summary("coord")
+    assert summary["complete"] and summary["stored"] == len(jobs)
+    assert summary["reissue_reasons"].get("heartbeat_timeout", 0) >= 1 and held in summary["reissued_jobs"]
+    assert summary["late_results"] + summary["duplicates_ignored"] >= 1, summary
+    assert summary["conflicts"] == 0
+    assert _counts(log, "end")[held] == 2  # computed twice ...
+    _assert_store_exact(tmp_path / "store", jobs)  # ... stored once
 
 
 def test_distributed_and_single_worker_results_are_identical(tmp_path: pathlib.Path) -> None:

@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ddc.robot import plant
+from ddc.robot import g1, plant
 from ddc.schemas import codec, crc
 from ddc.schemas.build import lowcmd_from_targets
 from ddc.schemas.messages import ControlStatus, Episode, LowState, Operator, SimStatus
-from ddc.robot import g1
 from tests.e2e.stackutil import Latest, Stack, stack, wait_until
 
 pytestmark = pytest.mark.e2e

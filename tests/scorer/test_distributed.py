@@ -172,6 +172,19 @@ def test_a_stale_holders_heartbeat_renews_nothing() -> None:
     assert b.jobs[g.job_id].holder == "w2" and b.jobs[g.job_id].expires == 1.0 + LEASE_S
 
 
+def test_a_worker_whose_token_vanished_gets_nothing_until_it_is_back() -> None:
+    b = _board(2)
+    b.seen("w1", 1, 0.0)
+    (g,) = b.dispatch(0.0)
+    b.worker_gone("w1", "worker_gone", 1.0)
+    b.heartbeat(_hb("w1", [g]), 1.1)  # still in flight from the killed process
+    b.seen("w1", 1, 1.2)
+    assert "w1" not in b.alive_workers() and b.dispatch(1.2) == []
+    b.worker_back("w1", 2.0)  # a new token (a restarted worker of the same id)
+    b.seen("w1", 1, 2.1)
+    assert [x.worker_id for x in b.dispatch(2.1)] == ["w1"]
+
+
 def test_release_requeues_without_counting_a_reissue() -> None:
     b = _board(1)
     b.seen("w1", 1, 0.0)
@@ -216,6 +229,38 @@ def test_error_results_retry_then_fail_and_stale_errors_are_ignored() -> None:
     assert b.finished and b.failed == {g.job_id: "RuntimeError: boom"} and b.n_done == 0
     # a late success still counts
     assert b.result(_ok(g), 3.0).action == "store" and b.failed == {} and b.n_done == 1
+
+
+class _Recorder:
+    def __init__(self) -> None:
+        self.published: list[tuple[str, Any]] = []
+
+    def publish(self, topic: str, msg: Any) -> None:
+        self.published.append((topic, msg))
+
+
+def test_coordinator_stores_the_first_result_and_counts_a_differing_duplicate(tmp_path: pathlib.Path) -> None:
+    jobs = _jobs(1)
+    store = ResultStore(tmp_path)
+    coord = Coordinator(None, jobs, store, coordinator_id="co")
+    board = JobBoard(jobs, coordinator_id="co", lease_s=LEASE_S, heartbeat_timeout_s=HB_TIMEOUT_S)
+    node = _Recorder()
+    board.seen("slow", 1, 0.0)
+    (g1,) = board.dispatch(0.0)
+    board.worker_gone("slow", "worker_gone", 1.0)
+    board.seen("fast", 1, 1.0)
+    (g2,) = board.dispatch(1.0)
+    coord._result(node, board, _ok(g1, value=1), 2.0)
+    assert store.get(ResultKey.of(jobs[0])) == {"protocol": "clean", "result": {"v": 1}}
+    revokes = [m for t, m in node.published if t == "score_lease" and m.kind == "revoke"]
+    assert [(m.worker_id, m.lease_id) for m in revokes] == [("fast", g2.lease_id)]
+    coord._result(node, board, _ok(g2, value=1), 3.0)  # same record: harmless
+    coord._result(node, board, _ok(g2, value=2), 3.5)  # differs: counted, first kept
+    assert board.duplicates == 2 and board.conflicts == 1
+    assert store.get(ResultKey.of(jobs[0])) == {"protocol": "clean", "result": {"v": 1}}
+    assert len(list((tmp_path / "conflicts").glob("*.json"))) == 1
+    entry = store.get_entry(ResultKey.of(jobs[0]))
+    assert entry is not None and entry.meta["worker_id"] == "slow"
 
 
 def test_foreign_and_forged_results_are_ignored() -> None:
