@@ -165,7 +165,7 @@ class TrialRunner:
             + (["--motions", self.motions_dir] if self.motions_dir else []),
         ]
         for argv in argvs:
-            log = tempfile.TemporaryFile()  # a file, not a pipe: a chatty child can never block on it
+            log = tempfile.TemporaryFile()  # noqa: SIM115 - a file, not a pipe: a chatty child never blocks
             self._logs.append(log)
             self._procs.append(subprocess.Popen([sys.executable, "-m", "ddc", *argv], env=env,
                                                 stdout=log, stderr=subprocess.STDOUT, start_new_session=True))
