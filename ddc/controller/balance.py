@@ -76,7 +76,6 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _NB = 6  # floating-base velocity coordinates in pinocchio's v
 _LEGS = [*g1.LEFT_LEG, *g1.RIGHT_LEG]
 _EXCESS_CAP = 0.03
-_MAX_JOINT_STEP = 0.5  # rad per tick: more means the memory is not this env's
 
 
 def _leg(hip_pitch: float, hip_roll: float, hip_yaw: float, knee: float, ankle_pitch: float,
@@ -164,10 +163,6 @@ class BalanceCfg:
     tilt_trust: float = 0.25
     """Angle (rad) between the soles' and the IMU's vertical beyond which the soles are not trusted
     (a foot rolling onto its edge, a fall) and the IMU attitude is used."""
-    encoder_velocity: bool = True
-    """Take the CoM velocity relative to each support sole from the change of the encoder-only CoM
-    offset over the last tick (that sole is an inertial frame while it stands) instead of
-    ``(J_c − J_s)[0, ω, q̇]`` — the gyro and differentiated joint velocities are the noisy signals."""
     ankle_torque_mode: bool = True
     """Anchor the stance ankles' PD at the measured angle, so they deliver the balance torque (module
     doc, step 6). False: the stance ankles track the reference angle with the stance gains."""
@@ -499,17 +494,6 @@ def _zmp_excess(reference: Reference, Q: Array, sole_pos: Array, sole_rot: Array
 # The controller
 
 
-@dataclass(frozen=True)
-class _Memory:
-    """What one env's last tick leaves for the next (to difference the encoders)."""
-
-    reference: Reference
-    frame: int
-    q: Array
-    com_in_sole: Array
-    stance: tuple[bool, bool]
-
-
 class BalanceDiagnostics(NamedTuple):
     """What one control step computed (for tests, logging and tuning)."""
 
@@ -562,13 +546,10 @@ class BalanceController:
         self._shift_hinv = np.r_[np.full(_NB, 1e3), np.ones(len(_LEGS))]
         self.last: list[BalanceDiagnostics] = []
         """Diagnostics of the envs of the last `act` call, in order."""
-        self._memory: list[_Memory | None] = []
 
     # -- Policy interface -----------------------------------------------------------------------
     def reset(self, env: int = 0) -> None:
-        """Forget the previous tick (the interface names no env in `act`, so all envs: each just uses
-        the Jacobian CoM velocity for one tick)."""
-        self._memory = []
+        """Nothing per env to clear: the controller is a pure function of each `StepInput`."""
 
     def identity(self) -> str:
         blob = json.dumps(dataclasses.asdict(self.cfg), sort_keys=True)
@@ -578,13 +559,10 @@ class BalanceController:
         out: list[MotorTargets] = []
         actions = np.zeros((len(steps), g1.NUM_DOF))
         self.last = []
-        memory = self._memory
-        self._memory = []
         for k, step in enumerate(steps):
-            targets, diag, mem = self.compute(step, memory[k] if k < len(memory) else None)
+            targets, diag = self.compute(step)
             out.append(targets)
             self.last.append(diag)
-            self._memory.append(mem)
             actions[k] = (targets.q - g1.DEFAULT_POSE) / g1.ACTION_SCALE
         return out, actions
 
@@ -603,10 +581,8 @@ class BalanceController:
             self._tables.popitem(last=False)
         return table
 
-    def compute(self, step: StepInput, memory: _Memory | None = None
-                ) -> tuple[MotorTargets, BalanceDiagnostics, _Memory]:
-        """Motor targets for one env at one tick, what the controller computed on the way, and what it
-        remembers for the next tick (``memory``: that of the previous tick, if any)."""
+    def compute(self, step: StepInput) -> tuple[MotorTargets, BalanceDiagnostics]:
+        """Motor targets for one env at one tick, and what the controller computed on the way."""
         cfg = self.cfg
         model, data = self._model, self._data
         ref = step.reference
@@ -618,14 +594,12 @@ class BalanceController:
         quat = np.asarray(step.proprio.quat, dtype=np.float64)
         R_imu = _quat_matrix(quat)
 
-        # 1. leg kinematics in the base frame: the soles, the CoM offset from each sole in its frame
+        # 1. leg kinematics in the base frame: where the soles are
         qb = self._q_base
         qb[7:] = q
         pin.framesForwardKinematics(model, data, qb)
-        com_b = pin.centerOfMass(model, data, qb, False).copy()
         sole_b = np.stack([data.oMf[fid].translation for fid in self._soles])
         rot_b = [np.array(data.oMf[fid].rotation) for fid in self._soles]
-        com_in_sole = np.stack([rot_b[i].T @ (com_b - sole_b[i]) for i in range(2)])
 
         # 2. support phase (IMU gravity for the lower-foot rule: 3 cm band vs mm-level errors)
         stance = self._stance(ref.support[f], sole_b @ R_imu[2])
@@ -649,14 +623,10 @@ class BalanceController:
         yaw = [_yaw2(Ri) for Ri in rot]
         J = [pin.getFrameJacobian(model, data, fid, _LWA) for fid in self._soles]
 
-        # 4. capture point relative to the support centre: the CoM velocity from the encoders' change
-        # over the tick (each support sole is an inertial frame), else from ṙ = (J_c − J_s) v
+        # 4. capture point relative to the support centre; ṙ = (J_c − J_s) v, no base linear velocity
         s = weights @ pos
         r = c - s
-        rdot = self._relative_velocity(memory, step, q, com_in_sole, stance, weights, rot)
-        if rdot is None:
-            rdot = (J_c - (weights[0] * J[0][:3] + weights[1] * J[1][:3])) @ v
-        mem = _Memory(reference=ref, frame=step.frame, q=q.copy(), com_in_sole=com_in_sole, stance=stance)
+        rdot = (J_c - (weights[0] * J[0][:3] + weights[1] * J[1][:3])) @ v
         h = max(float(r[2]), 0.2)
         omega = math.sqrt(cfg.gravity / h)
         xi = r[:2] + rdot[:2] / omega
@@ -723,7 +693,7 @@ class BalanceController:
         targets = MotorTargets(q=q_t, dq=dq_t, kp=kp.copy(), kd=kd.copy(), tau=tau, enable=True)
         diag = BalanceDiagnostics(stance=stance, weights=weights, capture_point=xi, capture_target=xi_t,
                                   cop=cop, cop_excess=excess, wrenches=lam, tau=tau)
-        return targets, diag, mem
+        return targets, diag
 
     def _attitude(self, rot_b: list[Array], weights: Array, R_imu: Array) -> Array:
         """Base → world rotation with the support soles taken as level (world z = their normal, heading
@@ -736,20 +706,6 @@ class BalanceController:
         x -= (x @ up) * up
         x /= np.linalg.norm(x)
         return np.stack([x, _cross(up, x), up])  # rows: world axes in base coordinates
-
-    def _relative_velocity(self, memory: _Memory | None, step: StepInput, q: Array, com_in_sole: Array,
-                           stance: tuple[bool, bool], weights: Array, rot: list[Array]) -> Array | None:
-        """``ṙ`` from the change of the CoM offset in each support sole's frame since the last tick,
-        or None when that is not available (first tick, another episode, a sole just landed)."""
-        if (not self.cfg.encoder_velocity or memory is None or memory.reference is not step.reference
-                or memory.frame + 1 != step.frame or float(np.abs(q - memory.q).max()) > _MAX_JOINT_STEP):
-            return None
-        both = [i for i in range(2) if stance[i] and memory.stance[i]]
-        if not both:
-            return None
-        w = weights[both] / weights[both].sum()
-        rate = (com_in_sole - memory.com_in_sole) / self._dt
-        return np.asarray(sum(wi * (rot[i] @ rate[i]) for wi, i in zip(w, both)))
 
     def _whole_body_torques(self, qp: Array, vel: Array, acc_des: Array, J: list[Array],
                             stance: tuple[bool, bool], lam: Array) -> Array:

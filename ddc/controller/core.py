@@ -39,9 +39,10 @@ class StateDrops:
         return self.undecodable + self.crc + self.non_finite + self.bad_quaternion
 
 
-def validate_lowstate(st: LowState) -> str | None:
-    """Why a decoded LowState must be dropped, or None if it is usable."""
-    if not crc.crc_ok(st):
+def validate_lowstate(st: LowState, *, crc_checked: bool = False) -> str | None:
+    """Why a decoded LowState must be dropped, or None if it is usable (``crc_checked``: the CRC was
+    verified already, e.g. for a whole batch at once)."""
+    if not crc_checked and not crc.crc_ok(st):
         return "crc"
     arrays = (st.q, st.dq, st.imu_gyroscope, st.imu_quaternion)
     if not all(np.all(np.isfinite(a)) for a in arrays):
@@ -102,9 +103,9 @@ class ControllerCore:
                                       noise=noise))
 
     # -- inputs ---------------------------------------------------------------------------------
-    def on_lowstate(self, now: float, st: LowState, env: int = 0) -> bool:
+    def on_lowstate(self, now: float, st: LowState, env: int = 0, *, crc_checked: bool = False) -> bool:
         """Take one LowState; returns False if it was dropped."""
-        reason = validate_lowstate(st)
+        reason = validate_lowstate(st, crc_checked=crc_checked)
         if reason is not None:
             setattr(self.drops, reason, getattr(self.drops, reason) + 1)
             return False
@@ -141,7 +142,7 @@ class ControllerCore:
 
     # -- output ---------------------------------------------------------------------------------
     def step(self, now: float, *, run_policy: bool = True,
-             stamps: list[npt.NDArray[np.uint32]] | None = None) -> list[LowCmd | None]:
+             stamps: list[npt.NDArray[np.uint32]] | None = None, with_crc: bool = True) -> list[LowCmd | None]:
         """One control step for every env: a LowCmd per env (None where nothing may be sent).
 
         ``run_policy=False`` repeats the last policy targets (the realtime loop's 500 Hz commands between
@@ -178,7 +179,8 @@ class ControllerCore:
                 out.append(None)
                 continue
             out.append(lowcmd_from_targets(t.q, t.dq, t.kp, t.kd, t.tau, mode_machine=slot.mode_machine,
-                                           enable=t.enable, reserve=None if stamps is None else stamps[i]))
+                                           enable=t.enable, reserve=None if stamps is None else stamps[i],
+                                           with_crc=with_crc))
             self.commands_sent += 1
         return out
 

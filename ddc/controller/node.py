@@ -31,6 +31,7 @@ from ddc.controller.policies import load_policy
 from ddc.controller.reference import Reference, resolve_reference
 from ddc.controller.safety import Mode, SafetyCfg
 from ddc.runtime.topics import Node
+from ddc.schemas import crc
 from ddc.schemas.build import LOCKSTEP_EPOCH_WORD, lockstep_stamp
 from ddc.schemas.messages import ControlStatus, Episode, LowCmdBatch, LowState, LowStateBatch, Operator
 
@@ -215,8 +216,12 @@ def _run_lockstep(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
             return False
         states = batch.unbatch()
         now = sim_time
+        crc_good = crc.crc_ok(batch)  # one vectorized CRC for the K states
         for i, st in enumerate(states):
-            core.on_lowstate(now, st, env=i)
+            if crc_good[i]:
+                core.on_lowstate(now, st, env=i, crc_checked=True)
+            else:
+                core.drops.crc += 1
         for ep in pending_episodes:
             if ep.env < k:
                 core.start_episode(now, ep.env, resolve_reference(ep.clip_id, cfg.motions or None),
@@ -224,13 +229,14 @@ def _run_lockstep(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
                                    seed=int(ep.seed))
         pending_episodes.clear()
         c0 = time.perf_counter()
-        cmds = core.step(now, stamps=[np.asarray(st.reserve, np.uint32) for st in states])
+        cmds = core.step(now, stamps=[np.asarray(st.reserve, np.uint32) for st in states], with_crc=False)
         stats.compute_us.append((time.perf_counter() - c0) * 1e6)
         sim_time += core.safety_cfg.control_period
         core.drops.undecodable = sum(node.drop_counts.values())
         node.publish("control_status", control_status(core, stats, now))
         if all(c is not None for c in cmds):
-            node.publish("lowcmd_batch", LowCmdBatch.from_messages([c for c in cmds if c is not None]))
+            batch_out = LowCmdBatch.from_messages([c for c in cmds if c is not None])
+            node.publish("lowcmd_batch", crc.with_crc(batch_out))
         return True
 
     while not stop.is_set():

@@ -11,7 +11,7 @@ from ddc.schemas.messages import NUM_DOF, NUM_MOTORS, LowCmd
 
 def lowcmd_from_targets(q: npt.ArrayLike, dq: npt.ArrayLike, kp: npt.ArrayLike, kd: npt.ArrayLike,
                         tau: npt.ArrayLike, *, mode_machine: int, enable: bool = True,
-                        reserve: npt.NDArray[np.uint32] | None = None) -> LowCmd:
+                        reserve: npt.NDArray[np.uint32] | None = None, with_crc: bool = True) -> LowCmd:
     """A LowCmd (CRC set) from 29-joint targets; unused slots 29–34 are disabled and zero."""
     def slots(values: npt.ArrayLike) -> npt.NDArray[np.float32]:
         out = np.zeros(NUM_MOTORS, np.float32)
@@ -25,7 +25,7 @@ def lowcmd_from_targets(q: npt.ArrayLike, dq: npt.ArrayLike, kp: npt.ArrayLike, 
         kp=slots(kp), kd=slots(kd), motor_reserve=np.zeros(NUM_MOTORS, np.uint32),
         reserve=np.zeros(4, np.uint32) if reserve is None else np.asarray(reserve, np.uint32).copy(), crc=0,
     )
-    return crc.with_crc(msg)
+    return crc.with_crc(msg) if with_crc else msg
 
 
 LOCKSTEP_TICK_WORD = 0

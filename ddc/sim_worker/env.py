@@ -143,13 +143,13 @@ class SimEnv:
         self.band_on = on
 
     # -- commands -------------------------------------------------------------------------------
-    def check_lowcmd(self, cmd: LowCmd) -> bool:
+    def check_lowcmd(self, cmd: LowCmd, *, crc_checked: bool = False) -> bool:
         """Would the robot take this command? Counts the reason in `drops` if not (thread-safe enough
         for one receiving thread: it only increments counters)."""
         if cmd.mode_machine != self.cfg.mode_machine:
             self.drops.mode_machine += 1
             return False
-        if not crc.crc_ok(cmd):
+        if not crc_checked and not crc.crc_ok(cmd):
             self.drops.crc += 1
             return False
         values = (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau)
@@ -203,16 +203,19 @@ class SimEnv:
             mujoco.mj_step2(self.model, self.data)
             mujoco.mj_step1(self.model, self.data)
 
-    def control_tick(self, cmd: LowCmd | None) -> bool:
-        """Lockstep: apply ``cmd`` (if valid) and advance one control tick. Returns whether it applied."""
-        ok = cmd is not None and self.apply_lowcmd(cmd)
+    def control_tick(self, cmd: LowCmd | None, *, crc_checked: bool = False) -> bool:
+        """Lockstep: apply ``cmd`` (if valid) and advance one control tick. Returns whether it applied.
+        ``crc_checked``: the caller verified the CRC already (a whole batch at once)."""
+        ok = (cmd is not None and self.check_lowcmd(cmd, crc_checked=crc_checked)
+              and self.apply_lowcmd(cmd, checked=True))
         self.step(self.cfg.decimation)
         self.tick += 1
         return ok
 
     # -- read-out -------------------------------------------------------------------------------
-    def lowstate(self) -> LowState:
-        """The robot's LowState now (CRC set)."""
+    def lowstate(self, *, reserve: npt.NDArray[np.uint32] | None = None, with_crc: bool = True) -> LowState:
+        """The robot's LowState now, with ``reserve`` words (lockstep stamps) and the CRC set (skip the CRC
+        with ``with_crc=False`` when the caller sets it for a whole batch at once)."""
         d, idx = self.data, self.index
         q = np.zeros(NUM_MOTORS, np.float32)
         dq = np.zeros(NUM_MOTORS, np.float32)
@@ -249,10 +252,10 @@ class SimEnv:
             motorstate=np.zeros(NUM_MOTORS, np.uint32),
             motor_reserve=np.zeros((NUM_MOTORS, 4), np.uint32),
             wireless_remote=np.zeros(40, np.uint8),
-            reserve=np.zeros(4, np.uint32),
+            reserve=np.zeros(4, np.uint32) if reserve is None else reserve,
             crc=0,
         )
-        return crc.with_crc(msg)
+        return crc.with_crc(msg) if with_crc else msg
 
     def truth(self) -> SimTruth:
         """The simulator's ground truth now."""

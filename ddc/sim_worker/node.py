@@ -34,7 +34,6 @@ from ddc.schemas.messages import (
     Episode,
     LowCmd,
     LowCmdBatch,
-    LowState,
     LowStateBatch,
     Operator,
     SimStatus,
@@ -207,11 +206,10 @@ def _run_realtime(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
 
 
 def lowstate_batch(envs: list[SimEnv], epochs: list[int]) -> LowStateBatch:
-    states: list[LowState] = []
-    for env, epoch in zip(envs, epochs):
-        st = env.lowstate().replace_unchecked(reserve=lockstep_stamp(env.tick, epoch))
-        states.append(crc.with_crc(st))
-    return LowStateBatch.from_messages(states)
+    """The K envs' stamped LowStates as one batch, CRCs computed for the whole batch at once."""
+    states = [env.lowstate(reserve=lockstep_stamp(env.tick, epoch), with_crc=False)
+              for env, epoch in zip(envs, epochs)]
+    return crc.with_crc(LowStateBatch.from_messages(states))
 
 
 def _run_lockstep(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
@@ -268,8 +266,13 @@ def _run_lockstep(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
             if any(int(t) != e.tick or int(ep) != cur for t, ep, e, cur in zip(ticks, msg_epochs, envs, epochs)):
                 stats.commands_stale += 1
                 continue
-            for env, cmd in zip(envs, msg.unbatch()):
-                env.control_tick(cmd)
+            crc_good = crc.crc_ok(msg)  # one vectorized CRC for the K commands
+            for env, cmd, good in zip(envs, msg.unbatch(), crc_good):
+                if not good:
+                    env.drops.crc += 1
+                    env.control_tick(None)
+                else:
+                    env.control_tick(cmd, crc_checked=True)
             stats.commands_applied += 1
             stats.physics_steps += envs[0].cfg.decimation * len(envs)
             publish_state()

@@ -126,6 +126,12 @@ class DistStack:
         return self._role(name, "worker", ["--executor", executor, "--worker-id", name, "--heartbeat-s", "0.3",
                                            *args], **role)
 
+    def wait_up(self, *workers: Proc, timeout_s: float = WAIT_S) -> None:
+        """Wait until every worker has joined the network (it logs so right after its liveliness token)."""
+        for w in workers:
+            ok = wait_until(lambda w=w: f"scoring worker {w.name} up" in "".join(w.lines), timeout_s)  # type: ignore[misc]
+            assert ok, self.outputs()
+
     def outputs(self) -> str:
         return "\n".join(p.output() for p in self.procs)
 

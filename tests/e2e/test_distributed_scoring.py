@@ -48,6 +48,7 @@ def test_killed_worker_costs_no_data(tmp_path: pathlib.Path) -> None:
     with dist_stack(tmp_path) as s:
         victim = s.worker("victim", env={HANG_AFTER_ENV: "2"})
         steady = s.worker("steady")
+        s.wait_up(victim, steady)
         coord = s.coordinator("coord", jobs, tmp_path / "store", *LEASE, "--stop-workers", "--timeout-s", "80")
 
         def victim_job() -> str | None:  # the job the victim is stuck in, once it is
@@ -84,6 +85,7 @@ def test_a_frozen_worker_is_presumed_dead_and_its_late_result_is_harmless(tmp_pa
     with dist_stack(tmp_path) as s:
         frozen = s.worker("frozen", env={SLOW_AFTER_ENV: "2", SLOW_S_ENV: "1.0"})
         steady = s.worker("steady")
+        s.wait_up(frozen, steady)
         coord = s.coordinator("coord", jobs, tmp_path / "store", "--lease-s", "6", "--heartbeat-timeout-s", "2",
                               "--stop-workers", "--timeout-s", "80")
 
@@ -121,13 +123,14 @@ def test_distributed_and_single_worker_results_are_identical(tmp_path: pathlib.P
             "batch": [("wd", ["--capacity", "4", "--batch"])],
         }
         for name, workers in runs.items():
-            coord = s.coordinator(f"coord-{name}", jobs, tmp_path / name, *LEASE, "--stop-workers",
-                                  "--timeout-s", "60")
             procs = [
                 s.worker(wid, *args, executor="tests.e2e.dist_executor:execute_batch" if "--batch" in args
                          else "tests.e2e.dist_executor:execute")
                 for wid, args in workers
             ]
+            s.wait_up(*procs)  # both up before the coordinator, so that both take part
+            coord = s.coordinator(f"coord-{name}", jobs, tmp_path / name, *LEASE, "--stop-workers",
+                                  "--timeout-s", "60")
             assert coord.wait(60) == 0, s.outputs()
             for p in procs:
                 assert p.wait(30) == 0, s.outputs()
@@ -152,6 +155,7 @@ def test_resumed_sweep_issues_only_the_remaining_jobs(tmp_path: pathlib.Path) ->
     jobs = make_jobs(20, log, sleep_s=0.1, jitter_s=0.1)
     with dist_stack(tmp_path) as s:
         workers = [s.worker(w, "--coordinator-grace-s", "60") for w in ("w1", "w2")]
+        s.wait_up(*workers)
         first = s.coordinator("first", jobs, store_dir, *LEASE, "--timeout-s", "60")
         assert wait_until(lambda: len(ResultStore(store_dir)) >= 5, 60), s.outputs()
         first.signal(signal.SIGTERM)
