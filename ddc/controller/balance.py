@@ -75,7 +75,7 @@ Array = npt.NDArray[np.float64]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _NB = 6  # floating-base velocity coordinates in pinocchio's v
 _LEGS = [*g1.LEFT_LEG, *g1.RIGHT_LEG]
-_EXCESS_CAP = 0.03
+_LANDING_FRAMES = 25  # reference frames after single support during which a foot is still "landing"
 
 
 def _leg(hip_pitch: float, hip_roll: float, hip_yaw: float, knee: float, ankle_pitch: float,
@@ -87,20 +87,22 @@ def _leg(hip_pitch: float, hip_roll: float, hip_yaw: float, knee: float, ankle_p
 class BalanceCfg:
     """Gains and options of `BalanceController` (joint order within a group as in `g1.JOINT_NAMES`)."""
 
-    dcm_gain: float = 4.0
-    """``k_ξ``: the capture-point error decays at rate ``k_ξ ω`` (≈ 15 1/s, a 70 ms time constant, at
-    ω ≈ 3.8 rad/s; 3.5 control periods, so the 20 ms sample-and-hold adds little lag). Textbook values
-    are 1–3; single stance on a 5.5 cm wide sole under fast swing motions wants the tight loop: on
-    generated clips 1.5 / 2.5 / 4 / 6 / 8 gave 2 / 6 / 13–14 / 13 / 12 perfect out of 14–16."""
+    dcm_gain: float = 5.0
+    """``k_ξ``: the capture-point error decays at rate ``k_ξ ω`` (≈ 19 1/s, a 50 ms time constant, at
+    ω ≈ 3.8 rad/s: 2.5 control periods, so the 20 ms sample-and-hold still adds little lag). Textbook
+    values are 1–3; single stance on a 5.5 cm wide sole under fast swing motions wants the tight loop:
+    on 31 generated clips (P1/P2 × F0/F1) k = 3 / 4 / 5 / 6 gave 22 / 24 / 25 / 25 perfect (on a first
+    16: 1.5 → 2, 2.5 → 6, 8 → 12 of 16, i.e. too high a gain loses again)."""
     cop_margin: float = 0.005
     """Inset (m) of the support polygon into which the commanded CoP is clipped. The sole is ≈ 2.75 cm
     wide either side of its centre line; 5 mm keeps the foot flat under model error and the 20 ms hold
-    while leaving ≈ 80 % of the width to the ankle (3 mm and 8 mm measured no better)."""
+    while leaving ≈ 80 % of the width to the ankle (3 mm and 8 mm measured worse: 8 mm 22 vs 25/31)."""
     hip_strategy: float = 0.0
     """Share of the CoP the foot cannot deliver (the clipping excess, capped by `hip_excess_max`) asked
-    of the horizontal ground force instead, i.e. of angular momentum (hip strategy). Off by default:
-    with the stiff stance leg it did not extend lateral push recovery (0.08–0.10 m/s either way) and
-    cost clips (13 vs 14 of 16 at 1.0), because the upper body only rotates against the stance-hip PD."""
+    of the horizontal ground force instead, i.e. of angular momentum (hip strategy), realised by the
+    whole-body dynamics through the stance hip and waist. Off by default: it did not extend lateral push
+    recovery (0.08–0.10 m/s either way) and cost clips (21 vs 22 of 31 at 1.0), because the upper body
+    rotates against the stiff stance-hip PD and the burst cannot be reversed in time."""
     hip_excess_max: float = 0.03
     """Cap (m) on the excess the hip strategy takes over: the upper body can only give a bounded burst
     of angular momentum (M g · 3 cm ≈ 10 N·m about the CoM)."""
@@ -121,7 +123,11 @@ class BalanceCfg:
     early and smoothly instead, and arrives over the stance foot by lift-off."""
     momentum_preview: bool = True
     """Shift the previewed CMP by how far the clip's own ZMP leaves the stance sole (`reference_table`),
-    so the CoM leans against a fast swing's reaction before it comes."""
+    so the CoM leans against a fast swing's reaction before it comes (31 generated clips: 24 perfect
+    with, 20 without)."""
+    momentum_preview_cap: float = 0.03
+    """Cap (m) on that shift per frame: generated clips' ZMP leaves the sole by up to 25 cm for ~0.1 s
+    at lift-off and touchdown, more than any lean can pay back; uncapped, the preview did worse."""
     com_target: str = "reference"
     """``'reference'``: steer the capture point to the reference's own CoM offset from its support;
     ``'support'``: to the support centre (sole centre, or the middle of the two soles)."""
@@ -147,7 +153,8 @@ class BalanceCfg:
     """Arm damping per arm."""
     whole_body_dynamics: bool = True
     """Compute the feedforward from the full floating-base dynamics (mass matrix, the joint accelerations
-    the commanded contact wrench implies) instead of the quasi-static inverse dynamics."""
+    the commanded contact wrench implies) instead of the quasi-static inverse dynamics (measured: 24 vs
+    20 perfect of 31)."""
     accel_weights: tuple[float, ...] = (5.0, 5.0, 5.0, 20.0, 1.0, 1.0, 5.0, 50.0)
     """Costs of joint acceleration for `whole_body_dynamics`: stance hip pitch, roll, yaw, knee, ankle
     pitch, roll; waist; every other joint (which follows its reference acceleration)."""
@@ -156,10 +163,12 @@ class BalanceCfg:
     orientation kept) so they hold the *measured* CoM offset: the two legs and the floor close a
     kinematic loop, and stiff PD on reference angles would otherwise drag the CoM along the kinematic
     reference against the capture-point law. The PD keeps the posture in the null space."""
-    kinematic_attitude: bool = True
+    kinematic_attitude: bool = False
     """Take the base attitude from the support soles (flat on the floor, so their axes are the world's)
-    instead of the IMU quaternion: encoders are exact where an IMU wanders (the noisy protocol's 1.4°
-    attitude error moves the CoM projection by ≈ 1.7 cm, most of the sole's half-width)."""
+    instead of the IMU quaternion, which the noisy protocol wanders by ≈ 1.4° (≈ 1.7 cm of CoM
+    projection, most of the sole's half-width). Off by default: the simulated rubber sole rocks by
+    ≈ 1–2° under edge CoPs, so on clean clips it scored 22 vs 24 of 31; it does not rescue the noisy
+    protocol either, whose gyro carries the attitude error's derivative (≈ 0.35 rad/s per tick)."""
     tilt_trust: float = 0.25
     """Angle (rad) between the soles' and the IMU's vertical beyond which the soles are not trusted
     (a foot rolling onto its edge, a fall) and the IMU attitude is used."""
@@ -168,6 +177,10 @@ class BalanceCfg:
     doc, step 6). False: the stance ankles track the reference angle with the stance gains."""
     support_band: float = DOUBLE_SUPPORT_BAND
     """Gravity-aligned sole-height difference (m) within which the measurement says both feet are down."""
+    landing_band: float = 0.01
+    """Within 0.5 s after the reference's single support, a sole this much (m) or more above the other
+    (though within `support_band`) has not landed yet and gets no load (a swing foot hovering 2 cm up
+    would otherwise be handed half the weight)."""
     gravity: float = 9.81
     """Gravitational acceleration (m/s²)."""
 
@@ -177,6 +190,8 @@ class BalanceCfg:
             value = getattr(self, name)
             if len(value) != n or min(value) < 0.0:
                 raise ValueError(f"BalanceCfg.{name} needs {n} non-negative gains, got {value!r}")
+        if not 0.0 <= self.landing_band <= self.support_band:
+            raise ValueError("BalanceCfg.landing_band must be in [0, support_band]")
         if self.dcm_gain < 0.0 or self.cop_margin < 0.0 or self.hip_strategy < 0.0:
             raise ValueError("BalanceCfg: dcm_gain, cop_margin and hip_strategy must be ≥ 0")
         if not 0.0 < self.effort_fraction <= 1.0:
@@ -421,7 +436,7 @@ def dcm_preview(cmp: Array, omega: Array, dt: float) -> Array:
 
 
 def reference_table(reference: Reference, *, gravity: float = 9.81, cop_margin: float = 0.0,
-                    momentum_preview: bool = True) -> ReferenceTable:
+                    momentum_preview: bool = True, momentum_cap: float = 0.03) -> ReferenceTable:
     """Precompute a clip's CoM and capture-point targets and joint accelerations (≈ 60 µs per frame).
 
     With ``momentum_preview`` the CMP the capture-point target follows is the reference CoM's ground
@@ -449,7 +464,7 @@ def reference_table(reference: Reference, *, gravity: float = 9.81, cop_margin: 
     height = np.maximum(com_w[:, 2] - sole_pos[:, :, 2].min(axis=1), 0.2)
     cmp = com_w[:, :2].copy()
     if momentum_preview and T > 2:
-        cmp += _zmp_excess(reference, Q, sole_pos, sole_rot, cop_margin)
+        cmp += _zmp_excess(reference, Q, sole_pos, sole_rot, cop_margin, momentum_cap)
     xi = com_w.copy()
     xi[:, :2] = dcm_preview(cmp, np.sqrt(gravity / height), 1.0 / FPS)
     com = np.einsum("tiba,tib->tia", sole_rot, com_w[:, None, :] - sole_pos)
@@ -459,9 +474,10 @@ def reference_table(reference: Reference, *, gravity: float = 9.81, cop_margin: 
     return ReferenceTable(com_in_sole=com, dcm_in_sole=dcm, joint_acc=ja)
 
 
-def _zmp_excess(reference: Reference, Q: Array, sole_pos: Array, sole_rot: Array, margin: float) -> Array:
+def _zmp_excess(reference: Reference, Q: Array, sole_pos: Array, sole_rot: Array, margin: float,
+                cap: float) -> Array:
     """(T, 2) how far (world xy) the clip's ZMP must move back to lie in the stance sole, inset by
-    ``margin``, per single-support frame (zero elsewhere)."""
+    ``margin``, per single-support frame (zero elsewhere), at most ``cap``."""
     model, _ = balance_model()
     data = model.createData()
     T = len(Q)
@@ -486,7 +502,7 @@ def _zmp_excess(reference: Reference, Q: Array, sole_pos: Array, sole_rot: Array
         local = yaw.T @ zmp
         e = project_into_polygon(local, poly) - local
         n = float(np.linalg.norm(e))
-        out[t] = yaw @ (e * min(1.0, _EXCESS_CAP / max(n, 1e-12)))
+        out[t] = yaw @ (e * min(1.0, cap / max(n, 1e-12)))
     return out
 
 
@@ -575,7 +591,8 @@ class BalanceController:
             self._tables.move_to_end(key)
             return hit[1]
         table = reference_table(reference, gravity=self.cfg.gravity, cop_margin=self.cfg.cop_margin,
-                                momentum_preview=self.cfg.momentum_preview)
+                                momentum_preview=self.cfg.momentum_preview,
+                                momentum_cap=self.cfg.momentum_preview_cap)
         self._tables[key] = (reference, table)
         while len(self._tables) > self._table_cache:
             self._tables.popitem(last=False)
@@ -602,7 +619,7 @@ class BalanceController:
         rot_b = [np.array(data.oMf[fid].rotation) for fid in self._soles]
 
         # 2. support phase (IMU gravity for the lower-foot rule: 3 cm band vs mm-level errors)
-        stance = self._stance(ref.support[f], sole_b @ R_imu[2])
+        stance = self._stance(ref, f, sole_b @ R_imu[2])
         if not any(stance):
             stance = (True, True)
         weights = np.array(stance, dtype=np.float64) / sum(stance)
@@ -745,13 +762,17 @@ class BalanceController:
         x = AH.T @ np.linalg.solve(AH @ A.T + 1e-8 * np.eye(A.shape[0]), b)
         return np.asarray(x[6:])
 
-    def _stance(self, ref_support: Array, sole_height: Array) -> tuple[bool, bool]:
+    def _stance(self, ref: Reference, f: int, sole_height: Array) -> tuple[bool, bool]:
         """Support feet: the reference's flags, overruled where the measurement clearly disagrees."""
-        ref_l, ref_r = bool(ref_support[0] >= 0.5), bool(ref_support[1] >= 0.5)
+        ref_l, ref_r = bool(ref.support[f, 0] >= 0.5), bool(ref.support[f, 1] >= 0.5)
         dh = float(sole_height[0] - sole_height[1])  # > 0: left sole higher
         band = self.cfg.support_band
         meas_l, meas_r = (True, True) if abs(dh) <= band else (dh < 0.0, dh > 0.0)
         if ref_l and ref_r:
+            recent = ref.support[max(f - _LANDING_FRAMES, 0):f]
+            landing = bool(np.any(recent.min(axis=1) < 0.5)) if len(recent) else False
+            if landing and meas_l and meas_r and abs(dh) > self.cfg.landing_band:
+                return dh < 0.0, dh > 0.0  # the swing foot is coming down but has not landed yet
             return meas_l, meas_r  # a foot still (or already) clearly up is not a support
         if ref_l or ref_r:
             if meas_l and meas_r:

@@ -49,7 +49,7 @@ Array = npt.NDArray[np.float64]
 
 W_PELVIS_Z = 20.0
 """Weight of the pelvis-height task (per m²)."""
-W_SWING = 20.0
+W_SWING = 100.0
 """Weight of the swing sole-centre position task (per m²)."""
 W_FOOT_ROT = 1.0
 """Weight of the swing-foot orientation task in the air (per rad²)."""
@@ -58,13 +58,17 @@ W_FLAT = 20.0
 W_NEAR_FLOOR = 1000.0
 """Extra weight, × (1 − lift/clearance)⁴, that holds the foot exactly flat in its first and last
 millimetres above the floor (a 1 mrad tilt there would put the toe 0.1 mm into the floor)."""
-W_SWING_LEG = 0.05
+W_NEAR_FLOOR_POS = 1e4
+"""The same for the sole-centre position: the foot lands exactly on its spot, so the switch to the
+double-support constraint at touch-down is seamless."""
+W_SWING_LEG = 0.01
 """Posture weight pulling the swing leg towards its key joints in the air (redundancy only)."""
 W_LEG = 1e-3
 W_WAIST = 0.05
 W_ARM = 0.1
-W_PELVIS_ROT = np.array([0.1, 0.1, 0.5])
-"""Pelvis orientation weights (world x, y, z components; low on roll/pitch: balance decides those)."""
+W_PELVIS_ROT = np.array([0.3, 0.5, 0.5])
+"""Pelvis orientation weights (world x, y, z components). Moderate: balance still bends them, but the
+designed lean (which the swing path is computed under) is mostly kept."""
 
 PATH_SMOOTHING = 0.03
 """Width (m) of the smooth max that keeps the raw swing path above the clearance height."""
@@ -108,7 +112,7 @@ _MODE_RANGE: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
 _JITTER = np.array([0.12, 0.08, 0.12, 0.15, 0.2, 0.0])
 _INTENSITY = ((0.5, 1.0), (0.7, 1.0), (0.85, 1.0))
 """Range of the key intensity per swing-foot bin (F0, F1, F2): higher classes draw higher keys."""
-_LEAN = {"front": -0.25, "side": 0.05, "back": 0.35, "front-side": -0.1, "knee-up": -0.15}
+_LEAN = {"front": -0.55, "side": 0.05, "back": 0.45, "front-side": -0.25, "knee-up": -0.3}
 """Pelvis pitch (forward lean) added per mode at full intensity: a forward raise leans back, a back
 kick leans forward — as a person does, and what lets the foot rise."""
 
@@ -244,9 +248,14 @@ class Design:
         """The last double-support frame before the window: the leg's path starts from its pose there."""
         return self.ss_start - 1
 
-    def with_lift_off(self, leg_joints: Array) -> Design:
+    def with_lift_off(self, leg_joints: Array, pelvis_rot: Array | None = None) -> Design:
         """The design with its swing-leg path, starting from and returning to ``leg_joints`` (the swing
-        leg's joint angles at the lift-off frame, joint convention)."""
+        leg's joint angles at the lift-off frame, joint convention).
+
+        ``pelvis_rot`` is the pelvis orientation actually reached at the lift-off frame; the designed
+        pelvis orientation track is re-anchored to it (a constant correction ``R_actual R_design⁻¹``), so
+        that the path's first point and foot orientation are exactly those of the foot on the floor.
+        """
         T = self.num_frames
         signs = leg_signs(self.swing_side)
         start = np.asarray(leg_joints, dtype=np.float64) * signs
@@ -259,6 +268,9 @@ class Design:
         leg_raw = keyed(T, keys)
         predictor = SolePredictor(self.swing_side)
         rot = np.stack([rpy_matrix(r) for r in self.pelvis_rpy])
+        if pelvis_rot is not None:
+            correction = np.asarray(pelvis_rot) @ rot[self.lift_off_frame].T
+            rot = np.einsum("ij,tjk->tik", correction, rot)
         air = np.flatnonzero(self.beta > 0)
         offset_raw = np.zeros((T, 3))
         offset_low = np.zeros((T, 3))
@@ -300,13 +312,13 @@ class Design:
         return (swing_mean - a) / b if b > 1e-9 else math.inf
 
     def foot_rot_target(self, lift_scale: float) -> Array:
-        """Swing-foot orientation target per frame: the orientation the raw leg path gives the foot
-        (which starts and ends flat, at the lift-off pose), scaled towards flat by λ (slerp)."""
+        """Swing-foot orientation target per frame: flat on the floor, turning (slerp by β·λ) into the
+        orientation the raw leg path gives the foot."""
         _, _, _, raw = self._path()
         out = np.tile(self.swing_floor_pose.rotation, (self.num_frames, 1, 1))
         flat = pin.Quaternion(self.swing_floor_pose.rotation)
         for k in np.flatnonzero(self.beta > 0):
-            out[k] = flat.slerp(float(lift_scale), pin.Quaternion(raw[k])).toRotationMatrix()
+            out[k] = flat.slerp(float(self.beta[k] * lift_scale), pin.Quaternion(raw[k])).toRotationMatrix()
         return out
 
     def plan(self, lift_scale: float) -> Plan:
@@ -393,7 +405,7 @@ class Plan:
             swing_pos=self.swing_offset[k],
             swing_pos_rel=beta,
             swing_pos_abs=d.swing_anchor[k],
-            swing_pos_weight=W_SWING,
+            swing_pos_weight=W_SWING + W_NEAR_FLOOR_POS * (1.0 - float(d.lift[k]) / d.clearance) ** 4,
             swing_rot=self.foot_rot[k],
             swing_rot_weight=W_FOOT_ROT
             + W_FLAT * (1.0 - beta) ** 2

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+import pinocchio as pin
 
 from ddc.motions import classes
 from ddc.motions.config import GeneratorCfg
@@ -119,10 +120,11 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
             rejections["ik-double-support"] += 1
             continue
         leg = design_leg_joints(design, q[design.lift_off_frame])
+        lift_off_rot = pin.Quaternion(q[design.lift_off_frame, 3:7]).toRotationMatrix()
         # leg keys are cheap to redraw (forward kinematics only): draw until they can reach the class
         found = None
         for _ in range(LEG_DRAWS):
-            candidate = draw_leg_keys(rng, design).with_lift_off(leg)
+            candidate = draw_leg_keys(rng, design).with_lift_off(leg, lift_off_rot)
             lam = candidate.lift_for(candidate.swing_target)
             if not 0.0 <= lam <= 1.0:
                 rejections["leg-keys-unreachable"] += 1

@@ -28,14 +28,18 @@ Keys from the topic registry: ``ddc/score/job`` (ScoreJob), ``ddc/score/lease`` 
 4. The worker publishes ``ScoreResult`` (ok with ``result_json``, or not ok with the exception — an
    executor that raises costs the worker nothing) and asks for more.
 5. Re-issue: a lease is put back at the front of the queue (and counted as re-issued) when it expires
-   without renewal, when its worker's liveliness token disappears (a killed process: at once), when its
-   worker is silent for ``heartbeat_timeout_s``, or when three heartbeats of the holder in a row do not
-   list it (the grant or the result was lost). The former holder is sent ``ScoreLease(kind="revoke")``.
+   without renewal, when its worker's liveliness token disappears (a killed process: at once; messages of
+   it still in flight do not revive it, only a new token does), when its worker is silent for
+   ``heartbeat_timeout_s`` (a hung or frozen process), or when three heartbeats of the holder in a row do
+   not list it (the grant or the result was lost). The former holder is sent ``ScoreLease(kind="revoke")``
+   (it drops the job if it has not started it). A worker granted a job it already holds adopts the new
+   lease and runs the job once; one granted a job it already finished re-sends its result.
 6. Results are accepted by key, not by lease: the *first* result for a key wins — from whichever worker,
    the presumed-dead slow one included — and is stored atomically, first-wins, by the store; every later
-   one is counted as a duplicate and ignored (a differing duplicate is also counted as a conflict). An
-   error result from the current holder re-queues the job until it has failed ``max_attempts`` times; the
-   job is then reported failed (not stored, so a resumed sweep retries it).
+   one is counted as a duplicate and ignored (the store compares it with the first: a differing one is
+   counted as a conflict and kept aside, never stored). An error result from the current holder re-queues
+   the job until it has failed ``max_attempts`` times; the job is then reported failed (not stored, so a
+   resumed sweep retries it).
 7. The coordinator finishes when every job is stored (or failed); with ``stop_workers`` it then tells
    every worker ``ScoreLease(kind="stop")``. A worker exits when told (``stop``, a signal,
    :meth:`ScoringWorker.stop`, ``max_jobs``) or when no coordinator has been alive for
@@ -1513,9 +1517,9 @@ def run_worker(
     executor: Callable[..., Any] | None = None,
     worker: list[ScoringWorker] | None = None,
 ) -> WorkerSummary:
-    """Serve coordinators as configured, with ``executor`` (default: loaded from ``cfg.executor``).
-    ``worker``, if given, receives the :class:`ScoringWorker` before it runs (so a signal handler can
-    stop it)."""
+    """Serve coordinators as configured, with ``executor`` (default: loaded from ``cfg.executor``); an
+    executor with a ``close()`` method has it called when the worker exits. ``worker``, if given, receives
+    the :class:`ScoringWorker` before it runs (so a signal handler can stop it)."""
     if executor is None:
         executor = _cfg_executor(cfg)
     w = ScoringWorker(
@@ -1534,7 +1538,12 @@ def run_worker(
     )
     if worker is not None:
         worker.append(w)
-    return w.run(timeout=cfg.timeout_s)
+    try:
+        return w.run(timeout=cfg.timeout_s)
+    finally:
+        close = getattr(executor, "close", None)
+        if callable(close):  # an executor holding processes (sim, controller) releases them here
+            close()
 
 
 class _TqdmProgress:

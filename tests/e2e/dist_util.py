@@ -128,9 +128,10 @@ class DistStack:
 
     def wait_up(self, *workers: Proc, timeout_s: float = WAIT_S) -> None:
         """Wait until every worker has joined the network (it logs so right after its liveliness token)."""
-        for w in workers:
-            ok = wait_until(lambda w=w: f"scoring worker {w.name} up" in "".join(w.lines), timeout_s)  # type: ignore[misc]
-            assert ok, self.outputs()
+        def all_up() -> bool:
+            return all(f"scoring worker {w.name} up" in "".join(w.lines) for w in workers)
+
+        assert wait_until(all_up, timeout_s), self.outputs()
 
     def outputs(self) -> str:
         return "\n".join(p.output() for p in self.procs)

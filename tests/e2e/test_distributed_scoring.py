@@ -15,6 +15,7 @@ import signal
 import pytest
 
 from ddc.runtime.session import free_tcp_port
+from ddc.schemas.score import ScoreJob
 from ddc.scorer.store import ResultKey, ResultStore
 from tests.e2e.dist_executor import HANG_AFTER_ENV, SLOW_AFTER_ENV, SLOW_S_ENV, read_log, result_for
 from tests.e2e.dist_util import NetNs, dist_stack, make_jobs, netns_unavailable, wait_until
@@ -28,7 +29,7 @@ def _counts(log: pathlib.Path, event: str) -> collections.Counter[str]:
     return collections.Counter(job_id for e, job_id, _ in read_log(log) if e == event)
 
 
-def _assert_store_exact(store_dir: pathlib.Path, jobs: list) -> ResultStore:  # type: ignore[type-arg]
+def _assert_store_exact(store_dir: pathlib.Path, jobs: list[ScoreJob]) -> ResultStore:
     """The store holds exactly one result per job of the sweep, each the executor's deterministic result."""
     store = ResultStore(store_dir)
     assert sorted(store.keys()) == sorted(ResultKey.of(j) for j in jobs)
@@ -59,6 +60,7 @@ def test_killed_worker_costs_no_data(tmp_path: pathlib.Path) -> None:
 
         assert wait_until(lambda: victim_job() is not None, 60), s.outputs()
         held = victim_job()
+        assert held is not None
         victim.signal(signal.SIGKILL)
         assert victim.wait(20) == -signal.SIGKILL
 
@@ -96,6 +98,7 @@ def test_a_frozen_worker_is_presumed_dead_and_its_late_result_is_harmless(tmp_pa
         assert wait_until(lambda: third_job() is not None, 60), s.outputs()
         frozen.signal(signal.SIGSTOP)
         held = third_job()
+        assert held is not None
         try:  # thaw it only once the survivor has the job: then the key gets two results
             assert wait_until(lambda: ("start", held, steady.pid) in read_log(log), 30), s.outputs()
         finally:
@@ -117,7 +120,7 @@ def test_distributed_and_single_worker_results_are_identical(tmp_path: pathlib.P
     stores identical records."""
     jobs = make_jobs(8, tmp_path / "exec.log", sleep_s=0.02, jitter_s=0.05, seeds=2)
     with dist_stack(tmp_path) as s:
-        runs = {
+        runs: dict[str, list[tuple[str, list[str]]]] = {
             "dist": [("wa", ["--capacity", "2"]), ("wb", [])],
             "single": [("wc", [])],
             "batch": [("wd", ["--capacity", "4", "--batch"])],
@@ -128,7 +131,7 @@ def test_distributed_and_single_worker_results_are_identical(tmp_path: pathlib.P
                          else "tests.e2e.dist_executor:execute")
                 for wid, args in workers
             ]
-            s.wait_up(*procs)  # both up before the coordinator, so that both take part
+            s.wait_up(*procs)  # all up before the coordinator, so that all take part
             coord = s.coordinator(f"coord-{name}", jobs, tmp_path / name, *LEASE, "--stop-workers",
                                   "--timeout-s", "60")
             assert coord.wait(60) == 0, s.outputs()
@@ -143,8 +146,8 @@ def test_distributed_and_single_worker_results_are_identical(tmp_path: pathlib.P
     stores = {name: _assert_store_exact(tmp_path / name, jobs) for name in runs}
     records = {name: dict(store.records()) for name, store in stores.items()}
     assert records["dist"] == records["single"] == records["batch"]
-    workers = {name: {e.meta["worker_id"] for e in store.entries()} for name, store in stores.items()}
-    assert workers == {"dist": {"wa", "wb"}, "single": {"wc"}, "batch": {"wd"}}  # provenance differs, results not
+    provenance = {name: {e.meta["worker_id"] for e in store.entries()} for name, store in stores.items()}
+    assert provenance == {"dist": {"wa", "wb"}, "single": {"wc"}, "batch": {"wd"}}  # provenance differs, results not
 
 
 def test_resumed_sweep_issues_only_the_remaining_jobs(tmp_path: pathlib.Path) -> None:

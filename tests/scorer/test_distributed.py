@@ -465,3 +465,23 @@ def test_coordinator_stop_and_timeout_return_incomplete(zenoh_net: Any, tmp_path
     # nothing to do: returns at once, complete
     empty = Coordinator(zenoh_net(), [], ResultStore(tmp_path), lease_s=5, heartbeat_timeout_s=3).run(timeout=5)
     assert empty.complete and empty.total == 0
+
+
+class _ClosingExecutor:
+    def __init__(self) -> None:
+        self.closed = False
+
+    def __call__(self, job: ScoreJob) -> dict[str, Any]:
+        return {"clip": job.clip_id}
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_run_worker_closes_its_executor(zenoh_net: Any) -> None:
+    from ddc.scorer.distributed import run_worker
+
+    executor = _ClosingExecutor()
+    summary = run_worker(WorkerCfg(executor="unused:unused", wait_coordinator_s=0.2, heartbeat_s=0.1),
+                         zenoh_net(), executor=executor)
+    assert summary.exit_reason == "no coordinator" and executor.closed
