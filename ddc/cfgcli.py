@@ -63,7 +63,8 @@ def _converter(tp: Any) -> tuple[Any, dict[str, Any]]:
     if origin is tuple:
         args = typing.get_args(tp)
         inner = args[0]
-        return _converter(inner)[0], {"nargs": "*"}
+        # `--x a b` and `--x a --x b` both give (a, b); the dataclass default applies when absent
+        return _converter(inner)[0], {"nargs": "+", "action": "extend"}
     if tp is pathlib.Path:
         return pathlib.Path, {}
     if tp in (int, float, str):
@@ -99,7 +100,7 @@ def add_config_args(parser: argparse.ArgumentParser, cls: type, *, skip: tuple[s
             flag,
             dest=f.name,
             type=conv,
-            default=default,
+            default=None if "action" in extra else default,
             help=f"{help_text} (default: {shown})" + (" [optional]" if optional else ""),
             **extra,
         )
@@ -114,7 +115,9 @@ def config_from_args(cls: type[T], args: argparse.Namespace, **overrides: Any) -
             continue
         value = getattr(args, f.name)
         tp, _ = _unwrap_optional(hints[f.name])
-        if typing.get_origin(tp) is tuple and isinstance(value, list):
+        if typing.get_origin(tp) is tuple:
+            if value is None:  # not given: the dataclass default
+                continue
             value = tuple(value)
         kwargs[f.name] = value
     kwargs.update(overrides)

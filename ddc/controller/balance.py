@@ -611,22 +611,18 @@ class BalanceController:
         quat = np.asarray(step.proprio.quat, dtype=np.float64)
         R_imu = _quat_matrix(quat)
 
-        # 1. leg kinematics in the base frame: where the soles are
-        qb = self._q_base
-        qb[7:] = q
-        pin.framesForwardKinematics(model, data, qb)
-        sole_b = np.stack([data.oMf[fid].translation for fid in self._soles])
-        rot_b = [np.array(data.oMf[fid].rotation) for fid in self._soles]
+        # 1. attitude: the IMU's, or (`kinematic_attitude`) the support soles' taken as level
+        qp = self._q_base.copy()
+        qp[7:] = q
+        if cfg.kinematic_attitude:
+            pin.framesForwardKinematics(model, data, qp)
+            sole_b = np.stack([data.oMf[fid].translation for fid in self._soles])
+            stance = self._stance(ref, f, sole_b @ R_imu[2])
+            R = self._attitude([np.array(data.oMf[fid].rotation) for fid in self._soles], stance, R_imu)
+        else:
+            R = R_imu
 
-        # 2. support phase (IMU gravity for the lower-foot rule: 3 cm band vs mm-level errors)
-        stance = self._stance(ref, f, sole_b @ R_imu[2])
-        if not any(stance):
-            stance = (True, True)
-        weights = np.array(stance, dtype=np.float64) / sum(stance)
-
-        # 3. attitude: a support sole stands flat, so its axes are the world's (IMU if they disagree)
-        R = self._attitude(rot_b, weights, R_imu) if cfg.kinematic_attitude else R_imu
-        qp = qb.copy()
+        # 2. kinematics in the gravity-aligned frame at the base origin
         qp[3:7] = pin.Quaternion(R).coeffs()
         v = np.zeros(model.nv)
         v[3:6] = gyro
@@ -639,6 +635,11 @@ class BalanceController:
         rot = [np.array(data.oMf[fid].rotation) for fid in self._soles]
         yaw = [_yaw2(Ri) for Ri in rot]
         J = [pin.getFrameJacobian(model, data, fid, _LWA) for fid in self._soles]
+
+        # 3. support phase: reference flags cross-checked with the gravity-aligned lower-sole rule
+        if not cfg.kinematic_attitude:
+            stance = self._stance(ref, f, pos[:, 2])
+        weights = np.array(stance, dtype=np.float64) / sum(stance)
 
         # 4. capture point relative to the support centre; ṙ = (J_c − J_s) v, no base linear velocity
         s = weights @ pos
@@ -658,11 +659,12 @@ class BalanceController:
         else:
             r_t = np.zeros(2)
             xi_t = np.zeros(2)
-        xi_t = self._clip_to_support(xi_t, s, pos, yaw, stance)  # a target the support can hold
+        support = self._support_polygon(s, pos, yaw, stance)
+        xi_t = project_into_polygon(xi_t, support)  # a target the support can hold
         # the CMP that makes the DCM error decay at k ω: ξ̇ = ω (ξ − cmp)
         cmp = xi_t + (1.0 + cfg.dcm_gain) * (xi - xi_t)
 
-        # 4. inverse dynamics at the measured state; the contact wrench that holds it
+        # 5. inverse dynamics at the measured state; the contact wrench that holds it, then the balance
         acc = np.zeros(model.nv)
         if cfg.reference_acceleration:
             free = np.ones(g1.NUM_DOF, dtype=bool)
@@ -679,7 +681,7 @@ class BalanceController:
         # swing motion; the balance law moves it by (cmp − r): CoP = CMP + that reaction offset
         cop_hold = np.array([-net[4], net[3]]) / fz
         cop_demand = cop_hold + (cmp - r[:2])
-        cop = self._clip_to_support(cop_demand, s, pos, yaw, stance)
+        cop = project_into_polygon(cop_demand, support)
         excess = cop_demand - cop
         net[3] = fz * cop[1]
         net[4] = -fz * cop[0]
@@ -694,7 +696,7 @@ class BalanceController:
             tau = tau_full[_NB:] - (J[0][:, _NB:].T @ lam[0] + J[1][:, _NB:].T @ lam[1])
         tau = np.clip(tau, -self._limit, self._limit)
 
-        # 5. joint targets: the reference posture, the stance ankles in torque mode; in double support
+        # 6. joint targets: the reference posture, the stance ankles in torque mode; in double support
         # the posture is shifted along the CoM direction so the PD leaves the CoM to the balance law
         kp, kd = self._gains[stance]
         q_t = ref.joint_pos[f].copy()
@@ -712,9 +714,10 @@ class BalanceController:
                                   cop=cop, cop_excess=excess, wrenches=lam, tau=tau)
         return targets, diag
 
-    def _attitude(self, rot_b: list[Array], weights: Array, R_imu: Array) -> Array:
+    def _attitude(self, rot_b: list[Array], stance: tuple[bool, bool], R_imu: Array) -> Array:
         """Base → world rotation with the support soles taken as level (world z = their normal, heading
         along their x axes); the IMU's where that disagrees with it by more than `tilt_trust`."""
+        weights = np.array(stance, dtype=np.float64) / sum(stance)
         up = weights[0] * rot_b[0][:, 2] + weights[1] * rot_b[1][:, 2]
         up /= np.linalg.norm(up)
         if float(up @ R_imu[2]) < self._cos_trust:
@@ -778,7 +781,7 @@ class BalanceController:
             if meas_l and meas_r:
                 return ref_l, ref_r  # the swing foot is near the floor: unload it / keep it unloaded
             return meas_l, meas_r  # the measurement says one foot, maybe not the reference's
-        return meas_l, meas_r
+        return meas_l, meas_r  # no support in the reference (a flight phase): the measurement decides
 
     def _support_polygon(self, s: Array, pos: Array, yaw: list[Array], stance: tuple[bool, bool]) -> Array:
         """The inset support polygon relative to ``s`` (xy, gravity-aligned axes)."""
@@ -786,10 +789,6 @@ class BalanceController:
         if len(pts) == 1:
             return pts[0]
         return feet.convex_hull_xy(np.concatenate(pts))
-
-    def _clip_to_support(self, p: Array, s: Array, pos: Array, yaw: list[Array],
-                         stance: tuple[bool, bool]) -> Array:
-        return project_into_polygon(np.asarray(p, dtype=np.float64), self._support_polygon(s, pos, yaw, stance))
 
     def _distribute(self, net: Array, s: Array, pos: Array, yaw: list[Array], stance: tuple[bool, bool],
                     cop: Array) -> Array:

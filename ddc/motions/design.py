@@ -112,6 +112,14 @@ _MODE_RANGE: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
 _JITTER = np.array([0.12, 0.08, 0.12, 0.15, 0.2, 0.0])
 _INTENSITY = ((0.5, 1.0), (0.7, 1.0), (0.85, 1.0))
 """Range of the key intensity per swing-foot bin (F0, F1, F2): higher classes draw higher keys."""
+_MODE_WEIGHTS: tuple[dict[str, float], ...] = (
+    {"front": 1.0, "side": 1.0, "back": 1.0, "front-side": 1.0, "knee-up": 1.0},
+    {"front": 1.0, "side": 1.0, "back": 1.0, "front-side": 1.0, "knee-up": 0.5},
+    {"front": 3.0, "side": 0.2, "back": 1.0, "front-side": 0.7, "knee-up": 0.2},
+)
+"""Mode probabilities per swing-foot bin: the highest feet come from forward raises and back kicks."""
+_SS_RISE = ((-0.04, 0.04), (-0.03, 0.06), (0.0, 0.1))
+"""Range of the single-support pelvis offset from the double-support stance (m), per swing-foot bin."""
 _LEAN = {"front": -0.55, "side": 0.05, "back": 0.45, "front-side": -0.25, "knee-up": -0.3}
 """Pelvis pitch (forward lean) added per mode at full intensity: a forward raise leans back, a back
 kick leans forward — as a person does, and what lets the foot rise."""
@@ -472,11 +480,20 @@ def sample_design(rng: np.random.Generator, cls: str, support: int, cfg: Generat
     times[-1] = (times[-1][0], float(last_key))
 
     # key values (the swing-leg keys are drawn separately: `draw_leg_keys`)
-    pelvis_dz = rng.uniform(-0.03, 0.03, size=n_keys)
+    foot_bin = classes.class_bins(cls)[1]
+    # the single-support pelvis may sit above or below the double-support stance; high-foot classes
+    # stand up a little in single support (a higher hip lifts the foot higher) and crouch lower in
+    # double support, keeping the per-clip mean in the class
+    rise = float(rng.uniform(*_SS_RISE[foot_bin]))
+    pelvis_dz = rise + rng.uniform(-0.03, 0.03, size=n_keys)
     depth = float(np.clip(0.72 - pelvis_target, 0.0, 0.35))
-    first = str(rng.choice(MODES))
-    modes = [first] + [str(rng.choice(MODES)) if rng.random() < 0.5 else first for _ in range(n_keys - 1)]
-    intensity = rng.uniform(*_INTENSITY[classes.class_bins(cls)[1]], size=n_keys)
+    mode_p = np.array([_MODE_WEIGHTS[foot_bin][m] for m in MODES])
+    mode_p /= mode_p.sum()
+    first = str(rng.choice(MODES, p=mode_p))
+    modes = [first] + [
+        str(rng.choice(MODES, p=mode_p)) if rng.random() < 0.5 else first for _ in range(n_keys - 1)
+    ]
+    intensity = rng.uniform(*_INTENSITY[foot_bin], size=n_keys)
     lean = 1.1 * depth + rng.uniform(-0.1, 0.1, size=n_keys)
     lean += np.array([_LEAN[m] for m in modes]) * intensity
     lean = np.clip(lean, -0.35, 0.7)

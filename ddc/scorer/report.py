@@ -128,15 +128,15 @@ def _decode_float(value: Any, where: str) -> float:
     return float(value)
 
 
-def _json_safe(obj: Any) -> Any:
+def json_safe(obj: Any) -> Any:
     """A copy of ``obj`` that strict JSON can hold: non-finite floats as strings, numpy scalars as
     Python ones, tuples as lists."""
     if isinstance(obj, Mapping):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
+        return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_json_safe(v) for v in obj]
+        return [json_safe(v) for v in obj]
     if isinstance(obj, np.generic):
-        return _json_safe(obj.item())
+        return json_safe(obj.item())
     if isinstance(obj, float):
         return _encode_float(obj)
     return obj
@@ -304,7 +304,7 @@ class TrialRecord:
     def to_json(self) -> str:
         """The record as one strict-JSON object (NaN / ±inf as the strings "NaN" / "Infinity" /
         "-Infinity")."""
-        return json.dumps(_json_safe(self.to_dict()), allow_nan=False)
+        return json.dumps(json_safe(self.to_dict()), allow_nan=False)
 
     @classmethod
     def from_json(cls, text: str) -> TrialRecord:
@@ -896,7 +896,7 @@ def write_report(
         "policies": {s.name: s.as_json() for s in summaries},
         "trials": [r.to_dict() for r in records],
     }
-    files.results_json.write_text(_dump_results(_json_safe(results)))
+    files.results_json.write_text(_dump_results(json_safe(results)))
 
     with files.results_csv.open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(CSV_COLUMNS))

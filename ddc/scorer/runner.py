@@ -271,3 +271,48 @@ def policy_hash(policy: str) -> str:
     if path.is_file():
         return "onnx:" + hashlib.sha256(path.read_bytes()).hexdigest()[:16]
     return f"builtin:{policy}"
+
+
+class TrialExecutor:
+    """The scoring workers' executor: runs batches of `ScoreJob`s through `TrialRunner`s (one per
+    (policy, protocol), kept alive across batches) and returns one JSON-able result per job."""
+
+    def __init__(self, num_envs: int = 8, motions_dir: str | None = None) -> None:
+        self.num_envs = num_envs
+        self.motions_dir = motions_dir or None
+        self.runners: dict[tuple[str, str], TrialRunner] = {}
+
+    def runner(self, policy: str, protocol: str) -> TrialRunner:
+        key = (policy, protocol)
+        if key not in self.runners:
+            r = TrialRunner(policy, protocol, num_envs=self.num_envs, motions_dir=self.motions_dir)
+            r.start()
+            self.runners[key] = r
+        return self.runners[key]
+
+    def __call__(self, jobs: Sequence[Any]) -> list[dict[str, Any]]:
+        from ddc.scorer.metrics import score_trial
+        from ddc.scorer.report import json_safe
+
+        out: dict[int, dict[str, Any]] = {}
+        groups: dict[tuple[str, str], list[int]] = {}
+        for i, job in enumerate(jobs):
+            groups.setdefault((job.policy, job.protocol), []).append(i)
+        for (policy, protocol), idx in groups.items():
+            runner = self.runner(policy, protocol)
+            trials = runner.run([(jobs[i].clip_id, int(jobs[i].seed)) for i in idx])
+            for i, trial in zip(idx, trials):
+                ep = runner.episode(trial.clip_id)
+                out[i] = {"metrics": json_safe(score_trial(trial).to_dict()), "clip_class": ep.clip_class,
+                          "support_side": ep.support_side}
+        return [out[i] for i in range(len(jobs))]
+
+    def close(self) -> None:
+        for r in self.runners.values():
+            r.close()
+        self.runners.clear()
+
+
+def make_executor(num_envs: int = 8, motions_dir: str | None = None) -> TrialExecutor:
+    """Factory for ``ddc score worker --executor ddc.scorer.runner:make_executor``."""
+    return TrialExecutor(num_envs=num_envs, motions_dir=motions_dir)

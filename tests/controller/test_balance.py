@@ -18,7 +18,9 @@ from ddc.controller.balance import (
     BalanceCfg,
     BalanceController,
     balance_model,
+    dcm_preview,
     project_into_polygon,
+    reference_table,
     static_contact_torques,
 )
 from ddc.controller.core import ControllerCore
@@ -202,6 +204,27 @@ def test_project_into_polygon() -> None:
     np.testing.assert_allclose(project_into_polygon(np.array([0.3, 0.4]), square), [0.3, 0.4])
     np.testing.assert_allclose(project_into_polygon(np.array([2.0, 0.5]), square), [1.0, 0.5])
     np.testing.assert_allclose(project_into_polygon(np.array([-1.0, -2.0]), square), [0.0, 0.0])
+
+
+def test_dcm_preview_looks_ahead() -> None:
+    """ξ of a constant CMP is that CMP; before a CMP step ξ moves towards it as exp(−ω·time-to-go)."""
+    omega, dt = 4.0, 0.02
+    cmp = np.zeros((100, 2))
+    cmp[60:] = [0.0, 0.1]
+    xi = dcm_preview(cmp, np.full(100, omega), dt)
+    np.testing.assert_allclose(xi[60:], cmp[60:])
+    for k in (59, 50, 30):
+        assert xi[k, 1] == pytest.approx(0.1 * np.exp(-omega * dt * (60 - k)), rel=1e-12)
+
+
+def test_reference_table_of_a_static_reference() -> None:
+    """Holding still, the capture-point target is the CoM itself and no joint accelerates."""
+    table = reference_table(Reference.hold(frames=5))
+    np.testing.assert_allclose(table.dcm_in_sole, table.com_in_sole, atol=1e-12)
+    np.testing.assert_allclose(table.joint_acc, 0.0)
+    # the default stand's CoM is midway between the soles, within a centimetre of their centre line
+    np.testing.assert_allclose(table.com_in_sole[0, :, 1], [-0.1185, 0.1185], atol=2e-3)
+    assert np.all(np.abs(table.com_in_sole[0, :, 0]) < 0.01)
 
 
 # --------------------------------------------------------------------------------------------------

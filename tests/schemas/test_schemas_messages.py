@@ -12,7 +12,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 from schemas_strategies import messages
@@ -155,10 +155,15 @@ def test_zeros_use_identity_quaternions_raw_zeros_do_not() -> None:
 
 
 @pytest.mark.parametrize("batch_cls", BATCHES, ids=_type_id)
-@settings(max_examples=15, deadline=None)
+@settings(
+    max_examples=15,
+    deadline=None,
+    # eight LowStates are a lot of random bytes: don't let the generator's budget fail the test
+    suppress_health_check=[HealthCheck.data_too_large, HealthCheck.filter_too_much, HealthCheck.too_slow],
+)
 @given(data=st.data())
 def test_from_messages_unbatch_round_trip(batch_cls: type[MessageBatch[Any]], data: st.DataObject) -> None:
-    items = data.draw(st.lists(messages(batch_cls.ITEM), min_size=1, max_size=8))
+    items = data.draw(st.lists(messages(batch_cls.ITEM), min_size=1, max_size=5))
     batch = batch_cls.from_messages(items)
     assert batch.k == len(items)
     assert batch.unbatch() == items

@@ -1,0 +1,32 @@
+"""What the scorer needs of the motion set: which clips form a split, and each clip's class and side.
+
+One thin seam over `ddc.motions` (the one loader every role uses), so the scorer's code never depends on
+the clip file format.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class ClipInfo:
+    clip_id: str
+    clip_class: str
+    """``P{p}F{f}``: pelvis-height bin p, swing-foot-height bin f (0 low, 1 mid, 2 high)."""
+    support_side: str
+
+
+def split_clips(split: str, motions_dir: str | None = None) -> list[ClipInfo]:
+    """The clips of a split (``train``, ``val``, ``test``), in manifest order."""
+    from ddc.motions import open_motion_set
+
+    ms = open_motion_set(motions_dir or None)
+    return [ClipInfo(clip_id=e.clip_id, clip_class=e.clip_class, support_side=e.side) for e in ms.split(split)]
+
+
+def class_bins(clip_class: str) -> tuple[int, int]:
+    """(pelvis bin, foot bin) of a ``P{p}F{f}`` class name."""
+    if len(clip_class) != 4 or clip_class[0] != "P" or clip_class[2] != "F":
+        raise ValueError(f"not a clip class name: {clip_class!r} (expected P<0-2>F<0-2>)")
+    return int(clip_class[1]), int(clip_class[3])
