@@ -16,12 +16,13 @@ velocity. Per env and control tick (50 Hz):
    gravity-aligned lower sole supports; within `dyncom.DOUBLE_SUPPORT_BAND` both do): where the
    measurement says one foot is clearly up, or the robot clearly stands on the other foot, the
    measurement wins; where it says "both feet near the floor" the reference's single support wins, so
-   the swing foot is unloaded *before* it lifts and stays unloaded until it is down.
+   the swing foot is unloaded *before* it lifts; a landing foot gets load only once it is within 1 cm.
 3. **Capture-point (DCM) law → CMP.** ``ω = √(g / r_z)``, ``ξ = r + ṙ/ω`` (xy, relative to the
    support centre ``s``). The target ``ξ_d`` is precomputed per clip (`reference_table`): the DCM whose
    CMP follows the reference CoM's ground projection (`dcm_preview`, a ≈ 1/ω look-ahead of the clip),
-   stored per sole frame and placed on the measured soles, clipped into the support polygon.
-   ``cmp = ξ_d + (1 + k_ξ)(ξ − ξ_d)`` makes the DCM error decay at ``k_ξ ω`` (``ξ̇ = ω(ξ − cmp)``).
+   shifted where the clip's own ZMP would leave the stance sole, stored per sole frame, placed on the
+   measured soles and clipped into the support polygon. ``cmp = ξ_d + (1 + k_ξ)(ξ − ξ_d)`` makes the
+   DCM error decay at ``k_ξ ω`` (``ξ̇ = ω(ξ − cmp)``).
 4. **Contact wrench.** The floating-base rows of the inverse dynamics at the measured state (with the
    reference's accelerations on the joints that carry no weight) give the net contact wrench that
    holds the robot; its CoP is the CoM projection plus the swing motion's reaction. The commanded CoP
@@ -38,7 +39,7 @@ velocity. Per env and control tick (50 Hz):
    sent as ``tau``, clipped to the effort limits.
 6. **Joint PD on the reference posture** through the motors' own 200 Hz PD: a stiff stance leg (a rigid
    strut), a softer swing leg that follows the reference, waist and arms. The stance ankles are
-   torque-controlled: their PD is anchored at the measured angle (``q* = q``, ``q̇* = q̇``), so the
+   torque-controlled: their PD is anchored at the measured angle (``q* = q``, ``q̇* = 0``), so the
    motor delivers exactly the balance torque at the sample instant and only resists fast deviations
    between samples — the CoM, not the ankle angle, is what the ankle regulates. In double support the
    legs close a kinematic loop with the floor; their PD targets are shifted along the CoM direction
@@ -46,7 +47,8 @@ velocity. Per env and control tick (50 Hz):
    leaves the CoM to the capture-point law instead of dragging it along the kinematic reference.
 
 Everything is a pure function of the `StepInput` (the runner interface carries no env index, so the
-controller keeps no per-env memory); the only cache is the per-clip reference table.
+controller keeps no per-env memory: no state estimator, no filters); the only cache is the per-clip
+reference table (≈ 15 ms to build for a 249-frame clip).
 """
 
 from __future__ import annotations
@@ -101,7 +103,7 @@ class BalanceCfg:
     """Share of the CoP the foot cannot deliver (the clipping excess, capped by `hip_excess_max`) asked
     of the horizontal ground force instead, i.e. of angular momentum (hip strategy), realised by the
     whole-body dynamics through the stance hip and waist. Off by default: it did not extend lateral push
-    recovery (0.08–0.10 m/s either way) and cost clips (21 vs 22 of 31 at 1.0), because the upper body
+    recovery (0.08–0.10 m/s either way) and cost clips (22 vs 25 of 31 at 1.0), because the upper body
     rotates against the stiff stance-hip PD and the burst cannot be reversed in time."""
     hip_excess_max: float = 0.03
     """Cap (m) on the excess the hip strategy takes over: the upper body can only give a bounded burst
@@ -120,11 +122,13 @@ class BalanceCfg:
     the reference CoM's ground projection, which looks ahead ≈ 1/ω) rather than to the reference CoM
     itself. Kinematic clips rarely respect the CoP limits — a 0.8 s, 11 cm weight shift followed at once
     by a lift needs the CoP centimetres off the foot if the CoM must follow it — the preview moves the CoM
-    early and smoothly instead, and arrives over the stance foot by lift-off."""
+    early and smoothly instead, and arrives over the stance foot by lift-off. (With the tight default
+    gain the generated clips barely care, 25 vs 26 of 31 without; a 0.5 s, 12 cm shift is held only
+    with it.)"""
     momentum_preview: bool = True
     """Shift the previewed CMP by how far the clip's own ZMP leaves the stance sole (`reference_table`),
-    so the CoM leans against a fast swing's reaction before it comes (31 generated clips: 24 perfect
-    with, 20 without)."""
+    so the CoM leans against a fast swing's reaction before it comes (31 generated clips: 25 perfect
+    with, 23 without)."""
     momentum_preview_cap: float = 0.03
     """Cap (m) on that shift per frame: generated clips' ZMP leaves the sole by up to 25 cm for ~0.1 s
     at lift-off and touchdown, more than any lean can pay back; uncapped, the preview did worse."""
@@ -153,8 +157,8 @@ class BalanceCfg:
     """Arm damping per arm."""
     whole_body_dynamics: bool = True
     """Compute the feedforward from the full floating-base dynamics (mass matrix, the joint accelerations
-    the commanded contact wrench implies) instead of the quasi-static inverse dynamics (measured: 24 vs
-    20 perfect of 31)."""
+    the commanded contact wrench implies) instead of the quasi-static inverse dynamics (measured: 25 vs
+    22 perfect of 31)."""
     accel_weights: tuple[float, ...] = (5.0, 5.0, 5.0, 20.0, 1.0, 1.0, 5.0, 50.0)
     """Costs of joint acceleration for `whole_body_dynamics`: stance hip pitch, roll, yaw, knee, ankle
     pitch, roll; waist; every other joint (which follows its reference acceleration)."""
@@ -162,19 +166,21 @@ class BalanceCfg:
     """In double support, shift the legs' PD targets along the CoM direction (feet fixed, pelvis
     orientation kept) so they hold the *measured* CoM offset: the two legs and the floor close a
     kinematic loop, and stiff PD on reference angles would otherwise drag the CoM along the kinematic
-    reference against the capture-point law. The PD keeps the posture in the null space."""
+    reference against the capture-point law. The PD keeps the posture in the null space (without it:
+    8 instead of 25 perfect of 31)."""
     kinematic_attitude: bool = False
     """Take the base attitude from the support soles (flat on the floor, so their axes are the world's)
     instead of the IMU quaternion, which the noisy protocol wanders by ≈ 1.4° (≈ 1.7 cm of CoM
     projection, most of the sole's half-width). Off by default: the simulated rubber sole rocks by
-    ≈ 1–2° under edge CoPs, so on clean clips it scored 22 vs 24 of 31; it does not rescue the noisy
+    ≈ 1–2° under edge CoPs, so on clean clips it scored 21 vs 25 of 31; it does not rescue the noisy
     protocol either, whose gyro carries the attitude error's derivative (≈ 0.35 rad/s per tick)."""
     tilt_trust: float = 0.25
     """Angle (rad) between the soles' and the IMU's vertical beyond which the soles are not trusted
     (a foot rolling onto its edge, a fall) and the IMU attitude is used."""
     ankle_torque_mode: bool = True
     """Anchor the stance ankles' PD at the measured angle, so they deliver the balance torque (module
-    doc, step 6). False: the stance ankles track the reference angle with the stance gains."""
+    doc, step 6). False: the stance ankles track the reference angle with the stance gains (22 vs 25
+    perfect of 31)."""
     support_band: float = DOUBLE_SUPPORT_BAND
     """Gravity-aligned sole-height difference (m) within which the measurement says both feet are down."""
     landing_band: float = 0.01

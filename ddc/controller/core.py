@@ -161,7 +161,7 @@ class ControllerCore:
                 assert slot.proprio is not None
                 seen = slot.noise(slot.proprio) if slot.noise is not None else slot.proprio
                 obs = slot.builder.actor(seen, slot.frame) if self.policy.needs_obs else None
-                steps.append(StepInput(proprio=seen, reference=slot.reference, frame=slot.frame, obs=obs))
+                steps.append(StepInput(proprio=seen, reference=slot.reference, frame=slot.frame, obs=obs, env=i))
             targets, actions = self.policy.act(steps)
             self.policy_steps += 1
             for i, pt, a in zip(active, targets, actions):

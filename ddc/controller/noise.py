@@ -3,10 +3,9 @@
 What a real G1's sensors add, applied to the proprioception the *policy* sees (the scorer grades the
 true state; the safety machine sees the measured state as on the robot):
 
-- IMU orientation error: a temporally correlated (Ornstein–Uhlenbeck) small rotation ``e`` (rad, 3-d)
-  that tilts the IMU attitude (hence projected gravity, the heading-frame projection of the dynamic CoM
-  and the reference orientation term) and whose rate ``ė`` corrupts the gyro, plus an independent OU
-  bias on the gyro;
+- IMU orientation error, temporally correlated (Ornstein–Uhlenbeck): a small rotation ``e`` (rad, 3-d)
+  that tilts the IMU attitude — hence projected gravity, the heading-frame projection of the dynamic CoM
+  and the reference orientation term — and an independent OU error on the gyro (bias wander);
 - joint velocities: white noise per control step, delivered one step late (``dq_obs(t) = dq(t−1) + n``),
   as a filtered encoder derivative would be.
 
@@ -90,11 +89,10 @@ class ObservationNoise:
 
     def __call__(self, p: Proprio) -> Proprio:
         c = self.cfg
-        prev_orientation = self.orientation
         self.orientation = _ou_step(self.orientation, self.rng, c.orientation_std, c.orientation_tau, c.dt)
         self.gyro_bias = _ou_step(self.gyro_bias, self.rng, c.gyro_bias_std, c.gyro_bias_tau, c.dt)
         quat = _quat_mul(p.quat, _quat_exp(self.orientation))  # error in the body frame
-        gyro = p.gyro + (self.orientation - prev_orientation) / c.dt + self.gyro_bias
+        gyro = p.gyro + self.gyro_bias
         delayed = p.dq if self.prev_dq is None else self.prev_dq
         self.prev_dq = p.dq.copy()
         dq = delayed + c.dof_vel_std * self.rng.standard_normal(p.dq.shape)

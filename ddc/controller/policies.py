@@ -34,6 +34,8 @@ class StepInput:
     frame: int
     obs: npt.NDArray[np.float32] | None
     """The actor observation (None if the runner said it needs none)."""
+    env: int = 0
+    """Which env of the controller this step belongs to (for runners that keep per-env state)."""
 
 
 class Policy(Protocol):
@@ -148,13 +150,20 @@ class OnnxPolicy:
         return f"onnx:{self._hash}"
 
 
-BUILTIN: dict[str, type] = {"hold": HoldPolicy, "playback": PlaybackPolicy}
+def _balance() -> Policy:
+    from ddc.controller.balance import BalanceController
+
+    return BalanceController()  # type: ignore[return-value]
+
+
+BUILTIN: dict[str, object] = {"hold": HoldPolicy, "playback": PlaybackPolicy, "balance": _balance}
+"""Built-in runners by name: each a zero-argument factory."""
 
 
 def load_policy(name_or_path: str) -> Policy:
     """A built-in by name (``hold``, ``playback``, ``balance`` once registered) or an ONNX file."""
     if name_or_path in BUILTIN:
-        return BUILTIN[name_or_path]()  # type: ignore[no-any-return]
+        return BUILTIN[name_or_path]()  # type: ignore[operator,no-any-return]
     if name_or_path.endswith(".onnx") or pathlib.Path(name_or_path).is_file():
         return OnnxPolicy(name_or_path)
     raise ValueError(f"unknown policy {name_or_path!r}: expected one of {sorted(BUILTIN)} or a path to an .onnx file")

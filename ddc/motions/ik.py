@@ -331,5 +331,19 @@ class SupportFootIK:
             dq = np.zeros(N)
             dq[free] = Af.T @ np.linalg.solve(Af @ Af.T + 1e-14 * np.eye(Af.shape[0]), c)
             qj = np.clip(qj + dq, self.lo, self.hi)
-            _, _, c, A, q = self._evaluate(qj, t)
+            # the constraint Jacobian barely changes over these tiny corrections: keep A (a chord
+            # Newton step), re-evaluate only the residual (forward kinematics, no Jacobians)
+            c, q = self._constraints(qj, t)
         return qj, c, q
+
+    def _constraints(self, qj: Array, t: FrameTargets) -> tuple[Array, Array]:
+        """Hard-constraint residual (as in `_evaluate`) and the full configuration."""
+        model, data = self.model, self.data
+        q = self.place_base(qj)
+        com = pin.centerOfMass(model, data, q, False)
+        cs = [t.com_xy - com[:2]]
+        if t.swing_pose is not None:
+            swing = pin.updateFramePlacement(model, data, self.f_swing)
+            cs.append(t.swing_pose.translation - swing.translation)
+            cs.append(pin.log3(t.swing_pose.rotation @ swing.rotation.T))
+        return np.concatenate(cs), q
