@@ -2,43 +2,33 @@
 
 from __future__ import annotations
 
-import argparse
-import logging
-import sys
+from typing import Any
 
-from ddc.cfgcli import add_config_args, config_from_args
 from ddc.controller.config import ControlCfg
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from ddc.runtime.session import add_zenoh_args
+def _check(cfg: ControlCfg) -> None:
+    from ddc.controller.policies import load_policy
 
-    parser = argparse.ArgumentParser(
-        prog="ddc control",
-        description="The G1 LowCmd loop: waits for a valid LowState, copies mode_machine, ramps to the "
-        "default pose, holds, runs the policy on an explicit start (operator `start` or --autostart), "
-        "and goes to damping on faults (stale state, NaN/Inf, tilt > 1 rad).",
-    )
-    add_config_args(parser, ControlCfg)
-    add_zenoh_args(parser)
-    return parser
+    load_policy(cfg.policy)  # fail fast, before any session: a bad ONNX contract is a clear error
+
+
+def _run(cfg: ControlCfg, session: Any) -> Any:
+    from ddc.controller.node import run
+
+    return run(cfg, session)
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    try:
-        cfg = config_from_args(ControlCfg, args)
-        from ddc.controller.policies import load_policy
+    from ddc.runtime.role import role_main
 
-        load_policy(cfg.policy)  # fail fast, before any session: a bad ONNX contract is a clear error
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"ddc control: {exc}", file=sys.stderr)
-        return 2
-    from ddc.controller.node import run
-    from ddc.runtime.session import open_session, zenoh_cfg_from_args
-
-    with open_session(zenoh_cfg_from_args(args)) as session:
-        stats = run(cfg, session)
-    print(stats.summary(), flush=True)
-    return 0
+    return role_main(
+        argv,
+        prog="ddc control",
+        description="The G1 LowCmd loop: waits for a valid LowState, copies mode_machine, ramps to the default "
+        "pose, holds, runs the policy on an explicit start (operator `start` or --autostart), and goes to "
+        "damping on faults (stale state, NaN/Inf, tilt > 1 rad).",
+        cfg_cls=ControlCfg,
+        run=_run,
+        check=_check,
+    )

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import logging
 import queue
-import signal
 import threading
 import time
 from dataclasses import dataclass, field
@@ -30,6 +29,7 @@ from ddc.controller.noise import NoiseCfg
 from ddc.controller.policies import load_policy
 from ddc.controller.reference import Reference, resolve_reference
 from ddc.controller.safety import Mode, SafetyCfg
+from ddc.runtime.role import stop_event
 from ddc.runtime.topics import Node
 from ddc.schemas import crc
 from ddc.schemas.build import LOCKSTEP_EPOCH_WORD, lockstep_stamp
@@ -65,16 +65,6 @@ class ControlStats:
         )
 
 
-def _stop_event(stop: threading.Event | None) -> threading.Event:
-    if stop is not None:
-        return stop
-    event = threading.Event()
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: event.set())
-    return event
-
-
 def make_core(cfg: ControlCfg, num_envs: int, reference: Reference | None = None) -> ControllerCore:
     safety = SafetyCfg(ramp_time=cfg.ramp_time, stale_periods=cfg.stale_periods, max_tilt=cfg.max_tilt)
     return ControllerCore(policy=load_policy(cfg.policy), num_envs=num_envs, safety_cfg=safety,
@@ -83,7 +73,7 @@ def make_core(cfg: ControlCfg, num_envs: int, reference: Reference | None = None
 
 def run(cfg: ControlCfg, session: Any, *, stop: threading.Event | None = None) -> ControlStats:
     """Run the loop on an open Zenoh session until ``stop``, ``cfg.duration`` or an operator shutdown."""
-    stop = _stop_event(stop)
+    stop = stop_event(stop)
     node = Node(session, robot=cfg.robot_name)
     try:
         if cfg.mode == "realtime":

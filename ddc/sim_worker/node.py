@@ -18,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import queue
-import signal
 import threading
 import time
 from dataclasses import dataclass, field
@@ -27,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from ddc.robot.plant import PlantCfg
+from ddc.runtime.role import stop_event
 from ddc.runtime.topics import Node
 from ddc.schemas import crc
 from ddc.schemas.build import LOCKSTEP_EPOCH_WORD, LOCKSTEP_TICK_WORD, lockstep_stamp
@@ -87,27 +87,13 @@ class SimStats:
         )
 
 
-class _Stop:
-    def __init__(self) -> None:
-        self.event = threading.Event()
-
-    def install(self) -> None:
-        if threading.current_thread() is not threading.main_thread():
-            return
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: self.event.set())
-
-
 def _reset_env(env: SimEnv, ep: Episode) -> None:
     env.reset(ep.init_qpos, ep.init_qvel, episode_id=ep.episode_id)
 
 
 def run(cfg: SimCfg, session: Any, *, stop: threading.Event | None = None) -> SimStats:
     """Run the worker on an open Zenoh session until ``stop``, ``cfg.duration`` or a shutdown."""
-    stopper = _Stop()
-    if stop is None:
-        stopper.install()
-        stop = stopper.event
+    stop = stop_event(stop)
     node = Node(session, robot=cfg.robot_name)
     try:
         if cfg.mode == "realtime":

@@ -13,26 +13,16 @@ import signal
 import subprocess
 import sys
 import threading
-import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 from ddc.runtime.session import ZenohCfg, free_tcp_endpoint, start_router, wait_for_endpoint
 from ddc.schemas.score import ScoreJob
 from ddc.scorer.distributed import write_jobs
+from tests.e2e.stackutil import WAIT_S, wait_until
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 EXECUTOR = "tests.e2e.dist_executor:execute"
-WAIT_S = 60.0
-
-
-def wait_until(cond: Callable[[], bool], timeout_s: float = WAIT_S, poll_s: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(poll_s)
-    return cond()
 
 
 def make_jobs(n: int, log: pathlib.Path, *, sleep_s: float = 0.05, jitter_s: float = 0.0,

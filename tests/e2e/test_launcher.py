@@ -13,26 +13,17 @@ import re
 import signal
 import subprocess
 import sys
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import pytest
+
+from tests.e2e.stackutil import wait_until
 
 pytestmark = pytest.mark.e2e
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 ROLES = pathlib.Path(__file__).resolve().with_name("launcher_roles.py")
-WAIT_S = 30.0
-
-
-def wait_until(cond: Callable[[], bool], timeout_s: float = WAIT_S, poll_s: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(poll_s)
-    return cond()
 
 
 def is_alive(pid: int) -> bool:
