@@ -17,7 +17,16 @@ def main(argv: list[str] | None = None) -> int:
     lp.add_argument("--seconds", type=float, default=5.0, help="length of the realtime latency run (s)")
     lp.add_argument("--ticks", type=int, default=300, help="lockstep ticks per measurement")
     lp.add_argument("--envs", type=int, nargs="*", default=[1, 16], help="lockstep batch sizes K")
+    sc = sub.add_parser("score", help="wall time to score the test split vs its physics-only lower bound")
+    sc.add_argument("--policy", default="playback", help="policy to score (built-in or .onnx)")
+    sc.add_argument("--envs", type=int, default=8, help="envs per lockstep sim worker")
+    sc.add_argument("--workers", type=int, default=2, help="scoring workers (sim + controller pairs)")
+    sc.add_argument("--limit", type=int, default=0, help="only the first N test clips (0: all 90)")
     args = parser.parse_args(argv)
+    if args.what == "score":
+        import ddc.bench.score as score
+
+        return score.main(policy=args.policy, envs=args.envs, workers=args.workers, limit=args.limit)
     if args.what == "model":
         import ddc.bench.model as model
 

@@ -162,7 +162,10 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
         m = measure(q, design, cfg)
         bad = violations(m, cfg)
         if bad and DEBUG:
-            print("rejected", bad, m.worst, m.first_collision, design.params["modes"], f"{m.max_joint_acc:.0f}")
+            print(
+                "rejected", bad, m.worst, m.first_collision, design.params["modes"],
+                f"acc {m.max_joint_acc:.0f} vel {m.max_joint_vel_fraction:.2f} P {m.pelvis_height:.3f} F {m.swing_height:.3f}",
+            )
         if bad:
             for reason in bad:
                 rejections[reason] += 1
