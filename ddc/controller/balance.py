@@ -67,6 +67,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ddc.controller.dyncom import DOUBLE_SUPPORT_BAND, SOLE_FRAMES
+from ddc.controller.estimator import EstimatorCfg, ProprioEstimator
 from ddc.controller.policies import StepInput
 from ddc.controller.reference import FPS, Reference
 from ddc.controller.safety import MotorTargets
@@ -168,15 +169,17 @@ class BalanceCfg:
     kinematic loop, and stiff PD on reference angles would otherwise drag the CoM along the kinematic
     reference against the capture-point law. The PD keeps the posture in the null space (without it:
     8 instead of 25 perfect of 31)."""
-    kinematic_attitude: bool = False
-    """Take the base attitude from the support soles (flat on the floor, so their axes are the world's)
-    instead of the IMU quaternion, which the noisy protocol wanders by ≈ 1.4° (≈ 1.7 cm of CoM
-    projection, most of the sole's half-width). Off by default: the simulated rubber sole rocks by
-    ≈ 1–2° under edge CoPs, so on clean clips it scored 21 vs 25 of 31; it does not rescue the noisy
-    protocol either, whose gyro carries the attitude error's derivative (≈ 0.35 rad/s per tick)."""
-    tilt_trust: float = 0.25
-    """Angle (rad) between the soles' and the IMU's vertical beyond which the soles are not trusted
-    (a foot rolling onto its edge, a fall) and the IMU attitude is used."""
+    estimate: bool = True
+    """Run the per-env `estimator.ProprioEstimator` on the proprioception (joint velocities from the
+    encoders where the reported ones are noisy, gravity direction and gyro bias from the IMU, the gyro and
+    the support soles) instead of taking the LowState's values as they come."""
+    estimator: EstimatorCfg = EstimatorCfg()
+    """Models and tuning of the estimator."""
+    dcm_gain_uncertain: float = 1.5
+    """``k_ξ`` when the estimator finds the reported joint velocities unusable (velocity trust 0); the
+    gain moves linearly to `dcm_gain` as the trust goes to 1. The encoder difference is the mean velocity
+    of the last period, and the tight loop of `dcm_gain` needs the current one: with it, 5 of 31 generated
+    clips are held (25 with exact velocities); at 1.5, 20."""
     ankle_torque_mode: bool = True
     """Anchor the stance ankles' PD at the measured angle, so they deliver the balance torque (module
     doc, step 6). False: the stance ankles track the reference angle with the stance gains (22 vs 25
@@ -198,8 +201,8 @@ class BalanceCfg:
                 raise ValueError(f"BalanceCfg.{name} needs {n} non-negative gains, got {value!r}")
         if not 0.0 <= self.landing_band <= self.support_band:
             raise ValueError("BalanceCfg.landing_band must be in [0, support_band]")
-        if self.dcm_gain < 0.0 or self.cop_margin < 0.0 or self.hip_strategy < 0.0:
-            raise ValueError("BalanceCfg: dcm_gain, cop_margin and hip_strategy must be ≥ 0")
+        if min(self.dcm_gain, self.dcm_gain_uncertain, self.cop_margin, self.hip_strategy) < 0.0:
+            raise ValueError("BalanceCfg: dcm_gain, dcm_gain_uncertain, cop_margin and hip_strategy must be ≥ 0")
         if not 0.0 < self.effort_fraction <= 1.0:
             raise ValueError("BalanceCfg.effort_fraction must be in (0, 1]")
         if self.com_target not in ("reference", "support"):
@@ -559,7 +562,7 @@ class BalanceController:
         self._limit = self.cfg.effort_fraction * g1.EFFORT_LIMIT
         self._accel_weights = {st: self.cfg.accel_weight_vector(st) for st in self._gains}
         self._q_base = pin.neutral(self._model)
-        self._cos_trust = math.cos(self.cfg.tilt_trust)
+        self._estimators: dict[int, ProprioEstimator] = {}
         self._dt = 1.0 / FPS
         # double-support CoM release: base (6) + leg (12) columns, base-orientation rows, weights
         self._shift_cols = np.r_[0:_NB, [_NB + j for j in _LEGS]]
@@ -571,7 +574,17 @@ class BalanceController:
 
     # -- Policy interface -----------------------------------------------------------------------
     def reset(self, env: int = 0) -> None:
-        """Nothing per env to clear: the controller is a pure function of each `StepInput`."""
+        """A new episode in ``env``: its estimator starts over."""
+        est = self._estimators.get(env)
+        if est is not None:
+            est.reset()
+
+    def estimator(self, env: int = 0) -> ProprioEstimator:
+        """The state estimator of ``env`` (made on first use)."""
+        est = self._estimators.get(env)
+        if est is None:
+            est = self._estimators[env] = ProprioEstimator(self.cfg.estimator)
+        return est
 
     def identity(self) -> str:
         blob = json.dumps(dataclasses.asdict(self.cfg), sort_keys=True)
@@ -617,18 +630,30 @@ class BalanceController:
         quat = np.asarray(step.proprio.quat, dtype=np.float64)
         R_imu = _quat_matrix(quat)
 
-        # 1. attitude: the IMU's, or (`kinematic_attitude`) the support soles' taken as level
+        # 1. support phase: reference flags cross-checked with the gravity-aligned lower-sole rule (IMU up)
         qp = self._q_base.copy()
         qp[7:] = q
-        if cfg.kinematic_attitude:
-            pin.framesForwardKinematics(model, data, qp)
-            sole_b = np.stack([data.oMf[fid].translation for fid in self._soles])
-            stance = self._stance(ref, f, sole_b @ R_imu[2])
-            R = self._attitude([np.array(data.oMf[fid].rotation) for fid in self._soles], stance, R_imu)
+        pin.framesForwardKinematics(model, data, qp)
+        sole_b = np.stack([data.oMf[fid].translation for fid in self._soles])
+        stance = self._stance(ref, f, sole_b @ R_imu[2])
+
+        # 2. state estimate: joint velocities, gravity direction, gyro bias (`estimator`)
+        trust = 1.0
+        if cfg.estimate:
+            est = self.estimator(step.env)
+            dq = est.joint_velocity(q, dq)
+            trust = est.velocity.trust
+            normals = [data.oMf[fid].rotation[:, 2] for fid, on in zip(self._soles, stance) if on]
+            up_soles = normals[0] if len(normals) == 1 else 0.5 * (normals[0] + normals[1])
+            up_soles = up_soles / np.linalg.norm(up_soles)
+            if getattr(self, "_xp_no_tilt", False):
+                R = R_imu
+            else:
+                R, gyro = est.attitude(R_imu, gyro, up_soles, single=len(normals) == 1)
         else:
             R = R_imu
 
-        # 2. kinematics in the gravity-aligned frame at the base origin
+        # 3. kinematics in the gravity-aligned frame at the base origin
         qp[3:7] = pin.Quaternion(R).coeffs()
         v = np.zeros(model.nv)
         v[3:6] = gyro
@@ -642,9 +667,6 @@ class BalanceController:
         yaw = [_yaw2(Ri) for Ri in rot]
         J = [pin.getFrameJacobian(model, data, fid, _LWA) for fid in self._soles]
 
-        # 3. support phase: reference flags cross-checked with the gravity-aligned lower-sole rule
-        if not cfg.kinematic_attitude:
-            stance = self._stance(ref, f, pos[:, 2])
         weights = np.array(stance, dtype=np.float64) / sum(stance)
 
         # 4. capture point relative to the support centre; ṙ = (J_c − J_s) v, no base linear velocity
@@ -668,7 +690,8 @@ class BalanceController:
         support = self._support_polygon(s, pos, yaw, stance)
         xi_t = project_into_polygon(xi_t, support)  # a target the support can hold
         # the CMP that makes the DCM error decay at k ω: ξ̇ = ω (ξ − cmp)
-        cmp = xi_t + (1.0 + cfg.dcm_gain) * (xi - xi_t)
+        gain = cfg.dcm_gain_uncertain + trust * (cfg.dcm_gain - cfg.dcm_gain_uncertain)
+        cmp = xi_t + (1.0 + gain) * (xi - xi_t)
 
         # 5. inverse dynamics at the measured state; the contact wrench that holds it, then the balance
         acc = np.zeros(model.nv)
@@ -719,19 +742,6 @@ class BalanceController:
         diag = BalanceDiagnostics(stance=stance, weights=weights, capture_point=xi, capture_target=xi_t,
                                   cop=cop, cop_excess=excess, wrenches=lam, tau=tau)
         return targets, diag
-
-    def _attitude(self, rot_b: list[Array], stance: tuple[bool, bool], R_imu: Array) -> Array:
-        """Base → world rotation with the support soles taken as level (world z = their normal, heading
-        along their x axes); the IMU's where that disagrees with it by more than `tilt_trust`."""
-        weights = np.array(stance, dtype=np.float64) / sum(stance)
-        up = weights[0] * rot_b[0][:, 2] + weights[1] * rot_b[1][:, 2]
-        up /= np.linalg.norm(up)
-        if float(up @ R_imu[2]) < self._cos_trust:
-            return R_imu
-        x = weights[0] * rot_b[0][:, 0] + weights[1] * rot_b[1][:, 0]
-        x -= (x @ up) * up
-        x /= np.linalg.norm(x)
-        return np.stack([x, _cross(up, x), up])  # rows: world axes in base coordinates
 
     def _whole_body_torques(self, qp: Array, vel: Array, acc_des: Array, J: list[Array],
                             stance: tuple[bool, bool], lam: Array) -> Array:

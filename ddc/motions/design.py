@@ -53,7 +53,7 @@ W_SWING = 100.0
 """Weight of the swing sole-centre position task (per m²)."""
 W_FOOT_ROT = 1.0
 """Weight of the swing-foot orientation task in the air (per rad²)."""
-W_FLAT = 20.0
+W_FLAT = 2.0
 """Extra weight, × (1 − β)², that keeps the swing foot flat near the floor."""
 W_NEAR_FLOOR = 1000.0
 """Extra weight, × (1 − lift/clearance)⁴, that holds the foot exactly flat in its first and last
@@ -70,6 +70,12 @@ W_PELVIS_ROT = np.array([0.3, 0.5, 0.5])
 """Pelvis orientation weights (world x, y, z components). Moderate: balance still bends them, but the
 designed lean (which the swing path is computed under) is mostly kept."""
 
+LEG_SPEED = 7.0
+"""Peak joint speed (rad/s) the first swing off the floor and the last one back are timed for."""
+MINJERK_PEAK = 1.875
+"""Peak speed of a minimum-jerk segment, in units of (distance / duration)."""
+MAX_SWING_FRAMES = 32.0
+"""Longest first (last) swing, frames."""
 PATH_SMOOTHING = 0.03
 """Width (m) of the smooth max that keeps the raw swing path above the clearance height."""
 
@@ -109,13 +115,16 @@ _MODE_RANGE: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
     "front-side": ((-0.6, 0.4, 0.1, 1.0, -0.2, 0.0), (-1.8, 1.0, 0.3, 0.05, 0.0, 0.0)),
     "knee-up": ((-1.3, 0.1, 0.0, 2.2, -0.3, 0.0), (-2.3, 0.4, 0.2, 1.3, 0.1, 0.0)),
 }
+MIN_KEY_KNEE = 0.2
+"""Keys never ask for a fully straight knee: the IK needs slack from the knee's stop (a key at the stop
+makes the knee chatter against its barrier when the pelvis deviates from the design)."""
 _JITTER = np.array([0.12, 0.08, 0.12, 0.15, 0.2, 0.0])
 _INTENSITY = ((0.5, 1.0), (0.7, 1.0), (0.85, 1.0))
 """Range of the key intensity per swing-foot bin (F0, F1, F2): higher classes draw higher keys."""
 _MODE_WEIGHTS: tuple[dict[str, float], ...] = (
     {"front": 1.0, "side": 1.0, "back": 1.0, "front-side": 1.0, "knee-up": 1.0},
     {"front": 1.0, "side": 1.0, "back": 1.0, "front-side": 1.0, "knee-up": 0.5},
-    {"front": 3.0, "side": 0.2, "back": 1.0, "front-side": 0.7, "knee-up": 0.2},
+    {"front": 3.0, "side": 0.2, "back": 0.7, "front-side": 0.7, "knee-up": 0.2},
 )
 """Mode probabilities per swing-foot bin: the highest feet come from forward raises and back kicks."""
 _SS_RISE = ((-0.04, 0.04), (-0.03, 0.06), (0.0, 0.1))
@@ -131,21 +140,29 @@ def sample_leg_key(rng: np.random.Generator, mode: str, intensity: float) -> Arr
         raise ValueError(f"unknown swing-leg mode {mode!r}; expected one of {MODES}")
     low, high = (np.array(x) for x in _MODE_RANGE[mode])
     key = low + intensity * (high - low) + rng.uniform(-1.0, 1.0, size=6) * _JITTER
-    key[3] = max(key[3], 0.05)  # knee
+    key[3] = max(key[3], MIN_KEY_KNEE)
     return key
 
 
-def _arm_pose(rng: np.random.Generator, spread: float, swing_side: str | None = None) -> dict[str, float]:
+def _arm_pose(
+    rng: np.random.Generator, spread: float, swing_side: str | None = None, deep: bool = False
+) -> dict[str, float]:
     """A random arm and waist posture; ``spread`` ∈ [0, 1] scales how far from the rest pose it goes.
 
-    The arms are kept out from the body (shoulder roll ≥ 0.3, ≥ 0.6 on the swing side) so a hanging
-    hand does not cut through a raised thigh.
+    The arms are kept out from the body (shoulder roll ≥ 0.3; 0.9–1.5 on the swing side, whose arm
+    would otherwise meet the raised thigh; ≥ 0.6 on the support side in deep squats, where the torso
+    leans over the support thigh).
     """
     pose: dict[str, float] = {}
     for side, sign in (("left", 1.0), ("right", -1.0)):
         pose[f"{side}_shoulder_pitch_joint"] = float(rng.uniform(0.3 - 1.8 * spread, 0.3 + 0.2 * spread))
-        low = 0.6 if side == swing_side else 0.3 + 0.2 * spread
-        pose[f"{side}_shoulder_roll_joint"] = sign * float(rng.uniform(low, max(low, 0.35 + 1.0 * spread)))
+        if side == swing_side:  # out of the raised thigh's way
+            roll = float(rng.uniform(0.9, 1.5))
+        elif deep:  # a deep squat leans the torso over the support thigh
+            roll = float(rng.uniform(0.6, 1.3))
+        else:
+            roll = float(rng.uniform(0.3 + 0.2 * spread, 0.35 + 1.0 * spread))
+        pose[f"{side}_shoulder_roll_joint"] = sign * roll
         pose[f"{side}_shoulder_yaw_joint"] = float(rng.uniform(-0.4, 0.4) * spread)
         pose[f"{side}_elbow_joint"] = float(rng.uniform(0.2, 0.6 + 0.8 * spread))
         pose[f"{side}_wrist_roll_joint"] = float(rng.uniform(-0.3, 0.3) * spread)
@@ -268,10 +285,25 @@ class Design:
         signs = leg_signs(self.swing_side)
         start = np.asarray(leg_joints, dtype=np.float64) * signs
         up0, down1 = float(self.ss_start - 1), float(self.ss_end)
-        keys: list[tuple[float, float, npt.ArrayLike]] = [(up0, up0, start)]
         if len(self.leg_keys) != len(self.key_times):
             raise RuntimeError("Design.draw_leg_keys has not been called")
-        keys += [(a, lv, np.array(v)) for (a, lv), v in zip(self.key_times, self.leg_keys)]
+        times = [list(t) for t in self.key_times]
+        # a big first (last) swing takes longer: its minimum-jerk peak joint speed stays ≤ LEG_SPEED
+        dt = 1.0 / 50.0
+        for idx, end in ((0, up0), (-1, down1)):
+            travel = float(np.abs(np.array(self.leg_keys[idx]) - start).max())
+            frames = min(MINJERK_PEAK * travel / (LEG_SPEED * dt), MAX_SWING_FRAMES)
+            a, lv = times[idx]
+            if idx == 0:
+                times[0] = [max(a, up0 + frames), max(lv, up0 + frames)]
+            else:
+                times[-1] = [min(a, down1 - frames), min(lv, down1 - frames)]
+        if len(times) > 1 and times[0][1] > times[1][0]:
+            times[0][1] = times[0][0] = min(times[0][0], times[1][0])
+        if len(times) > 1 and times[-1][0] < times[-2][1]:
+            times[-1][0] = times[-1][1] = max(times[-1][1], times[-2][1])
+        keys: list[tuple[float, float, npt.ArrayLike]] = [(up0, up0, start)]
+        keys += [(a, lv, np.array(v)) for (a, lv), v in zip(times, self.leg_keys)]
         keys.append((down1, down1, start))
         leg_raw = keyed(T, keys)
         predictor = SolePredictor(self.swing_side)
@@ -298,6 +330,23 @@ class Design:
             self, leg_raw=leg_raw, offset_raw=offset_raw, offset_low=offset_low, foot_rot_raw=foot_rot
         )
 
+    def with_pelvis_shift(self, dz: float) -> Design:
+        """The design with the pelvis height target shifted by ``dz`` from the window on (the frames
+        before it are already solved), fading in over the first ``lift`` frames of the window."""
+        frames = np.arange(self.num_frames, dtype=np.float64)
+        fade = ramp(frames, self.ss_start - 1.0, self.ss_start + 15.0)
+        shifted = self.pelvis_z + dz * fade
+        out = dataclasses.replace(self, pelvis_z=shifted)
+        if self.offset_low is not None and self.offset_raw is not None:
+            # offsets are pelvis-relative: keep the absolute sole heights the design asked for
+            low = self.offset_low.copy()
+            raw = self.offset_raw.copy()
+            air = self.beta > 0
+            low[air, 2] -= (dz * fade)[air]
+            raw[air, 2] -= (dz * fade)[air]
+            out = dataclasses.replace(out, offset_low=low, offset_raw=raw)
+        return out
+
     def _path(self) -> tuple[Array, Array, Array, Array]:
         if self.leg_raw is None or self.offset_raw is None or self.offset_low is None or self.foot_rot_raw is None:
             raise RuntimeError("Design.with_lift_off has not been called: the swing-leg path is unknown")
@@ -320,13 +369,24 @@ class Design:
         return (swing_mean - a) / b if b > 1e-9 else math.inf
 
     def foot_rot_target(self, lift_scale: float) -> Array:
-        """Swing-foot orientation target per frame: flat on the floor, turning (slerp by β·λ) into the
-        orientation the raw leg path gives the foot."""
+        """Swing-foot orientation target per frame: flat on the floor, turning (by β·λ of the rotation)
+        into the orientation the raw leg path gives the foot.
+
+        The partial rotation uses a rotation vector unwrapped along the path (a plain slerp takes the
+        short arc, which flips when the foot passes half a turn from flat, as in a back kick)."""
         _, _, _, raw = self._path()
-        out = np.tile(self.swing_floor_pose.rotation, (self.num_frames, 1, 1))
-        flat = pin.Quaternion(self.swing_floor_pose.rotation)
+        flat = self.swing_floor_pose.rotation
+        out = np.tile(flat, (self.num_frames, 1, 1))
+        prev: Array | None = None
         for k in np.flatnonzero(self.beta > 0):
-            out[k] = flat.slerp(float(self.beta[k] * lift_scale), pin.Quaternion(raw[k])).toRotationMatrix()
+            w = np.asarray(pin.log3(flat.T @ raw[k]))
+            angle = float(np.linalg.norm(w))
+            if prev is not None and angle > 1e-9:
+                other = w * (1.0 - 2.0 * math.pi / angle)  # the same rotation, the other way round
+                if np.linalg.norm(other - prev) < np.linalg.norm(w - prev):
+                    w = other
+            prev = w
+            out[k] = flat @ np.asarray(pin.exp3(float(self.beta[k] * lift_scale) * w))
         return out
 
     def plan(self, lift_scale: float) -> Plan:
@@ -500,7 +560,8 @@ def sample_design(rng: np.random.Generator, cls: str, support: int, cfg: Generat
     rpy = np.stack([rng.uniform(-0.06, 0.06, size=n_keys), lean, rng.uniform(-0.2, 0.2, size=n_keys)], axis=1)
     spread = float(rng.uniform(0.3, 1.0))
     swing_side = "right" if support == 0 else "left"
-    upper_keys = [_upper_vector(_arm_pose(rng, spread, swing_side)) for _ in range(n_keys)]
+    deep = depth > 0.15
+    upper_keys = [_upper_vector(_arm_pose(rng, spread, swing_side, deep)) for _ in range(n_keys)]
     com_off = np.stack([rng.uniform(-0.02, 0.015, size=n_keys), rng.uniform(-0.004, 0.004, size=n_keys)], axis=1)
 
     rest_start = _upper_vector(_arm_pose(rng, 0.1))
@@ -509,16 +570,20 @@ def sample_design(rng: np.random.Generator, cls: str, support: int, cfg: Generat
     dz_start, dz_end = rng.uniform(-0.02, 0.02, size=2)
     end_arrive = min(float(T - 4), float(ss_end) + float(rng.uniform(22, 32)))
 
-    def track(start: npt.ArrayLike, keys: list[Array] | Array, end: npt.ArrayLike) -> Array:
+    # the pelvis returns to its rest orientation and height together with the leg's descent (the
+    # balance a raised leg needs goes away with it); the arms take their time
+    body_arrive = float(ss_end) + float(rng.uniform(2, 10))
+
+    def track(start: npt.ArrayLike, keys: list[Array] | Array, end: npt.ArrayLike, arrive: float = end_arrive) -> Array:
         ks: list[tuple[float, float, npt.ArrayLike]] = [(0.0, 2.0, start)]
         ks += [(a, lv, v) for (a, lv), v in zip(times, keys)]
-        ks.append((end_arrive, float(T - 1), end))
+        ks.append((arrive, float(T - 1), end))
         return keyed(T, ks)
 
-    pelvis_dz_track = track([dz_start], pelvis_dz[:, None], [dz_end])[:, 0]
+    pelvis_dz_track = track([dz_start], pelvis_dz[:, None], [dz_end], body_arrive)[:, 0]
     pelvis_offset = pelvis_target - float(pelvis_dz_track.mean())
     pelvis_z = pelvis_offset + pelvis_dz_track
-    pelvis_rpy = track(rest_rpy, rpy, rest_rpy)
+    pelvis_rpy = track(rest_rpy, rpy, rest_rpy, body_arrive)
     upper = track(rest_start, upper_keys, rest_end)
 
     com_keys: list[tuple[float, float, npt.ArrayLike]] = [(0.0, 3.0, mid[:2])]

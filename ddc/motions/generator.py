@@ -17,7 +17,7 @@ import pinocchio as pin
 
 from ddc.motions import classes
 from ddc.motions.config import GeneratorCfg
-from ddc.motions.design import Design, Plan, draw_leg_keys, leg_indices, sample_design
+from ddc.motions.design import LEG_REST, Design, Plan, draw_leg_keys, leg_indices, leg_signs, sample_design
 from ddc.motions.ik import IKSettings, SupportFootIK
 from ddc.motions.validity import ClipMeasures, class_axes, measure, violations
 from ddc.robot import g1
@@ -26,6 +26,11 @@ Array = npt.NDArray[np.float64]
 
 DEBUG = False
 LEG_DRAWS = 10
+PRECHECK_DRAWS = 6
+"""Leg-key draws of the pre-check (forward kinematics only, nominal lift-off pose)."""
+PRECHECK_SLACK = 1.08
+"""The pre-check passes a design whose lift λ (to reach its swing target) is at most this: the nominal
+lift-off pose makes the estimate a little off."""
 """Swing-leg key draws per design before the design is given up."""
 CONSTRAINT_TOL = 1e-9
 """Max hard-constraint residual (m / rad) accepted from the IK at any frame."""
@@ -109,9 +114,17 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
     T = cfg.num_frames
     while attempts < cfg.max_attempts:
         draws += 1
-        if draws > 20 * cfg.max_attempts:
+        if draws > 200 * cfg.max_attempts:
             break
         design = sample_design(rng, cls, support, cfg)
+        # cheap pre-check before any IK: can some leg keys reach the class with a nominal lift-off pose?
+        nominal = LEG_REST * leg_signs(design.swing_side)
+        if not any(
+            draw_leg_keys(rng, design).with_lift_off(nominal).lift_for(design.swing_target) <= PRECHECK_SLACK
+            for _ in range(PRECHECK_DRAWS)
+        ):
+            rejections["precheck-unreachable"] += 1
+            continue
         # double support before the window does not depend on the swing path: solve it first, then
         # start the leg's path from its actual pose at lift-off
         q = np.empty((T, 36))
@@ -140,14 +153,18 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
             rejections["ik"] += 1
             continue
         pelvis_mean, swing_mean = class_axes(q, support)
-        if not (f_lo <= swing_mean < f_hi):
-            # the IK tracked the design imperfectly: correct the lift by the observed bias, once
-            bias = swing_mean - float(design.sole_height(lam).mean())
-            lam2 = design.lift_for(design.swing_target - bias)
+        if not (f_lo <= swing_mean < f_hi and p_lo <= pelvis_mean < p_hi):
+            # the IK tracked the design imperfectly: shift the pelvis height and the lift by the observed
+            # biases, once, and re-solve the window and what follows
+            swing_bias = swing_mean - float(design.sole_height(lam).mean())
+            pelvis_bias = pelvis_mean - float(design.pelvis_z.mean())
+            design = design.with_pelvis_shift(-pelvis_bias)
+            lam2 = design.lift_for(design.swing_target - swing_bias)
             if not 0.0 <= lam2 <= 1.0:
                 rejections["swing-bin"] += 1
                 continue
             lam = lam2
+            attempts += 1
             solved = solve_frames(design.plan(lam), q, design.ss_start, T)
             if not solved.ok:
                 rejections["ik"] += 1

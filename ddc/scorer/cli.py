@@ -93,9 +93,10 @@ def records_from_store(store: Any, jobs: Sequence[Any], names: dict[str, str], c
 
     records = []
     for job in jobs:
-        rec = store.get(ResultKey.of(job))
-        if rec is None:
+        stored = store.get(ResultKey.of(job))
+        if stored is None:
             continue
+        rec = stored["result"]
         pelvis, foot = class_bins(rec["clip_class"])
         flat = dict(rec["metrics"])
         flat.update(policy=names[job.policy_hash], policy_hash=job.policy_hash, pelvis_bin=pelvis, foot_bin=foot,

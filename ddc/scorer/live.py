@@ -52,9 +52,10 @@ class LiveScoreView:
         for job in jobs:
             if job.job_id in self.seen:
                 continue
-            rec = store.get(ResultKey.of(job))
-            if rec is None:
+            stored = store.get(ResultKey.of(job))
+            if stored is None:
                 continue
+            rec = stored["result"]
             self.seen.add(job.job_id)
             m = rec["metrics"]
             policy = self.names.get(job.policy_hash, job.policy_hash)

@@ -219,6 +219,12 @@ def _heading_sides(points_xy: Array, trial: Trial) -> tuple[Array, Array, Array,
     lat_b = _line_value(poly[:, 1], poly[:, 2], p[:, 0], along=1)  # right edge
     fa_a = _line_value(poly[:, 2], poly[:, 3], p[:, 1], along=0)  # toe edge, x at the point's y
     fa_b = _line_value(poly[:, 0], poly[:, 1], p[:, 1], along=0)  # heel edge
+    # an extended edge of a foot rolled onto its side is nearly parallel to the axis and meets it far away;
+    # bounding each side by the polygon's own extent keeps the margins finite and geometric
+    ylo, yhi = poly[..., 1].min(axis=1), poly[..., 1].max(axis=1)
+    xlo, xhi = poly[..., 0].min(axis=1), poly[..., 0].max(axis=1)
+    lat_a, lat_b = np.clip(lat_a, ylo, yhi), np.clip(lat_b, ylo, yhi)
+    fa_a, fa_b = np.clip(fa_a, xlo, xhi), np.clip(fa_b, xlo, xhi)
     # max/min rather than fixed roles keeps the sign right even for a foot rolled upside down
     to_left = np.fmax(lat_a, lat_b) - p[:, 1]
     to_right = p[:, 1] - np.fmin(lat_a, lat_b)

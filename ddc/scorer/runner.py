@@ -62,7 +62,10 @@ def clip_episode(clip_id: str, motions_dir: str | None = None) -> ClipEpisode:
     """The episode data of a clip, through the one loader every role uses."""
     from ddc.motions import episode_for_clip
 
-    return episode_for_clip(clip_id, motions_dir)  # type: ignore[no-any-return]
+    e = episode_for_clip(clip_id, motions_dir)
+    return ClipEpisode(clip_id=e.clip_id, clip_class=e.clip_class, support_side=e.support_side,
+                       init_qpos=np.asarray(e.init_qpos, np.float64), init_qvel=np.asarray(e.init_qvel, np.float64),
+                       ref_keypoint_pos=np.asarray(e.ref_keypoint_pos, np.float64), ss_window=tuple(e.ss_window))
 
 
 def nominal_base_height() -> float:

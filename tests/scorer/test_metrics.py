@@ -458,3 +458,19 @@ def test_vectorized_signed_distance_matches_feet() -> None:
     # clockwise (foot upside down) gives the same answer
     np.testing.assert_allclose(M.signed_distance_2d(pts, polys[:, ::-1]), want, atol=1e-12)
     assert M.signed_distance_2d(pts[:1], np.zeros((1, 4, 2)))[0] == -np.inf
+
+
+def test_margins_stay_geometric_for_a_foot_rolled_onto_its_side() -> None:
+    """A fallen robot's stance foot lies on its edge: its floor projection is a sliver whose extended
+    edges meet the axes far away. Margins must stay of the size of the scene, not of that far point."""
+    from tests.scorer.synthetic import build, roll_quat, standing_fields
+
+    kw = standing_fields(20)
+    kw["foot_quat"][:, 0] = roll_quat(np.pi / 2 - 1e-3)  # stance (left) foot on its side
+    kw["com_pos"][:, :2] += [0.3, 0.2]
+    kw["com_vel"][:, :2] = [1.0, -2.0]
+    trial = build(kw)
+    mos_ml, mos_ap = M.margin_of_stability(trial)
+    mc_ml, mc_ap = M.com_margin(trial)
+    for value in (mos_ml, mos_ap, mc_ml, mc_ap):
+        assert -3.0 < value < 0.0

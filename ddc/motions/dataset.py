@@ -1,0 +1,230 @@
+"""Building, caching and opening the stratified single-leg motion set.
+
+``build(cfg)`` generates every clip (``per_class`` × 9 classes; per-clip seeds from (seed, class, index),
+so the result does not depend on the number of worker processes), writes ``clips/<id>.npz`` plus a
+``<id>.json`` summary per clip, assigns the split, and writes ``manifest.json`` (per clip: class, side,
+both axis values, split, sha256 of the file, validity measures, what it took to generate). A build is
+reused when its manifest carries the same config hash; an interrupted build resumes clip by clip.
+
+`open_motion_set` opens a build; `reference_for_clip` / `episode_data` are what the controller and the
+scorer load from it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import json
+import multiprocessing
+import pathlib
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ddc.motions import classes
+from ddc.motions.clip import Clip, MotionError, clip_from_pinocchio, load_clip
+from ddc.motions.config import GENERATOR_VERSION, GeneratorCfg, MotionsCfg, cache_root
+from ddc.motions.splits import assign_splits
+
+MANIFEST = "manifest.json"
+
+
+def clip_id_of(cls: str, index: int) -> str:
+    return f"{cls}-{index:03d}"
+
+
+def _generate(task: tuple[int, str, int, str, dict[str, Any]]) -> dict[str, Any]:
+    """Worker: make one clip, save it, return its summary (skips clips already on disk)."""
+    from ddc.motions.generator import generate_clip
+
+    seed, cls, index, out, gen_kwargs = task
+    gen = GeneratorCfg(**gen_kwargs)
+    cid = clip_id_of(cls, index)
+    npz = pathlib.Path(out) / "clips" / f"{cid}.npz"
+    summary_path = npz.with_suffix(".json")
+    if npz.is_file() and summary_path.is_file():
+        return json.loads(summary_path.read_text())  # type: ignore[no-any-return]
+    outcome = generate_clip(seed, cls, index, gen)
+    d = outcome.design
+    T = outcome.q.shape[0]
+    support = np.ones((T, 2), np.uint8)
+    support[d.ss_start : d.ss_end, 1 - d.support] = 0
+    m = outcome.measures
+    side = classes.SIDES[d.support]
+    meta = {"clip_id": cid, "class": cls, "side": side, "pelvis_height": round(float(m.pelvis_height), 9),
+            "swing_height": round(float(m.swing_height), 9), "generator_version": GENERATOR_VERSION,
+            "seed": seed, "index": index, "generator_hash": gen.digest()[:16], "source": "ddc-generator"}
+    clip = clip_from_pinocchio(outcome.q, support=support, ss_window=(d.ss_start, d.ss_end), meta=meta)
+    clip.save(npz)
+    summary = {
+        "clip_id": cid, "class": cls, "side": side, "pelvis_height": float(m.pelvis_height),
+        "swing_height": float(m.swing_height), "file": f"clips/{cid}.npz",
+        "sha256": hashlib.sha256(npz.read_bytes()).hexdigest(), "attempts": outcome.attempts,
+        "draws": outcome.draws, "rejections": dict(outcome.rejections), "seconds": outcome.seconds,
+        "measures": {k: v for k, v in dataclasses.asdict(m).items()},
+    }
+    summary_path.write_text(json.dumps(summary, sort_keys=True, indent=1))
+    return summary
+
+
+def build(cfg: MotionsCfg | None = None, gen: GeneratorCfg | None = None) -> pathlib.Path:
+    """Build (or reuse) the motion set; returns its folder."""
+    from tqdm import tqdm
+
+    cfg = cfg or MotionsCfg()
+    gen = gen or GeneratorCfg()
+    out = cfg.out_dir()
+    config_hash = cfg.config_hash(gen)
+    manifest_path = out / MANIFEST
+    if manifest_path.is_file() and not cfg.force:
+        manifest = json.loads(manifest_path.read_text())
+        if manifest.get("config_hash") == config_hash:
+            return out
+    (out / "clips").mkdir(parents=True, exist_ok=True)
+    stamp = out / "build.json"
+    if cfg.force or not stamp.is_file() or json.loads(stamp.read_text()).get("config_hash") != config_hash:
+        for f in (out / "clips").glob("*"):  # another config's clips must not be resumed from
+            f.unlink()
+        manifest_path.unlink(missing_ok=True)
+    stamp.write_text(json.dumps({"config_hash": config_hash}))
+    tasks = [(cfg.seed, cls, i, str(out), dataclasses.asdict(gen)) for cls in classes.CLASS_NAMES
+             for i in range(cfg.per_class)]
+    t0 = time.perf_counter()
+    summaries: list[dict[str, Any]] = []
+    bar = tqdm(total=len(tasks), desc="motions", unit="clip", disable=not cfg.progress, dynamic_ncols=True)
+    if cfg.workers > 1:
+        ctx = multiprocessing.get_context("spawn")
+        with ctx.Pool(cfg.workers) as pool:
+            for s in pool.imap(_generate, tasks, chunksize=1):
+                summaries.append(s)
+                bar.update()
+    else:
+        for task in tasks:
+            summaries.append(_generate(task))
+            bar.update()
+    bar.close()
+    splits = assign_splits([s["clip_id"] for s in summaries], [s["class"] for s in summaries],
+                           [s["side"] for s in summaries], seed=cfg.split_seed)
+    for s in summaries:
+        s["split"] = splits[s["clip_id"]]
+    manifest = {
+        "format": "ddc.motions", "generator_version": GENERATOR_VERSION, "config_hash": config_hash,
+        "seed": cfg.seed, "per_class": cfg.per_class, "split_seed": cfg.split_seed,
+        "generator": dataclasses.asdict(gen), "build_seconds": round(time.perf_counter() - t0, 2),
+        "clips": summaries,
+    }
+    manifest_path.write_text(json.dumps(manifest, indent=1, sort_keys=True))
+    return out
+
+
+@dataclass(frozen=True)
+class ClipEntry:
+    """One clip of a built set, as the manifest lists it."""
+
+    clip_id: str
+    clip_class: str
+    side: str
+    split: str
+    pelvis_height: float
+    swing_height: float
+    sha256: str
+    file: str
+    summary: dict[str, Any]
+
+
+class MotionSet:
+    """A built motion set: the manifest plus lazily loaded clips."""
+
+    def __init__(self, root: str | pathlib.Path) -> None:
+        self.root = pathlib.Path(root)
+        path = self.root / MANIFEST
+        if not path.is_file():
+            raise MotionError(f"{self.root}: no {MANIFEST}; build the set with `ddc motions build`")
+        self.manifest = json.loads(path.read_text())
+        self.entries = [ClipEntry(clip_id=c["clip_id"], clip_class=c["class"], side=c["side"], split=c["split"],
+                                  pelvis_height=c["pelvis_height"], swing_height=c["swing_height"],
+                                  sha256=c["sha256"], file=c["file"], summary=c) for c in self.manifest["clips"]]
+        self.by_id = {e.clip_id: e for e in self.entries}
+        self._clips: dict[str, Clip] = {}
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def __iter__(self) -> Iterator[ClipEntry]:
+        return iter(self.entries)
+
+    def split(self, name: str) -> list[ClipEntry]:
+        if name not in ("train", "val", "test"):
+            raise ValueError(f"unknown split {name!r}: expected train, val or test")
+        return [e for e in self.entries if e.split == name]
+
+    def clip(self, clip_id: str) -> Clip:
+        if clip_id not in self.by_id:
+            raise MotionError(f"{self.root}: no clip {clip_id!r} in this motion set")
+        if clip_id not in self._clips:
+            self._clips[clip_id] = load_clip(self.root / self.by_id[clip_id].file)
+        return self._clips[clip_id]
+
+    def verify(self) -> list[str]:
+        """Clip ids whose file does not match the manifest's content hash."""
+        bad = []
+        for e in self.entries:
+            path = self.root / e.file
+            if not path.is_file() or hashlib.sha256(path.read_bytes()).hexdigest() != e.sha256:
+                bad.append(e.clip_id)
+        return bad
+
+
+def default_build_dir() -> pathlib.Path:
+    return MotionsCfg().out_dir()
+
+
+@functools.cache
+def _open_cached(root: str) -> MotionSet:
+    return MotionSet(root)
+
+
+def open_motion_set(path: str | pathlib.Path | None = None, *, build_missing: bool = True) -> MotionSet:
+    """The motion set at ``path``; with None the default 900-clip set (built on first use, with a
+    progress bar, when ``build_missing``)."""
+    if path is None:
+        root = default_build_dir()
+        if not (root / MANIFEST).is_file():
+            if not build_missing:
+                raise MotionError(f"the default motion set is not built yet ({root}); run `ddc motions build`")
+            build(MotionsCfg())
+        path = root
+    return _open_cached(str(pathlib.Path(path).resolve()))
+
+
+def reference_for_clip(clip_id: str, motions_dir: str | None = None) -> Any:
+    """The controller's `Reference` of a clip (the one loader every role uses)."""
+    return open_motion_set(motions_dir).clip(clip_id).reference()
+
+
+@dataclass(frozen=True)
+class EpisodeData:
+    """What an episode needs of a clip: initial state and the reference keypoints."""
+
+    clip_id: str
+    clip_class: str
+    support_side: str
+    init_qpos: Any
+    init_qvel: Any
+    ref_keypoint_pos: Any
+    ss_window: tuple[int, int]
+
+
+def episode_data(clip_id: str, motions_dir: str | None = None) -> EpisodeData:
+    clip = open_motion_set(motions_dir).clip(clip_id)
+    return EpisodeData(clip_id=clip_id, clip_class=clip.clip_class, support_side=clip.side, init_qpos=clip.qpos(0),
+                       init_qvel=clip.qvel(0), ref_keypoint_pos=clip.derived.keypoint_pos,
+                       ss_window=clip.ss_window)
+
+
+def cache_dir() -> pathlib.Path:
+    return cache_root() / "motions"
