@@ -555,6 +555,9 @@ class BalanceController:
         self._data = self._model.createData()
         self._mass = float(sum(inertia.mass for inertia in self._model.inertias))
         self._poly = _sole_polygon(self.cfg.cop_margin)
+        edge = self._poly[_next_vertex(len(self._poly))] - self._poly
+        self._poly_normal = np.stack([-edge[:, 1], edge[:, 0]], axis=1) / np.linalg.norm(edge, axis=1)[:, None]
+        self._poly_select = np.eye(len(self._poly))
         self._tables: OrderedDict[int, tuple[Reference, ReferenceTable]] = OrderedDict()
         self._table_cache = table_cache
         self._gains = {st: self.cfg.gains(st) for st in ((True, True), (True, False), (False, True),
@@ -643,13 +646,16 @@ class BalanceController:
             est = self.estimator(step.env)
             dq = est.joint_velocity(q, dq)
             trust = est.velocity.trust
-            normals = [data.oMf[fid].rotation[:, 2] for fid, on in zip(self._soles, stance) if on]
-            up_soles = normals[0] if len(normals) == 1 else 0.5 * (normals[0] + normals[1])
-            up_soles = up_soles / np.linalg.norm(up_soles)
+            # the soles that carried the load with their CoP inside (as commanded last tick) are flat
+            share = np.asarray(stance, dtype=np.float64) * est.sole_load
+            share = share / max(float(share.sum()), 1e-9)
+            loaded = (share >= cfg.estimator.loaded_share) & est.sole_flat
+            up_soles = sum(share[i] * data.oMf[fid].rotation[:, 2] for i, fid in enumerate(self._soles) if loaded[i])
+            up_soles = up_soles / np.linalg.norm(up_soles) if loaded.any() else None
             if getattr(self, "_xp_no_tilt", False):
                 R = R_imu
             else:
-                R, gyro = est.attitude(R_imu, gyro, up_soles, single=len(normals) == 1)
+                R, gyro = est.attitude(R_imu, gyro, up_soles, single=int(loaded.sum()) < 2)
         else:
             R = R_imu
 
@@ -676,6 +682,14 @@ class BalanceController:
         h = max(float(r[2]), 0.2)
         omega = math.sqrt(cfg.gravity / h)
         xi = r[:2] + rdot[:2] / omega
+        self._dbg = (r.copy(), rdot.copy(), omega)
+        if cfg.estimate:
+            # capture point through its own dynamics, with the measurement's slow offset removed
+            shift = (weights - est.support_weights) @ pos[:, :2] if est.support_weights is not None else np.zeros(2)
+            est.support_weights = weights
+            imu_level = est.tilt.imu_tilt_std / cfg.estimator.imu_tilt_std
+            xi = est.capture.update(xi, omega, shift, cfg.estimator.offset_std * imu_level,
+                                    cfg.estimator.capture_noise_std * (1.0 - trust))
         if cfg.com_target == "reference":
             table_t = table.dcm_in_sole if cfg.preview else table.com_in_sole
             c_t = weights[0] * (pos[0] + rot[0] @ table.com_in_sole[f, 0]) + weights[1] * (
@@ -717,8 +731,13 @@ class BalanceController:
         # inverted-pendulum horizontal force towards the achievable CMP, and beyond it (hip strategy)
         hip = excess * min(1.0, cfg.hip_excess_max / max(float(np.linalg.norm(excess)), 1e-9))
         cmp_force = cmp - excess + cfg.hip_strategy * hip
+        if cfg.estimate:
+            est.capture.command(cmp_force)
         net[0:2] += cfg.horizontal_force * self._mass * omega**2 * (r[:2] - cmp_force)
         lam = self._distribute(net, s, pos, yaw, stance, cop)
+        if cfg.estimate:
+            est.sole_load = np.maximum(lam[:, 2], 0.0)
+            est.sole_flat = self._cop_inside(lam, yaw) >= cfg.estimator.sole_edge
         if cfg.whole_body_dynamics:
             tau = self._whole_body_torques(qp, vel, acc[_NB:], J, stance, lam)
         else:
@@ -742,6 +761,17 @@ class BalanceController:
         diag = BalanceDiagnostics(stance=stance, weights=weights, capture_point=xi, capture_target=xi_t,
                                   cop=cop, cop_excess=excess, wrenches=lam, tau=tau)
         return targets, diag
+
+    def _cop_inside(self, lam: Array, yaw: list[Array]) -> Array:
+        """(2,) distance (m) of each sole's commanded CoP inside its inset polygon (negative: outside; −∞
+        for a sole without load)."""
+        out = np.full(2, -np.inf)
+        for i in range(2):
+            fz = float(lam[i, 2])
+            if fz > 1e-6:
+                local = yaw[i].T @ np.array([-lam[i, 4], lam[i, 3]]) / fz
+                out[i] = float(np.min((local - self._poly) @ self._poly_normal.T * self._poly_select))
+        return out
 
     def _whole_body_torques(self, qp: Array, vel: Array, acc_des: Array, J: list[Array],
                             stance: tuple[bool, bool], lam: Array) -> Array:

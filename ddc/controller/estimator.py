@@ -74,12 +74,28 @@ class EstimatorCfg:
     """White measurement noise (rad) of the IMU attitude on top of its correlated error."""
     sole_tilt_std_double: float = 0.003
     """Tilt (rad) of the soles in double support, as white noise on their normal."""
-    sole_tilt_std_single: float = 0.015
+    sole_tilt_std_single: float = 0.005
     """Tilt (rad) of the stance sole in single support: the sole rocks by ≈ 0.5–1° (up to 4° at lift-off)
     under edge CoPs."""
+    offset_std: float = 0.01
+    """Stationary std (m) of the capture point's measurement offset at the prior IMU error level
+    (`imu_tilt_std`); it scales with the measured level (0 with an exact IMU)."""
+    offset_tau: float = 0.5
+    """Correlation time (s) of that offset (the IMU error's)."""
+    capture_noise_std: float = 0.005
+    """White noise std (m) of the measured capture point when the joint velocities are the encoder
+    difference (velocity trust 0); it scales with ``1 − trust``."""
+    cmp_error_std: float = 0.02
+    """How far (m) the realized CMP may be from the commanded one (model error), as process noise."""
     sole_gate: float = 9.0
     """Normalized squared innovation of the soles' normal beyond which it is not used (a sole rocking or
     rolling on its edge, rather than a wandering IMU)."""
+    loaded_share: float = 0.25
+    """Share of the commanded vertical load below which a support sole's normal is not used: a foot about
+    to lift, or just landed, tilts freely (measured: up to 5° at the end of a weight shift)."""
+    sole_edge: float = 0.004
+    """Distance (m) inside the (inset) sole polygon the commanded CoP must keep for the sole to count as
+    flat: a CoP on the edge rolls the foot."""
     sole_trust: float = 0.25
     """Angle (rad) between the soles' and the filter's up axis beyond which the soles are not used (a foot
     rolling onto its edge, a fall)."""
@@ -87,7 +103,7 @@ class EstimatorCfg:
     def __post_init__(self) -> None:
         if self.noise_window < 1 or self.noise_min_samples < 1:
             raise ValueError("EstimatorCfg: noise_window and noise_min_samples must be ≥ 1")
-        positive = ("dt", "fd_velocity_std", "sole_gate", "imu_tilt_tau", "gyro_bias_tau", "imu_std",
+        positive = ("dt", "fd_velocity_std", "sole_gate", "offset_tau", "imu_tilt_tau", "gyro_bias_tau", "imu_std",
                     "sole_tilt_std_double", "sole_tilt_std_single", "sole_trust")
         for name in positive:
             if not getattr(self, name) > 0.0:
@@ -161,8 +177,9 @@ class JointVelocityFilter:
         self._residual.reset()
         self.reported_variance = 0.0
         """Measured variance (rad²/s²) of the reported joint velocities beyond the encoder difference's."""
-        self.trust = 1.0
-        """Weight (0–1) of the reported velocity in the estimate: ``σ²_fd / (σ²_fd + σ̂²_obs)``."""
+        self.trust = 0.0
+        """Weight (0–1) of the reported velocity in the estimate: ``σ²_fd / (σ²_fd + σ̂²_obs)``; 0 until the
+        first residual is measured (the first tick of an episode, when nothing is known of the sensor)."""
 
     def update(self, q: Array, dq_obs: Array) -> Array:
         """The joint velocity estimate (29,) at this tick."""
@@ -174,7 +191,7 @@ class JointVelocityFilter:
         # medians over joints and over ticks: robust to the few joints and moments where a fast motion
         # makes the current and the mean velocity disagree honestly
         med = self._residual.push(float(np.median((dq_obs - fd) ** 2)))
-        if self._residual.count >= self.cfg.noise_min_samples:
+        if self._residual.count >= 1:
             self.reported_variance = max(med / _CHI2_MEDIAN_1 - self._var_fd, 0.0)
             self.trust = self._var_fd / (self._var_fd + self.reported_variance)
         return np.asarray(fd + self.trust * (dq_obs - fd))
@@ -291,18 +308,79 @@ class TiltFilter:
         return x + K @ z, P - K @ HP
 
 
-@dataclass(frozen=True)
-class Estimate:
-    """What `ProprioEstimator.update` returns for one tick."""
+class CapturePointObserver:
+    """Kalman filter on the capture point ``ξ`` and a slowly wandering offset ``δ`` of its measurement, per
+    horizontal axis, with the capture point's own dynamics ``ξ̇ = ω (ξ − cmp)`` and the commanded CMP as
+    the input.
 
-    attitude: Array
-    """(3, 3) base → world rotation (rows: world axes in base coordinates), heading as the IMU's."""
-    angular_velocity: Array
-    """(3,) base angular velocity, base frame, gyro bias removed (rad/s)."""
-    joint_velocity: Array
-    """(29,) joint velocity estimate (rad/s)."""
-    velocity_trust: float
-    """Weight (0–1) the estimate gives the reported joint velocities (1: they were found exact)."""
+    A tilted attitude estimate shifts the measured CoM by ``h θ``, a gyro bias its velocity by ``h b`` — an
+    offset of the measured capture point that a balance law would otherwise hold as if it were the truth,
+    standing the true capture point ``(1 + k) / k`` times the offset away from its target. The offset is
+    observable through the dynamics: a capture point measured off by ``δ`` drifts at ``ω δ`` more than the
+    commanded CMP explains. States are relative to the support centre; a change of support shifts them.
+    """
+
+    def __init__(self, cfg: EstimatorCfg) -> None:
+        self.cfg = cfg
+        self._a_offset = math.exp(-cfg.dt / cfg.offset_tau)
+        self.reset()
+
+    def reset(self) -> None:
+        self.x: Array | None = None
+        """(2, 2): per axis (rows x, y) the state ``[ξ, δ]`` (m)."""
+        self.P = np.zeros((2, 2, 2))
+        self._cmp: Array | None = None
+
+    @property
+    def offset(self) -> Array:
+        return np.zeros(2) if self.x is None else np.asarray(self.x[:, 1])
+
+    def command(self, cmp: Array) -> None:
+        """The CMP (2,) commanded for the coming period, relative to the current support centre."""
+        self._cmp = cmp.copy()
+
+    def update(self, xi_meas: Array, omega: float, shift: Array, offset_std: float, noise_std: float) -> Array:
+        """The filtered capture point (2,) relative to the support centre.
+
+        Args:
+            xi_meas: (2,) capture point from the state estimate.
+            omega: pendulum frequency (rad/s).
+            shift: (2,) how far the support centre moved since the last tick (a change of support).
+            offset_std: stationary std (m) of the measurement's offset (0: no offset is estimated).
+            noise_std: white noise std (m) of the measured capture point (0: it is taken as exact).
+        """
+        cfg = self.cfg
+        if self.x is None or self._cmp is None:
+            self.x = np.stack([xi_meas, np.zeros(2)], axis=1)
+            self.P = np.zeros((2, 2, 2))
+            self.P[:, 0, 0] = noise_std**2 + cfg.cmp_error_std**2
+            self.P[:, 1, 1] = offset_std**2
+            return xi_meas.copy()
+        A = math.exp(omega * cfg.dt)
+        cmp = self._cmp - shift
+        x = self.x.copy()
+        x[:, 0] = cmp + A * (x[:, 0] - shift - cmp)
+        x[:, 1] *= self._a_offset
+        F = np.array(((A, 0.0), (0.0, self._a_offset)))
+        q = np.array(((cfg.cmp_error_std * (A - 1.0)) ** 2, offset_std**2 * (1.0 - self._a_offset**2)))
+        out = np.empty(2)
+        P = np.empty_like(self.P)
+        for ax in range(2):
+            Pa = F @ self.P[ax] @ F.T + np.diag(q)
+            # y = ξ + δ + v
+            S = Pa[0, 0] + 2.0 * Pa[0, 1] + Pa[1, 1] + noise_std**2
+            if S <= 1e-18:
+                x[ax] = (xi_meas[ax], 0.0)
+                P[ax] = 0.0
+                out[ax] = xi_meas[ax]
+                continue
+            K = (Pa[:, 0] + Pa[:, 1]) / S
+            x[ax] += K * (xi_meas[ax] - x[ax, 0] - x[ax, 1])
+            HP = Pa[0] + Pa[1]
+            P[ax] = Pa - np.outer(K, HP)
+            out[ax] = x[ax, 0]
+        self.x, self.P = x, P
+        return out
 
 
 class ProprioEstimator:
@@ -312,10 +390,21 @@ class ProprioEstimator:
         self.cfg = cfg or EstimatorCfg()
         self.velocity = JointVelocityFilter(self.cfg)
         self.tilt = TiltFilter(self.cfg)
+        self.capture = CapturePointObserver(self.cfg)
+        self.support_weights: Array | None = None
+        """(2,) the support weights of the last tick (their change shifts the support centre)."""
+        self.sole_load = np.ones(2)
+        """(2,) vertical force (N) the controller commanded on each sole last tick (equal before the first)."""
+        self.sole_flat = np.ones(2, dtype=bool)
+        """(2,) whether each sole's commanded CoP was inside its polygon by `EstimatorCfg.sole_edge`."""
 
     def reset(self) -> None:
         self.velocity.reset()
         self.tilt.reset()
+        self.capture.reset()
+        self.support_weights = None
+        self.sole_load = np.ones(2)
+        self.sole_flat = np.ones(2, dtype=bool)
 
     def joint_velocity(self, q: Array, dq_obs: Array) -> Array:
         """Step 1: the joint velocity estimate (call once per tick, before `attitude`)."""

@@ -190,7 +190,9 @@ def _run_lockstep(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
     node.declare_alive("control", cfg.robot_name)  # after subscribing: alive means listening
     core: ControllerCore | None = None
     episodes_seen: dict[int, int] = {}
-    pending_episodes: list[Episode] = []
+    # (epoch it starts, episode) per env: an episode is applied with the first state of its epoch, never
+    # to a state of the episode before it (whose commands the sim worker drops as stale anyway)
+    pending_episodes: dict[int, list[tuple[int, Episode]]] = {}
     waiting: LowStateBatch | None = None
     t0 = time.perf_counter()
     sim_time = 0.0
@@ -212,12 +214,17 @@ def _run_lockstep(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
                 core.on_lowstate(now, st, env=i, crc_checked=True)
             else:
                 core.drops.crc += 1
-        for ep in pending_episodes:
-            if ep.env < k:
-                core.start_episode(now, ep.env, resolve_reference(ep.clip_id, cfg.motions or None),
+        for env, queued in pending_episodes.items():
+            if env >= k:
+                continue
+            state_epoch = int(epochs[env])
+            due = [ep for epoch, ep in queued if epoch == state_epoch]
+            if due:
+                ep = due[-1]
+                core.start_episode(now, env, resolve_reference(ep.clip_id, cfg.motions or None),
                                    start_frame=ep.start_frame, episode_id=ep.episode_id, skip_ramp=True,
                                    seed=int(ep.seed))
-        pending_episodes.clear()
+            queued[:] = [(epoch, ep) for epoch, ep in queued if epoch > state_epoch]
         c0 = time.perf_counter()
         cmds = core.step(now, stamps=[np.asarray(st.reserve, np.uint32) for st in states], with_crc=False)
         stats.compute_us.append((time.perf_counter() - c0) * 1e6)
@@ -238,7 +245,7 @@ def _run_lockstep(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
             continue
         if isinstance(msg, Episode):
             episodes_seen[msg.env] = episodes_seen.get(msg.env, 0) + 1
-            pending_episodes.append(msg)
+            pending_episodes.setdefault(msg.env, []).append((episodes_seen[msg.env], msg))
             if waiting is not None and answer(waiting):
                 waiting = None
         elif isinstance(msg, LowStateBatch):

@@ -125,7 +125,7 @@ def load_ams(path: str | pathlib.Path, *, contact_height: float = 0.02) -> list[
         raise MotionError(f"{path}: no such AMS file")
     try:
         with path.open("rb") as fh:
-            data = pickle.load(fh)  # noqa: S301 - a user's own dataset file, never network input
+            data = pickle.load(fh)
     except (pickle.UnpicklingError, EOFError, AttributeError, ImportError) as exc:
         raise MotionError(f"{path}: not an AMS pickle ({exc})") from exc
     if not isinstance(data, dict):

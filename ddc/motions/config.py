@@ -82,6 +82,8 @@ class MotionsCfg:
     """Clips per class (even: half left, half right support); 100 gives the 900-clip set."""
     split_seed: int = 42
     """Seed of the train / validation / test split."""
+    classes: tuple[str, ...] = ()
+    """Build only these classes (e.g. P2F0 P2F1 for a quick pipeline check); empty: all nine."""
     out: pathlib.Path | None = None
     """Output directory; default ``<cache>/motions/v{VERSION}-seed{SEED}[-n{PER_CLASS}]`` where <cache> is
     $DDC_CACHE or <project>/cache."""
@@ -97,12 +99,18 @@ class MotionsCfg:
             raise ValueError(f"MotionsCfg.per_class must be even and ≥ 2, got {self.per_class}")
         if self.workers < 1:
             raise ValueError(f"MotionsCfg.workers must be ≥ 1, got {self.workers}")
+        from ddc.motions.classes import CLASS_NAMES
+
+        unknown = [c for c in self.classes if c not in CLASS_NAMES]
+        if unknown:
+            raise ValueError(f"MotionsCfg.classes: unknown {unknown}; classes are {list(CLASS_NAMES)}")
 
     def out_dir(self) -> pathlib.Path:
         """Where this build lives."""
         if self.out is not None:
             return pathlib.Path(self.out)
-        return default_dir(self.seed, self.per_class)
+        base = default_dir(self.seed, self.per_class)
+        return base.with_name(base.name + "-" + "-".join(self.classes)) if self.classes else base
 
     def config_hash(self, generator: GeneratorCfg | None = None) -> str:
         """Hash of everything that determines the build's bytes."""
@@ -113,6 +121,7 @@ class MotionsCfg:
                 "seed": self.seed,
                 "per_class": self.per_class,
                 "split_seed": self.split_seed,
+                "classes": list(self.classes),
                 "generator": dataclasses.asdict(gen),
             }
         )

@@ -91,8 +91,9 @@ def build(cfg: MotionsCfg | None = None, gen: GeneratorCfg | None = None) -> pat
             f.unlink()
         manifest_path.unlink(missing_ok=True)
     stamp.write_text(json.dumps({"config_hash": config_hash}))
+    wanted = cfg.classes or classes.CLASS_NAMES
     tasks = [(cfg.seed, cls, i, str(out), dataclasses.asdict(gen)) for cls in classes.CLASS_NAMES
-             for i in range(cfg.per_class)]
+             if cls in wanted for i in range(cfg.per_class)]
     t0 = time.perf_counter()
     summaries: list[dict[str, Any]] = []
     bar = tqdm(total=len(tasks), desc="motions", unit="clip", disable=not cfg.progress, dynamic_ncols=True)

@@ -259,6 +259,8 @@ class Design:
     """The λ = 0 end: under the swing hip, ``clearance`` above the floor (world axes, [T, 3])."""
     foot_rot_raw: Array | None = None
     """Swing-foot orientation (world, [T, 3, 3]) along the raw path."""
+    pelvis_rot_track: Array | None = None
+    """Pelvis orientation targets ([T, 3, 3]) that replace ``pelvis_rpy`` (see `with_pelvis_motion`)."""
 
     @property
     def num_frames(self) -> int:
@@ -306,16 +308,33 @@ class Design:
         keys += [(a, lv, np.array(v)) for (a, lv), v in zip(times, self.leg_keys)]
         keys.append((down1, down1, start))
         leg_raw = keyed(T, keys)
-        predictor = SolePredictor(self.swing_side)
         rot = np.stack([rpy_matrix(r) for r in self.pelvis_rpy])
         if pelvis_rot is not None:
             correction = np.asarray(pelvis_rot) @ rot[self.lift_off_frame].T
             rot = np.einsum("ij,tjk->tik", correction, rot)
+        return dataclasses.replace(self, leg_raw=leg_raw)._with_path(rot)
+
+    def with_pelvis_motion(self, pelvis_rot: Array) -> Design:
+        """The design with the swing path recomputed under the pelvis orientations ``pelvis_rot``
+        ([T, 3, 3]) — those a first solve actually reached — which also become the pelvis orientation
+        targets. The world-axes swing targets are then consistent with where balance puts the pelvis,
+        so the leg really follows its joint-space path instead of straining after a foot point that
+        assumed another pelvis attitude."""
+        rot = np.asarray(pelvis_rot, dtype=np.float64)
+        return dataclasses.replace(self, pelvis_rot_track=rot)._with_path(rot)
+
+    def _with_path(self, rot: Array) -> Design:
+        """Cartesian swing path (world axes, pelvis-relative) of ``leg_raw`` under pelvis orientations ``rot``."""
+        if self.leg_raw is None:
+            raise RuntimeError("Design.with_lift_off has not been called")
+        T = self.num_frames
+        signs = leg_signs(self.swing_side)
+        predictor = SolePredictor(self.swing_side)
         air = np.flatnonzero(self.beta > 0)
         offset_raw = np.zeros((T, 3))
         offset_low = np.zeros((T, 3))
         foot_rot = np.tile(np.eye(3), (T, 1, 1))
-        rel_pos, rel_rot = predictor.sole_in_pelvis((leg_raw * signs)[air])
+        rel_pos, rel_rot = predictor.sole_in_pelvis((self.leg_raw * signs)[air])
         offset_raw[air] = np.einsum("tij,tj->ti", rot[air], rel_pos)
         # where the joint-space path would dip below the clearance height (a knee straightening right
         # after lift-off, say), lift it smoothly: h ← c + smax(h − c), smax(x) = (x + √(x² + w²)) / 2
@@ -326,26 +345,15 @@ class Design:
         hip = np.einsum("tij,j->ti", rot[air], predictor.hip_in_pelvis)
         offset_low[air, :2] = hip[:, :2]
         offset_low[air, 2] = self.clearance - self.pelvis_z[air]
-        return dataclasses.replace(
-            self, leg_raw=leg_raw, offset_raw=offset_raw, offset_low=offset_low, foot_rot_raw=foot_rot
-        )
+        return dataclasses.replace(self, offset_raw=offset_raw, offset_low=offset_low, foot_rot_raw=foot_rot)
 
     def with_pelvis_shift(self, dz: float) -> Design:
         """The design with the pelvis height target shifted by ``dz`` from the window on (the frames
-        before it are already solved), fading in over the first ``lift`` frames of the window."""
+        before it are already solved), fading in over the window's first 16 frames. The swing path,
+        attached to the pelvis, moves with it."""
         frames = np.arange(self.num_frames, dtype=np.float64)
         fade = ramp(frames, self.ss_start - 1.0, self.ss_start + 15.0)
-        shifted = self.pelvis_z + dz * fade
-        out = dataclasses.replace(self, pelvis_z=shifted)
-        if self.offset_low is not None and self.offset_raw is not None:
-            # offsets are pelvis-relative: keep the absolute sole heights the design asked for
-            low = self.offset_low.copy()
-            raw = self.offset_raw.copy()
-            air = self.beta > 0
-            low[air, 2] -= (dz * fade)[air]
-            raw[air, 2] -= (dz * fade)[air]
-            out = dataclasses.replace(out, offset_low=low, offset_raw=raw)
-        return out
+        return dataclasses.replace(self, pelvis_z=self.pelvis_z + dz * fade)
 
     def _path(self) -> tuple[Array, Array, Array, Array]:
         if self.leg_raw is None or self.offset_raw is None or self.offset_low is None or self.foot_rot_raw is None:
@@ -462,7 +470,7 @@ class Plan:
             posture_weight=self.posture_weight[k],
             pelvis_z=float(d.pelvis_z[k]),
             pelvis_z_weight=W_PELVIS_Z,
-            pelvis_rot=rpy_matrix(d.pelvis_rpy[k]),
+            pelvis_rot=rpy_matrix(d.pelvis_rpy[k]) if d.pelvis_rot_track is None else d.pelvis_rot_track[k],
             pelvis_rot_weight=W_PELVIS_ROT,
         )
         if self.in_double_support(k):

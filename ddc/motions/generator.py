@@ -26,6 +26,11 @@ Array = npt.NDArray[np.float64]
 
 DEBUG = False
 LEG_DRAWS = 10
+"""Leg-key draws per design (after its double support is solved)."""
+COARSE_STRIDE = 3
+"""Frame stride of the exploratory solve that finds where balance puts the pelvis."""
+MAX_DRAWS_PER_ATTEMPT = 200
+"""Designs drawn per allowed attempt before a clip is given up."""
 PRECHECK_DRAWS = 6
 """Leg-key draws of the pre-check (forward kinematics only, nominal lift-off pose)."""
 PRECHECK_SLACK = 1.08
@@ -101,8 +106,43 @@ def clip_rng(seed: int, class_index: int, clip_index: int) -> np.random.Generato
     return np.random.default_rng(np.random.SeedSequence((seed, class_index, clip_index)))
 
 
+def solve_coarse(plan: Plan, q: Array, start: int, stop: int, stride: int) -> tuple[bool, Array]:
+    """Solve every ``stride``-th frame of ``[start, stop)`` (and the last) into a scratch copy of ``q``
+    and return the pelvis orientations of all frames ``[0, stop)``, slerp-interpolated in between."""
+    scratch = q.copy()
+    d = plan.design
+    ik = SupportFootIK(d.support, d.support_pose)
+    frames = [*range(start, stop, stride)]
+    if frames[-1] != stop - 1:
+        frames.append(stop - 1)
+    prev = q[start - 1, 7:]
+    for k in frames:
+        res = ik.solve(prev, plan.targets(k))
+        if res.constraint_residual > CONSTRAINT_TOL:
+            return False, np.zeros((stop, 3, 3))
+        scratch[k] = res.q
+        prev = res.q[7:]
+    rot = np.empty((stop, 3, 3))
+    for k in range(start):
+        rot[k] = pin.Quaternion(q[k, 3:7]).toRotationMatrix()
+    knots = [start - 1, *frames]
+    for a, b in zip(knots[:-1], knots[1:]):
+        qa, qb = pin.Quaternion(scratch[a, 3:7]), pin.Quaternion(scratch[b, 3:7])
+        for k in range(a + 1, b + 1):
+            rot[k] = qa.slerp((k - a) / (b - a), qb).toRotationMatrix()
+    return True, rot
+
+
 def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = None) -> Outcome:
-    """Make clip ``index`` of class ``cls``: support side alternates with the index (even = left)."""
+    """Make clip ``index`` of class ``cls``; the support side alternates with the index (even = left).
+
+    One attempt: draw a design (cheap reachability pre-check) → solve the double support before the
+    window → start the swing path from the leg's actual lift-off pose and choose the lift λ that hits the
+    drawn swing-height target → a coarse solve (every 3rd frame) of the rest shows where balance
+    actually puts the pelvis → recompute the swing path under those pelvis orientations, re-choose λ →
+    full solve → if an axis mean missed its bin, correct by the observed bias and solve once more →
+    check the class bins → check validity. Any failure rejects the attempt.
+    """
     cfg = cfg or GeneratorCfg()
     t0 = time.perf_counter()
     rng = clip_rng(seed, classes.CLASS_NAMES.index(cls), index)
@@ -112,10 +152,8 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
     attempts = 0
     draws = 0
     T = cfg.num_frames
-    while attempts < cfg.max_attempts:
+    while attempts < cfg.max_attempts and draws < MAX_DRAWS_PER_ATTEMPT * cfg.max_attempts:
         draws += 1
-        if draws > 200 * cfg.max_attempts:
-            break
         design = sample_design(rng, cls, support, cfg)
         # cheap pre-check before any IK: can some leg keys reach the class with a nominal lift-off pose?
         nominal = LEG_REST * leg_signs(design.swing_side)
@@ -128,28 +166,32 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
         # double support before the window does not depend on the swing path: solve it first, then
         # start the leg's path from its actual pose at lift-off
         q = np.empty((T, 36))
-        solved = solve_frames(design.double_support_plan(), q, 0, design.ss_start)
-        if not solved.ok:
+        if not solve_frames(design.double_support_plan(), q, 0, design.ss_start).ok:
             rejections["ik-double-support"] += 1
             continue
         leg = design_leg_joints(design, q[design.lift_off_frame])
         lift_off_rot = pin.Quaternion(q[design.lift_off_frame, 3:7]).toRotationMatrix()
-        # leg keys are cheap to redraw (forward kinematics only): draw until they can reach the class
         found = None
-        for _ in range(LEG_DRAWS):
+        for _ in range(LEG_DRAWS):  # leg keys are cheap to redraw (forward kinematics only)
             candidate = draw_leg_keys(rng, design).with_lift_off(leg, lift_off_rot)
             lam = candidate.lift_for(candidate.swing_target)
-            if not 0.0 <= lam <= 1.0:
-                rejections["leg-keys-unreachable"] += 1
-                continue
-            found = candidate
-            break
+            if 0.0 <= lam <= 1.0:
+                found = candidate
+                break
         if found is None:
+            rejections["leg-keys-unreachable"] += 1
             continue
-        design = found
         attempts += 1
-        solved = solve_frames(design.plan(lam), q, design.ss_start, T)
-        if not solved.ok:
+        ok, rot = solve_coarse(found.plan(lam), q, found.ss_start, T, COARSE_STRIDE)
+        if not ok:
+            rejections["ik"] += 1
+            continue
+        design = found.with_pelvis_motion(rot)
+        lam = design.lift_for(design.swing_target)
+        if not 0.0 <= lam <= 1.0:
+            rejections["unreachable-after-balance"] += 1
+            continue
+        if not solve_frames(design.plan(lam), q, design.ss_start, T).ok:
             rejections["ik"] += 1
             continue
         pelvis_mean, swing_mean = class_axes(q, support)
@@ -159,14 +201,11 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
             swing_bias = swing_mean - float(design.sole_height(lam).mean())
             pelvis_bias = pelvis_mean - float(design.pelvis_z.mean())
             design = design.with_pelvis_shift(-pelvis_bias)
-            lam2 = design.lift_for(design.swing_target - swing_bias)
-            if not 0.0 <= lam2 <= 1.0:
+            lam = design.lift_for(design.swing_target - swing_bias)
+            if not 0.0 <= lam <= 1.0:
                 rejections["swing-bin"] += 1
                 continue
-            lam = lam2
-            attempts += 1
-            solved = solve_frames(design.plan(lam), q, design.ss_start, T)
-            if not solved.ok:
+            if not solve_frames(design.plan(lam), q, design.ss_start, T).ok:
                 rejections["ik"] += 1
                 continue
             pelvis_mean, swing_mean = class_axes(q, support)
@@ -181,11 +220,11 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
         if bad and DEBUG:
             print(
                 "rejected", bad, m.worst, m.first_collision, design.params["modes"],
-                f"acc {m.max_joint_acc:.0f} vel {m.max_joint_vel_fraction:.2f} P {m.pelvis_height:.3f} F {m.swing_height:.3f}",
+                f"acc {m.max_joint_acc:.0f} vel {m.max_joint_vel_fraction:.2f} P {m.pelvis_height:.3f} "
+                f"F {m.swing_height:.3f}",
             )
         if bad:
-            for reason in bad:
-                rejections[reason] += 1
+            rejections.update(bad)
             continue
         return Outcome(
             q=q,
@@ -198,5 +237,6 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
             seconds=time.perf_counter() - t0,
         )
     raise GenerationError(
-        f"no valid clip for class {cls} index {index} after {attempts} attempts ({dict(rejections)})"
+        f"no valid clip for class {cls} index {index} after {attempts} attempts, {draws} designs "
+        f"({dict(rejections)})"
     )

@@ -6,7 +6,8 @@ Realtime (one robot, plain topics ``ddc/<robot>/{lowstate,lowcmd,truth,episode,o
 silent; the real-time factor is reported.
 
 Lockstep (K envs, batched topics ``ddc/<robot>/{lowstate_batch,lowcmd_batch,truth_batch}``, plus
-``episode`` and ``operator``): after every reset the worker publishes the K states; each `LowCmdBatch`
+``episode`` and ``operator``): episodes are batch-synchronous — once every env has received its new
+`Episode` the worker publishes the K first states; each `LowCmdBatch`
 whose stamps (reserve words: control tick and episode epoch per env, see `schemas.build`) match the
 current ones advances all K envs by one control tick and publishes the new `LowStateBatch` and
 `SimTruthBatch`. A batch with a stale stamp (computed from a state before a reset) is dropped and
@@ -201,6 +202,7 @@ def lowstate_batch(envs: list[SimEnv], epochs: list[int]) -> LowStateBatch:
 def _run_lockstep(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
     envs = [SimEnv(env_cfg(cfg)) for _ in range(cfg.num_envs)]
     epochs = [0] * cfg.num_envs
+    pending_resets: set[int] = set()
     stats = SimStats(mode="lockstep")
     inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
     node.subscribe("lowcmd_batch", inbox.put)
@@ -230,7 +232,12 @@ def _run_lockstep(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
             _reset_env(envs[msg.env], msg)
             epochs[msg.env] += 1
             stats.episodes += 1
-            publish_state()
+            # episodes are batch-synchronous: the first state goes out once every env has its new episode,
+            # so the controller never answers a batch in which some env is still in its old episode
+            pending_resets.add(msg.env)
+            if len(pending_resets) == len(envs):
+                pending_resets.clear()
+                publish_state()
         elif isinstance(msg, Operator):
             if msg.action == "shutdown":
                 break
@@ -238,6 +245,7 @@ def _run_lockstep(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
                 for i, env in enumerate(envs):
                     env.reset()
                     epochs[i] += 1
+                pending_resets.clear()
                 publish_state()
             elif msg.action in ("band_on", "band_off"):
                 for env in envs:

@@ -1,0 +1,76 @@
+"""``ddc score`` end to end: real lockstep sim workers and controllers over Zenoh, scoring workers under
+a coordinator, a small real motion set, the full report."""
+
+from __future__ import annotations
+
+import csv
+import json
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+from ddc.motions.config import MotionsCfg
+from ddc.motions.dataset import build
+
+pytestmark = pytest.mark.e2e
+METRICS = ("tier", "mos_ml", "mos_ap", "e_pos_mm", "slip_mm_s", "jerk", "ttf_s")
+
+
+@pytest.fixture(scope="module")
+def motions(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    out = tmp_path_factory.mktemp("score-motions") / "set"
+    return build(MotionsCfg(per_class=4, classes=("P2F0", "P1F1"), out=out, workers=2, progress=False))
+
+
+def score(motions: pathlib.Path, out: pathlib.Path, *args: str) -> subprocess.CompletedProcess[str]:
+    proc = subprocess.run([sys.executable, "-m", "ddc", "score", "--motions", str(motions), "--split", "test",
+                           "--out", str(out), *args], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc
+
+
+def rows(out: pathlib.Path) -> dict[tuple[str, str, str], dict[str, str]]:
+    with (out / "results.csv").open() as fh:
+        return {(r["policy"], r["clip_id"], r["seed"]): r for r in csv.DictReader(fh)}
+
+
+def test_score_two_baselines_writes_the_full_report(motions: pathlib.Path, tmp_path: pathlib.Path) -> None:
+    out = tmp_path / "clean"
+    proc = score(motions, out, "--policy", "playback", "--policy", "balance", "--envs", "4", "--workers", "2")
+    assert "Main results" in proc.stdout
+    for name in ("results.json", "results.csv", "report.md", "failure_heatmap.png", "outcome_tiers.png"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 200, name
+    results = json.loads((out / "results.json").read_text())
+    trials = results["trials"]
+    assert len(trials) == 2 * 4  # two policies × four test clips × one seed
+    for t in trials:
+        assert t["policy_hash"] and t["config_hash"] and t["code_version"] and t["clip_id"]
+    agg = {name: p["aggregate"] for name, p in results["policies"].items()}
+    # the default PD cannot even hold the stand (G1_FACTS §4): naive playback falls on every clip
+    assert agg["playback"]["failure"] == 100.0
+    assert agg["balance"]["perfect"] > 0.0
+    assert agg["balance"]["perfect"] + agg["balance"]["marginal"] + agg["balance"]["failure"] == pytest.approx(100.0)
+
+
+def test_one_worker_and_two_workers_give_identical_trials(motions: pathlib.Path, tmp_path: pathlib.Path) -> None:
+    one, two = tmp_path / "one", tmp_path / "two"
+    score(motions, one, "--policy", "balance", "--envs", "2", "--workers", "1")
+    score(motions, two, "--policy", "balance", "--envs", "2", "--workers", "2")
+    a, b = rows(one), rows(two)
+    assert a.keys() == b.keys() and len(a) == 4
+    for key in a:
+        assert {m: a[key][m] for m in METRICS} == {m: b[key][m] for m in METRICS}, key
+
+
+def test_an_interrupted_run_resumes_from_its_store(motions: pathlib.Path, tmp_path: pathlib.Path) -> None:
+    out = tmp_path / "resume"
+    score(motions, out, "--policy", "playback", "--envs", "4", "--limit", "2")
+    stored = sorted((out / "store").glob("*.json"))
+    assert len(stored) == 2
+    before = {p.name: p.stat().st_mtime_ns for p in stored}
+    score(motions, out, "--policy", "playback", "--envs", "4")
+    after = sorted((out / "store").glob("*.json"))
+    assert len(after) == 4
+    assert all(p.stat().st_mtime_ns == before[p.name] for p in after if p.name in before)  # not redone

@@ -1,0 +1,168 @@
+"""The motion set: a small real build, every validity rule on its clips, determinism, splits, loaders."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import pickle
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from ddc.motions.ams import load_ams, resample
+from ddc.motions.clip import Clip, MotionError, load_clip
+from ddc.motions.config import MotionsCfg
+from ddc.motions.dataset import build, open_motion_set
+from ddc.motions.splits import assign_splits
+from ddc.motions.validate import check_set, measure_clip
+
+EASY = ("P2F0", "P1F1")
+
+
+@pytest.fixture(scope="module")
+def small_set(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    out = tmp_path_factory.mktemp("motions") / "set"
+    return build(MotionsCfg(per_class=4, classes=EASY, out=out, workers=2, progress=False))
+
+
+def test_build_is_balanced_and_every_clip_valid(small_set: pathlib.Path) -> None:
+    ms = open_motion_set(small_set)
+    assert len(ms) == 8
+    assert Counter((e.clip_class, e.side) for e in ms) == {(c, s): 2 for c in EASY for s in ("left", "right")}
+    assert check_set(ms) == []  # hashes and every validity rule, measured again from the files
+    for e in ms:
+        clip = ms.clip(e.clip_id)
+        assert clip.num_frames == 249 and clip.fps == 50.0
+        start, end = clip.ss_window
+        assert 150 <= end - start <= 175  # ≈ 3.3 s of single support
+        stance = 0 if clip.side == "left" else 1
+        assert np.all(clip.support[start:end, stance] == 1) and np.all(clip.support[start:end, 1 - stance] == 0)
+        assert np.all(clip.support[:start] == 1) and np.all(clip.support[end:] == 1)
+        from ddc.motions.classes import classify
+
+        assert classify(e.pelvis_height, e.swing_height) == e.clip_class
+        m = measure_clip(clip)
+        assert m.min_com_margin_ss > 0.0 and m.max_contact_slip < 1e-6 and m.self_collision_frames == 0
+
+
+def test_manifest_splits_are_disjoint_and_balanced(small_set: pathlib.Path) -> None:
+    ms = open_motion_set(small_set)
+    by_split = {s: ms.split(s) for s in ("train", "val", "test")}
+    ids = [e.clip_id for es in by_split.values() for e in es]
+    assert len(ids) == len(set(ids)) == len(ms)
+    for s in ("val", "test"):
+        assert Counter((e.clip_class, e.side) for e in by_split[s]) == {(c, d): 1 for c in EASY
+                                                                       for d in ("left", "right")}
+    assert ms.verify() == []
+
+
+def test_same_seed_same_bytes(small_set: pathlib.Path, tmp_path: pathlib.Path) -> None:
+    again = build(MotionsCfg(per_class=4, classes=("P2F0",), out=tmp_path / "again", workers=1, progress=False))
+    for f in sorted((again / "clips").glob("*.npz")):
+        assert f.read_bytes() == (small_set / "clips" / f.name).read_bytes(), f.name
+
+
+def test_build_is_reused_when_config_matches(small_set: pathlib.Path) -> None:
+    before = (small_set / "manifest.json").stat().st_mtime_ns
+    build(MotionsCfg(per_class=4, classes=EASY, out=small_set, workers=2, progress=False))
+    assert (small_set / "manifest.json").stat().st_mtime_ns == before
+
+
+def test_split_rule_on_the_full_size() -> None:
+    classes = [f"P{i // 300}F{(i // 100) % 3}" for i in range(900)]
+    sides = ["left" if i % 2 == 0 else "right" for i in range(900)]
+    ids = [f"c{i:03d}" for i in range(900)]
+    splits = assign_splits(ids, classes, sides, seed=42)
+    assert Counter(splits.values()) == {"train": 720, "val": 90, "test": 90}
+    per = Counter((classes[i], sides[i], splits[ids[i]]) for i in range(900))
+    for c in set(classes):
+        for s in ("left", "right"):
+            assert (per[(c, s, "train")], per[(c, s, "val")], per[(c, s, "test")]) == (40, 5, 5)
+    assert assign_splits(ids, classes, sides, seed=42) == splits
+    assert assign_splits(ids, classes, sides, seed=7) != splits
+    shuffled = list(range(900))[::-1]
+    assert assign_splits([ids[i] for i in shuffled], [classes[i] for i in shuffled],
+                         [sides[i] for i in shuffled], seed=42) == splits  # order-independent
+
+
+def test_reference_and_episode_data(small_set: pathlib.Path) -> None:
+    from ddc.motions import episode_for_clip, reference_for_clip
+
+    ms = open_motion_set(small_set)
+    cid = ms.split("test")[0].clip_id
+    ref = reference_for_clip(cid, str(small_set))
+    clip = ms.clip(cid)
+    np.testing.assert_array_equal(ref.joint_pos, clip.joint_pos)
+    np.testing.assert_allclose(ref.joint_vel[10], (clip.joint_pos[11] - clip.joint_pos[9]) * 25.0)
+    ep = episode_for_clip(cid, str(small_set))
+    assert ep.ref_keypoint_pos.shape == (249, 12, 3)
+    np.testing.assert_allclose(ep.init_qpos[3:7], clip.root_quat[0])
+    assert ep.ref_keypoint_pos[0, 0, 2] == pytest.approx(clip.root_pos[0, 2])  # keypoint 0 is the pelvis
+
+
+def test_ams_round_trip_resamples_and_converts_quaternions(small_set: pathlib.Path, tmp_path: pathlib.Path) -> None:
+    ms = open_motion_set(small_set)
+    clip = ms.clip(ms.entries[0].clip_id)
+    fps_in = 30.0
+    t_in = np.arange(int(clip.num_frames * fps_in / 50.0)) / fps_in
+    src = np.clip(np.round(t_in * 50.0).astype(int), 0, clip.num_frames - 1)
+    ams = {
+        "root_trans_offset": clip.root_pos[src],
+        "root_rot": clip.root_quat[src][:, [1, 2, 3, 0]],  # AMS stores x y z w
+        "dof": clip.joint_pos[src],
+        "fps": fps_in,
+        "stance_leg": clip.side,
+    }
+    path = tmp_path / "clips.pkl"
+    path.write_bytes(pickle.dumps({"mine": ams}))
+    (loaded,) = load_ams(path)
+    assert loaded.fps == 50.0
+    assert abs(loaded.num_frames - (len(t_in) - 1) / fps_in * 50.0) <= 1.0
+    np.testing.assert_allclose(loaded.root_quat[0], clip.root_quat[0], atol=1e-9)  # w x y z again
+    np.testing.assert_allclose(loaded.root_pos[0], clip.root_pos[0], atol=1e-9)
+    assert loaded.side == clip.side
+    s, e = loaded.ss_window
+    # support read back from foot heights (2 cm threshold): the first / last cm of the lift count as contact
+    assert (e - s) / 50.0 == pytest.approx((clip.ss_window[1] - clip.ss_window[0]) / 50.0, abs=0.2)
+    single = np.asarray(ams.copy()["dof"])  # a one-clip pickle works too
+    path2 = tmp_path / "one.pkl"
+    path2.write_bytes(pickle.dumps({**ams, "dof": single}))
+    assert len(load_ams(path2)) == 1
+
+
+def test_resample_is_exact_on_linear_motion() -> None:
+    x = np.linspace(0.0, 1.0, 31)[:, None] * [1.0, 2.0]  # 1 s at 30 Hz
+    y = resample(x, 30.0, 50.0)
+    assert y.shape == (51, 2)
+    np.testing.assert_allclose(y[:, 0], np.linspace(0.0, 1.0, 51), atol=1e-12)
+
+
+def test_clear_errors(small_set: pathlib.Path, tmp_path: pathlib.Path) -> None:
+    with pytest.raises(MotionError, match="no such clip file"):
+        load_clip(tmp_path / "missing.npz")
+    ms = open_motion_set(small_set)
+    good = ms.clip(ms.entries[0].clip_id)
+    base = {"root_pos": good.root_pos, "root_quat": good.root_quat, "joint_pos": good.joint_pos,
+            "support": good.support, "ss_window": good.ss_window}
+    with pytest.raises(MotionError, match="joint_pos .* expected"):
+        Clip(**{**base, "joint_pos": good.joint_pos[:, :23]})
+    bad = good.root_pos.copy()
+    bad[5, 1] = np.nan
+    with pytest.raises(MotionError, match="root_pos contains NaN"):
+        Clip(**{**base, "root_pos": bad})
+    with pytest.raises(MotionError, match="fps"):
+        Clip(**base, fps=30.0)
+    pkl = tmp_path / "bad.pkl"
+    pkl.write_bytes(pickle.dumps({"root_trans_offset": good.root_pos, "root_rot": good.root_quat,
+                                  "dof": good.joint_pos[:, :23], "fps": 50.0}))
+    with pytest.raises(MotionError, match="dof has shape"):
+        load_ams(pkl)
+    pkl.write_bytes(pickle.dumps({"root_trans_offset": good.root_pos, "root_rot": good.root_quat,
+                                  "dof": good.joint_pos, "fps": 0.0}))
+    with pytest.raises(MotionError, match="fps must be positive"):
+        load_ams(pkl)
+    with pytest.raises(MotionError, match="no manifest|no manifest.json"):
+        open_motion_set(tmp_path)
+    meta = json.loads((small_set / "manifest.json").read_text())
+    assert meta["config_hash"]
