@@ -557,7 +557,6 @@ class BalanceController:
         self._poly = _sole_polygon(self.cfg.cop_margin)
         edge = self._poly[_next_vertex(len(self._poly))] - self._poly
         self._poly_normal = np.stack([-edge[:, 1], edge[:, 0]], axis=1) / np.linalg.norm(edge, axis=1)[:, None]
-        self._poly_select = np.eye(len(self._poly))
         self._tables: OrderedDict[int, tuple[Reference, ReferenceTable]] = OrderedDict()
         self._table_cache = table_cache
         self._gains = {st: self.cfg.gains(st) for st in ((True, True), (True, False), (False, True),
@@ -770,7 +769,7 @@ class BalanceController:
             fz = float(lam[i, 2])
             if fz > 1e-6:
                 local = yaw[i].T @ np.array([-lam[i, 4], lam[i, 3]]) / fz
-                out[i] = float(np.min((local - self._poly) @ self._poly_normal.T * self._poly_select))
+                out[i] = float(np.min(((local - self._poly) * self._poly_normal).sum(axis=1)))
         return out
 
     def _whole_body_torques(self, qp: Array, vel: Array, acc_des: Array, J: list[Array],

@@ -51,7 +51,7 @@ def resample(values: Array, fps_in: float, fps_out: float = FPS, *, quaternion: 
     return np.stack([_slerp(values[a], values[b], float(t)) for a, b, t in zip(i0, i1, w)])
 
 
-def _support_from_fk(root_pos: Array, root_quat: Array, joints: Array, contact_height: float) -> Array:
+def _support_from_fk(root_pos: Array, root_quat: Array, joints: Array, contact_height: float) -> npt.NDArray[Any]:
     import pinocchio as pin
 
     from ddc.robot import feet
@@ -70,7 +70,7 @@ def _support_from_fk(root_pos: Array, root_quat: Array, joints: Array, contact_h
     return flags
 
 
-def _longest_single_run(flags: Array, stance: int) -> tuple[int, int]:
+def _longest_single_run(flags: npt.NDArray[Any], stance: int) -> tuple[int, int]:
     single = (flags[:, stance] == 1) & (flags[:, 1 - stance] == 0)
     best, start = (0, 0), None
     for k, s in enumerate([*single.tolist(), False]):

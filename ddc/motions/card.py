@@ -42,9 +42,12 @@ def card_text(ms: MotionSet) -> str:
         lines += [
             "",
             "validity (worst clip):",
-            f"  min CoM margin, single support   {agg('min_com_margin_ss', min) * 1000:7.1f} mm inside the stance foot",
-            f"  min CoM margin, double support   {agg('min_com_margin_ds', min) * 1000:7.1f} mm inside the two-foot hull",
-            f"  min body clearance to the floor  {agg('min_body_clearance', min) * 1000:7.1f} mm (links other than feet)",
+            f"  min CoM margin, single support   {agg('min_com_margin_ss', min) * 1000:7.1f} mm inside the stance "
+            "foot",
+            f"  min CoM margin, double support   {agg('min_com_margin_ds', min) * 1000:7.1f} mm inside the two-foot "
+            "hull",
+            f"  min body clearance to the floor  {agg('min_body_clearance', min) * 1000:7.1f} mm (links other than "
+            "feet)",
             f"  min floor height of any geometry {agg('min_floor_height', min) * 1000:7.1f} mm (≥ 0: no penetration)",
             f"  max support-foot slip            {agg('max_contact_slip', max) * 1000:7.4f} mm",
             f"  self-collision frames            {int(agg('self_collision_frames', max)):7d}",
@@ -55,10 +58,10 @@ def card_text(ms: MotionSet) -> str:
     gen = [(e.clip_class, e.summary.get("attempts", 1), e.summary.get("seconds", 0.0)) for e in entries]
     lines += ["", "what it took (IK solves per accepted clip, seconds per clip), per class:"]
     for cls in classes.CLASS_NAMES:
-        mine = [g for g in gen if g[0] == cls]
-        if mine:
-            att = np.array([g[1] for g in mine])
-            sec = np.array([g[2] for g in mine])
+        made = [g for g in gen if g[0] == cls]
+        if made:
+            att = np.array([g[1] for g in made])
+            sec = np.array([g[2] for g in made])
             lines.append(f"  {cls}: acceptance {len(att) / att.sum() * 100:5.1f} %  ({att.mean():5.1f} solves/clip), "
                          f"{sec.mean():6.1f} s/clip")
     return "\n".join(lines)

@@ -73,7 +73,7 @@ class Clip:
     root_pos: Array
     root_quat: Array
     joint_pos: Array
-    support: Array
+    support: npt.NDArray[Any]
     ss_window: tuple[int, int]
     fps: float = FPS
     meta: dict[str, Any] = field(default_factory=dict)
@@ -265,7 +265,9 @@ def derive(clip: Clip) -> Derived:
                    com_pos=com)
 
 
-def clip_from_pinocchio(q: Array, *, support: Array, ss_window: tuple[int, int], meta: dict[str, Any]) -> Clip:
+def clip_from_pinocchio(
+    q: Array, *, support: npt.NDArray[Any], ss_window: tuple[int, int], meta: dict[str, Any]
+) -> Clip:
     """A clip from pinocchio configurations ``q`` [T, 36] (base xyz, quat xyzw, 29 joints)."""
     return Clip(root_pos=q[:, :3].copy(), root_quat=_quat_xyzw_to_wxyz(q[:, 3:7]), joint_pos=q[:, 7:].copy(),
                 support=support.astype(np.uint8), ss_window=ss_window, meta=meta)

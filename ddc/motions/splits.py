@@ -5,8 +5,9 @@ is halved into validation and test, again balanced by side. With 100 clips per c
 right) that is 80 train (40 + 40), 10 validation (5 + 5) and 10 test (5 + 5): 720 / 90 / 90 over the
 nine classes. Smaller builds scale the same rule, per class and side of n clips: 2·max(1, round(0.1 n))
 are held out when n ≥ 3 (half validation, half test); n = 2 gives one validation and one test clip (no
-training clip: a tiny set is for checking the pipeline); n = 1 stays in train. The draw is a permutation from ``default_rng(seed)`` (seed 42) per (class, side), so
-the split is reproducible and independent of clip order in the manifest.
+training clip: a tiny set is for checking the pipeline); n = 1 stays in train. The draw is a
+permutation from ``default_rng(seed)`` (seed 42) per (class, side), so the split is reproducible and
+independent of clip order in the manifest.
 """
 
 from __future__ import annotations

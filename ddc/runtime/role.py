@@ -44,7 +44,7 @@ def role_main(
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
-        cfg = config_from_args(cfg_cls, args)
+        cfg: Any = config_from_args(cfg_cls, args)
         if check is not None:
             check(cfg)
     except (ValueError, FileNotFoundError) as exc:

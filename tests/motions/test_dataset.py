@@ -145,7 +145,7 @@ def test_clear_errors(small_set: pathlib.Path, tmp_path: pathlib.Path) -> None:
     good = ms.clip(ms.entries[0].clip_id)
     base = {"root_pos": good.root_pos, "root_quat": good.root_quat, "joint_pos": good.joint_pos,
             "support": good.support, "ss_window": good.ss_window}
-    with pytest.raises(MotionError, match="joint_pos .* expected"):
+    with pytest.raises(MotionError, match=r"joint_pos .* expected"):
         Clip(**{**base, "joint_pos": good.joint_pos[:, :23]})
     bad = good.root_pos.copy()
     bad[5, 1] = np.nan
@@ -162,7 +162,7 @@ def test_clear_errors(small_set: pathlib.Path, tmp_path: pathlib.Path) -> None:
                                   "dof": good.joint_pos, "fps": 0.0}))
     with pytest.raises(MotionError, match="fps must be positive"):
         load_ams(pkl)
-    with pytest.raises(MotionError, match="no manifest|no manifest.json"):
+    with pytest.raises(MotionError, match=r"no manifest\.json"):
         open_motion_set(tmp_path)
     meta = json.loads((small_set / "manifest.json").read_text())
     assert meta["config_hash"]
