@@ -641,6 +641,8 @@ class BalanceController:
 
         # 2. state estimate: joint velocities, gravity direction, gyro bias (`estimator`)
         trust = 1.0
+        loaded = np.zeros(2, dtype=bool)
+        share = np.zeros(2)
         if cfg.estimate:
             est = self.estimator(step.env)
             dq = est.joint_velocity(q, dq)
@@ -671,6 +673,13 @@ class BalanceController:
         rot = [np.array(data.oMf[fid].rotation) for fid in self._soles]
         yaw = [_yaw2(Ri) for Ri in rot]
         J = [pin.getFrameJacobian(model, data, fid, _LWA) for fid in self._soles]
+        if cfg.estimate and loaded.any() and not getattr(self, "_xp_no_kin_rate", False):
+            # the base rate the flat soles imply (consistent with the joint-velocity estimate), blended with
+            # the gyro by how much the IMU is measured to wander
+            w_kin = -sum(share[i] * (R.T @ (J[i][3:6, _NB:] @ dq)) for i in range(2) if loaded[i])
+            w_kin = w_kin / float(share[loaded].sum())
+            level = min(est.tilt.imu_tilt_std / cfg.estimator.imu_tilt_std, 1.0)
+            v[3:6] = w_kin + (1.0 - level) * (v[3:6] - w_kin)
 
         weights = np.array(stance, dtype=np.float64) / sum(stance)
 

@@ -130,15 +130,19 @@ def run(cfg: ScoreCfg, *, quiet: bool = False) -> tuple[list[Any], Any]:
         shutil.rmtree(store_dir)
     store = ResultStore(store_dir)
     version = code_version()
-    endpoint = free_tcp_endpoint()
+    endpoint = cfg.listen or free_tcp_endpoint()
     router = start_router(endpoint)
+    if cfg.workers == 0:
+        print(f"waiting for scoring workers: ddc score worker --executor ddc.scorer.runner:make_executor "
+              f"--batch --capacity {cfg.envs} --zenoh-connect {endpoint}", flush=True)
     procs: list[subprocess.Popen[bytes]] = []
     t0 = time.monotonic()
     try:
-        if not wait_for_endpoint(endpoint, 30.0):
+        local = endpoint.replace("0.0.0.0", "127.0.0.1")
+        if not wait_for_endpoint(local, 30.0):
             raise RuntimeError("the scoring router did not come up")
-        procs = start_workers(cfg, endpoint, cfg.out / "logs")
-        with open_session(ZenohCfg(connect=(endpoint,))) as session:
+        procs = start_workers(cfg, local, cfg.out / "logs")
+        with open_session(ZenohCfg(connect=(local,))) as session:
             live = LiveScoreView(session, cfg, names) if (cfg.rrd or cfg.serve) else None
             bar = tqdm(total=len(jobs), desc=f"scoring {cfg.split}/{cfg.protocol}", unit="trial",
                        disable=quiet, dynamic_ncols=True)

@@ -23,7 +23,11 @@ class ScoreCfg:
     envs: int = 8
     """Envs per lockstep sim worker (one batched message per tick for all of them)."""
     workers: int = 1
-    """Local scoring workers (each a sim worker + controller pair); 2 uses both cores of this machine."""
+    """Local scoring workers (each a sim worker + controller pair); 2 uses both cores of this machine; 0
+    starts none and waits for workers on other machines (`ddc score worker`, see --listen)."""
+    listen: str = ""
+    """Zenoh endpoint of this run's router (default: a free loopback port); e.g. tcp/0.0.0.0:7447 so that
+    workers on other machines can join with --zenoh-connect tcp/<this-host>:7447."""
     motions: str = ""
     """Motion-set folder (default: the built default set, built on first use)."""
     limit: int = 0
@@ -38,8 +42,8 @@ class ScoreCfg:
     def __post_init__(self) -> None:
         if not self.policy:
             raise ValueError("give at least one --policy")
-        if self.envs < 1 or self.workers < 1 or self.limit < 0:
-            raise ValueError("--envs and --workers must be ≥ 1, --limit ≥ 0")
+        if self.envs < 1 or self.workers < 0 or self.limit < 0:
+            raise ValueError("--envs must be ≥ 1, --workers and --limit ≥ 0")
 
 
 def score_cfg(**changes: object) -> ScoreCfg:
