@@ -22,11 +22,13 @@ def main(argv: list[str] | None = None) -> int:
     sc.add_argument("--envs", type=int, default=8, help="envs per lockstep sim worker")
     sc.add_argument("--workers", type=int, default=2, help="scoring workers (sim + controller pairs)")
     sc.add_argument("--limit", type=int, default=0, help="only the first N test clips (0: all 90)")
+    sc.add_argument("--motions", default="", help="motion-set folder (default: the built default set)")
     args = parser.parse_args(argv)
     if args.what == "score":
         import ddc.bench.score as score
 
-        return score.main(policy=args.policy, envs=args.envs, workers=args.workers, limit=args.limit)
+        return score.main(policy=args.policy, envs=args.envs, workers=args.workers, limit=args.limit,
+                          motions=args.motions)
     if args.what == "model":
         import ddc.bench.model as model
 

@@ -14,18 +14,18 @@ from ddc.bench.model import mj_step_rate
 from ddc.bench.timing import table
 
 
-def main(*, policy: str = "playback", envs: int = 8, workers: int = 2, limit: int = 0) -> int:
+def main(*, policy: str = "playback", envs: int = 8, workers: int = 2, limit: int = 0, motions: str = "") -> int:
     from ddc.scorer.cli import run
     from ddc.scorer.clips import split_clips
     from ddc.scorer.config import ScoreCfg
 
     print("measuring raw mj_step ...", flush=True)
     raw = mj_step_rate(1.0)
-    clips = split_clips("test")
+    clips = split_clips("test", motions or None)
     n = min(limit, len(clips)) if limit else len(clips)
     with tempfile.TemporaryDirectory() as tmp:
         cfg = ScoreCfg(policy=(policy,), split="test", protocol="clean", out=pathlib.Path(tmp), envs=envs,
-                       workers=workers, limit=n, resume=False)
+                       workers=workers, limit=n, resume=False, motions=motions)
         t0 = time.perf_counter()
         records, _ = run(cfg, quiet=False)
         wall = time.perf_counter() - t0

@@ -678,8 +678,7 @@ class BalanceController:
             # the gyro by how much the IMU is measured to wander
             w_kin = -sum(share[i] * (R.T @ (J[i][3:6, _NB:] @ dq)) for i in range(2) if loaded[i])
             w_kin = w_kin / float(share[loaded].sum())
-            level = min(est.tilt.imu_tilt_std / cfg.estimator.imu_tilt_std, 1.0)
-            v[3:6] = w_kin + (1.0 - level) * (v[3:6] - w_kin)
+            v[3:6] = w_kin + (1.0 - est.tilt.level) * (v[3:6] - w_kin)
 
         weights = np.array(stance, dtype=np.float64) / sum(stance)
 
@@ -695,9 +694,8 @@ class BalanceController:
             # capture point through its own dynamics, with the measurement's slow offset removed
             shift = (weights - est.support_weights) @ pos[:, :2] if est.support_weights is not None else np.zeros(2)
             est.support_weights = weights
-            imu_level = est.tilt.imu_tilt_std / cfg.estimator.imu_tilt_std
-            xi = est.capture.update(xi, omega, shift, cfg.estimator.offset_std * imu_level,
-                                    cfg.estimator.capture_noise_std * (1.0 - trust))
+            xi = est.capture.update(xi, omega, shift, cfg.estimator.offset_std * est.tilt.level,
+                                    cfg.estimator.capture_noise_std * (1.0 - trust), double=stance[0] and stance[1])
         if cfg.com_target == "reference":
             table_t = table.dcm_in_sole if cfg.preview else table.com_in_sole
             c_t = weights[0] * (pos[0] + rot[0] @ table.com_in_sole[f, 0]) + weights[1] * (

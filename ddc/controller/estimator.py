@@ -55,10 +55,16 @@ class EstimatorCfg:
     """Error (rad/s) of the encoder difference ``Δq/Δt`` taken as the current joint velocity (it is the mean
     over the last period): the scale against which the reported velocity's noise is weighed. Measured: the
     joint-median residual of exact velocities against it is 0.003–0.04 rad/s on the stand and clips."""
+    velocity_residual_floor: float = 0.1
+    """Joint-median residual (rad/s) between exact reported velocities and the encoder difference that is
+    not counted as noise (fast motion within a period; measured ≤ 0.04 on the stand and clips, against
+    ≈ 0.22 in the noisy protocol)."""
     noise_window: int = 25
     """Control ticks over which the sensor-noise statistics take their median (0.5 s at 50 Hz)."""
-    noise_min_samples: int = 5
-    """Ticks of an episode before a noise statistic replaces the prior."""
+    noise_warmup: int = 2
+    """Ticks at the start of an episode whose residuals are not used (the motors take over from the boot
+    damping); until then, and until a residual is measured, the sensors are taken as exact (the estimator
+    passes them through)."""
     imu_tilt_std: float = 0.025
     """Stationary std (rad) of the IMU attitude error (the noisy protocol's `NoiseCfg.orientation_std`)."""
     imu_tilt_tau: float = 0.5
@@ -67,26 +73,33 @@ class EstimatorCfg:
     """Stationary std (rad/s) of the gyro bias."""
     gyro_bias_tau: float = 1.0
     """Correlation time (s) of the gyro bias."""
+    imu_increment_floor: float = 0.003
+    """Rotation (rad) per tick between the IMU attitude and the gyro's trapezoid that is not counted as
+    IMU error: fast motion between the two gyro samples (measured with an exact IMU: the windowed median
+    stays below 0.002 rad; the noisy protocol's IMU gives ≈ 0.011)."""
     rate_std: float = 0.2
     """Unmodelled base rate (rad/s) per step: the gyro is sampled once per period while the base turns in
     between (vibration, impacts)."""
     imu_std: float = 1e-4
     """White measurement noise (rad) of the IMU attitude on top of its correlated error."""
-    sole_tilt_std_double: float = 0.003
+    sole_tilt_std_double: float = 0.001
     """Tilt (rad) of the soles in double support, as white noise on their normal."""
-    sole_tilt_std_single: float = 0.005
+    sole_tilt_std_single: float = 0.001
     """Tilt (rad) of the stance sole in single support: the sole rocks by ≈ 0.5–1° (up to 4° at lift-off)
     under edge CoPs."""
-    offset_std: float = 0.01
+    offset_std: float = 0.0
     """Stationary std (m) of the capture point's measurement offset at the prior IMU error level
     (`imu_tilt_std`); it scales with the measured level (0 with an exact IMU)."""
     offset_tau: float = 0.5
     """Correlation time (s) of that offset (the IMU error's)."""
-    capture_noise_std: float = 0.005
+    capture_noise_std: float = 0.01
     """White noise std (m) of the measured capture point when the joint velocities are the encoder
     difference (velocity trust 0); it scales with ``1 − trust``."""
     cmp_error_std: float = 0.02
-    """How far (m) the realized CMP may be from the commanded one (model error), as process noise."""
+    """How far (m) the realized CMP may be from the commanded one in single support (model error), as
+    process noise."""
+    cmp_error_std_double: float = 0.05
+    """The same in double support, where the legs' PD, not the commanded wrench, holds much of the load."""
     sole_gate: float = 9.0
     """Normalized squared innovation of the soles' normal beyond which it is not used (a sole rocking or
     rolling on its edge, rather than a wandering IMU)."""
@@ -101,9 +114,9 @@ class EstimatorCfg:
     rolling onto its edge, a fall)."""
 
     def __post_init__(self) -> None:
-        if self.noise_window < 1 or self.noise_min_samples < 1:
-            raise ValueError("EstimatorCfg: noise_window and noise_min_samples must be ≥ 1")
-        positive = ("dt", "fd_velocity_std", "sole_gate", "offset_tau", "imu_tilt_tau", "gyro_bias_tau", "imu_std",
+        if self.noise_window < 1 or self.noise_warmup < 0:
+            raise ValueError("EstimatorCfg: noise_window must be ≥ 1 and noise_warmup ≥ 0")
+        positive = ("dt", "fd_velocity_std", "velocity_residual_floor", "sole_gate", "offset_tau", "imu_tilt_tau", "gyro_bias_tau", "imu_std",
                     "sole_tilt_std_double", "sole_tilt_std_single", "sole_trust")
         for name in positive:
             if not getattr(self, name) > 0.0:
@@ -169,17 +182,19 @@ class JointVelocityFilter:
     def __init__(self, cfg: EstimatorCfg) -> None:
         self.cfg = cfg
         self._var_fd = cfg.fd_velocity_std**2
+        self._var_floor = cfg.velocity_residual_floor**2
         self._residual = RunningMedian(cfg.noise_window)
         self.reset()
 
     def reset(self) -> None:
         self._q_prev: Array | None = None
+        self._ticks = 0
         self._residual.reset()
         self.reported_variance = 0.0
         """Measured variance (rad²/s²) of the reported joint velocities beyond the encoder difference's."""
-        self.trust = 0.0
-        """Weight (0–1) of the reported velocity in the estimate: ``σ²_fd / (σ²_fd + σ̂²_obs)``; 0 until the
-        first residual is measured (the first tick of an episode, when nothing is known of the sensor)."""
+        self.trust = 1.0
+        """Weight (0–1) of the reported velocity in the estimate: ``σ²_fd / (σ²_fd + σ̂²_obs)`` (1 until the
+        first residual is measured: the first tick of an episode has nothing else)."""
 
     def update(self, q: Array, dq_obs: Array) -> Array:
         """The joint velocity estimate (29,) at this tick."""
@@ -188,11 +203,12 @@ class JointVelocityFilter:
             return dq_obs.copy()  # no difference yet; the first tick of an episode starts at rest anyway
         fd = (q - self._q_prev) / self.cfg.dt
         self._q_prev = q.copy()
-        # medians over joints and over ticks: robust to the few joints and moments where a fast motion
-        # makes the current and the mean velocity disagree honestly
-        med = self._residual.push(float(np.median((dq_obs - fd) ** 2)))
-        if self._residual.count >= 1:
-            self.reported_variance = max(med / _CHI2_MEDIAN_1 - self._var_fd, 0.0)
+        self._ticks += 1
+        if self._ticks > self.cfg.noise_warmup:
+            # medians over joints and over ticks: robust to the few joints and moments where a fast motion
+            # makes the current and the mean velocity disagree honestly
+            med = self._residual.push(float(np.median((dq_obs - fd) ** 2)))
+            self.reported_variance = max(med / _CHI2_MEDIAN_1 - self._var_floor, 0.0)
             self.trust = self._var_fd / (self._var_fd + self.reported_variance)
         return np.asarray(fd + self.trust * (dq_obs - fd))
 
@@ -223,22 +239,29 @@ class TiltFilter:
         """State ``[u (3), b (3), e (3)]``; None until the first update."""
         self.P = np.diag(np.r_[np.full(3, cfg.imu_tilt_std**2), np.full(3, cfg.gyro_bias_std**2),
                                np.full(3, cfg.imu_tilt_std**2)])
-        self.imu_tilt_std = cfg.imu_tilt_std
-        """Measured stationary std (rad) of the IMU attitude error (the prior until enough ticks)."""
+        self.imu_tilt_std = 0.0
+        """Measured stationary std (rad) of the IMU attitude error (0 until measured)."""
         self._increments.reset()
+        self._ticks = 0
         self._prev: tuple[Array, Array] | None = None
 
     @property
     def bias(self) -> Array:
         return np.zeros(3) if self.x is None else np.asarray(self.x[3:6])
 
+    @property
+    def level(self) -> float:
+        """The measured IMU error relative to the prior `EstimatorCfg.imu_tilt_std`, at most 1."""
+        return min(self.imu_tilt_std / self.cfg.imu_tilt_std, 1.0)
+
     def _measure_imu_noise(self, R_imu: Array, gyro: Array) -> None:
         if self._prev is not None:
             R0, g0 = self._prev
             d = rotation_log(R0.T @ R_imu) - 0.5 * self.cfg.dt * (g0 + gyro)
-            med = self._increments.push(float(d @ d))
-            if self._increments.count >= self.cfg.noise_min_samples:
-                per_step = med / _CHI2_MEDIAN_3
+            self._ticks += 1
+            if self._ticks > self.cfg.noise_warmup:
+                med = self._increments.push(float(d @ d))
+                per_step = max(med - self.cfg.imu_increment_floor**2, 0.0) / _CHI2_MEDIAN_3
                 self.imu_tilt_std = math.sqrt(per_step / (1.0 - self._ae**2))
         self._prev = (R_imu, gyro)
 
@@ -269,13 +292,19 @@ class TiltFilter:
         e = self._ae * e
         P = F @ self.P @ F.T
         q_e = self.imu_tilt_std**2 * (1.0 - self._ae**2)
-        P[np.diag_indices(9)] += np.r_[np.full(3, self._q_rate), np.full(3, self._q_bias), np.full(3, q_e)]
-        # the measured error level bounds the IMU error's variance (its stationary value)
-        pe = np.sqrt(np.maximum(P[6:9, 6:9].diagonal(), 1e-30))
-        scale = np.minimum(1.0, self.imu_tilt_std / pe)
+        level = self.level
+        P[np.diag_indices(9)] += np.r_[np.full(3, self._q_rate), np.full(3, self._q_bias * level**2),
+                                       np.full(3, q_e)]
+        # the measured error level bounds the IMU error's and the gyro bias's variances (their stationary
+        # values): an IMU found exact has an unbiased gyro
+        bound = np.r_[np.full(3, cfg.gyro_bias_std * level), np.full(3, self.imu_tilt_std)]
+        sd = np.sqrt(np.maximum(P.diagonal()[3:9], 1e-30))
+        scale = np.minimum(1.0, bound / sd)
         if np.any(scale < 1.0):
-            D = np.r_[np.ones(6), scale]
+            D = np.r_[np.ones(3), scale]
             P = P * D[:, None] * D[None, :]
+            b = b * scale[:3]  # a mean beyond what its variance allows shrinks with it
+            e = e * scale[3:]
         x = np.concatenate([u, b, e])
         # IMU: up_imu = u + u × e (+ white noise)
         H = np.zeros((3, 9))
@@ -339,7 +368,8 @@ class CapturePointObserver:
         """The CMP (2,) commanded for the coming period, relative to the current support centre."""
         self._cmp = cmp.copy()
 
-    def update(self, xi_meas: Array, omega: float, shift: Array, offset_std: float, noise_std: float) -> Array:
+    def update(self, xi_meas: Array, omega: float, shift: Array, offset_std: float, noise_std: float,
+               double: bool = False) -> Array:
         """The filtered capture point (2,) relative to the support centre.
 
         Args:
@@ -348,6 +378,7 @@ class CapturePointObserver:
             shift: (2,) how far the support centre moved since the last tick (a change of support).
             offset_std: stationary std (m) of the measurement's offset (0: no offset is estimated).
             noise_std: white noise std (m) of the measured capture point (0: it is taken as exact).
+            double: double support (the commanded CMP is realized less exactly).
         """
         cfg = self.cfg
         if self.x is None or self._cmp is None:
@@ -361,8 +392,17 @@ class CapturePointObserver:
         x = self.x.copy()
         x[:, 0] = cmp + A * (x[:, 0] - shift - cmp)
         x[:, 1] *= self._a_offset
+        # the offset's stationary std bounds its variance and mean (an exact IMU leaves no offset)
+        for ax in range(2):
+            sd = math.sqrt(max(self.P[ax, 1, 1], 1e-30))
+            if sd > offset_std:
+                scale = offset_std / sd
+                self.P[ax, 1, :] *= scale
+                self.P[ax, :, 1] *= scale
+                x[ax, 1] *= scale
         F = np.array(((A, 0.0), (0.0, self._a_offset)))
-        q = np.array(((cfg.cmp_error_std * (A - 1.0)) ** 2, offset_std**2 * (1.0 - self._a_offset**2)))
+        cmp_error = cfg.cmp_error_std_double if double else cfg.cmp_error_std
+        q = np.array(((cmp_error * (A - 1.0)) ** 2, offset_std**2 * (1.0 - self._a_offset**2)))
         out = np.empty(2)
         P = np.empty_like(self.P)
         for ax in range(2):

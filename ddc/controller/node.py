@@ -53,12 +53,14 @@ class ControlStats:
     transitions: list[tuple[float, str, str]] = field(default_factory=list)
     final_mode: str = ""
     compute_us: list[float] = field(default_factory=list)
+    superseded: int = 0
+    """Realtime: LowStates skipped because a newer one had arrived before the loop got to them."""
 
     def summary(self) -> str:
         comp = np.asarray(self.compute_us) if self.compute_us else np.zeros(1)
         return (
             f"control[{self.mode}] {self.wall_time:.1f} s, {self.states_received} states in, "
-            f"{self.commands_sent} commands out, {self.policy_steps} policy steps, "
+            f"{self.commands_sent} commands out, {self.policy_steps} policy steps, {self.superseded} superseded, "
             f"state drops {self.state_drops}, undecodable {self.undecodable}, faults {self.faults}, "
             f"mode {self.final_mode}, compute p50 {np.percentile(comp, 50):.0f} µs / p99 "
             f"{np.percentile(comp, 99):.0f} µs"
@@ -136,26 +138,41 @@ def _run_realtime(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
     next_report = cfg.report_every
     while not stop.is_set():
         try:
-            msg = inbox.get(timeout=0.002)
+            first = inbox.get(timeout=0.002)
         except queue.Empty:
-            msg = None
+            first = None
+        # a realtime loop answers the newest state only: states that queued up while it was busy are
+        # superseded (counted), so a hiccup never turns into a growing backlog of latency
+        batch = [] if first is None else [first]
+        while True:
+            try:
+                batch.append(inbox.get_nowait())
+            except queue.Empty:
+                break
+        states = [m for m in batch if isinstance(m, LowState)]
+        stats.states_received += len(states)
+        stats.superseded += max(0, len(states) - 1)
+        msg: Any = states[-1] if states else None
         now = time.perf_counter() - t0
         stamp = None
+        shutdown = False
+        for other in (m for m in batch if not isinstance(m, LowState)):
+            if isinstance(other, Operator):
+                if other.action == "start":
+                    core.start(now)
+                elif other.action == "stop":
+                    for slot in core.slots:
+                        slot.safety.stop(now)
+                elif other.action == "shutdown":
+                    shutdown = True
+            elif isinstance(other, Episode):
+                core.start_episode(now, 0, resolve_reference(other.clip_id, cfg.motions or None),
+                                   start_frame=other.start_frame, episode_id=other.episode_id, skip_ramp=False)
+        if shutdown:
+            break
         if isinstance(msg, LowState):
-            stats.states_received += 1
             core.on_lowstate(now, msg)
             stamp = lockstep_stamp(int(msg.tick), 0)
-        elif isinstance(msg, Operator):
-            if msg.action == "start":
-                core.start(now)
-            elif msg.action == "stop":
-                for slot in core.slots:
-                    slot.safety.stop(now)
-            elif msg.action == "shutdown":
-                break
-        elif isinstance(msg, Episode):
-            core.start_episode(now, 0, resolve_reference(msg.clip_id, cfg.motions or None),
-                               start_frame=msg.start_frame, episode_id=msg.episode_id, skip_ramp=False)
         if cfg.autostart and not started and core.slots[0].safety.mode is Mode.HOLD:
             core.start(now)
             started = True

@@ -13,8 +13,8 @@ What is checked:
 - the URDF gives each foot only four 5 mm contact spheres. For self-collision we add the foot's visual
   mesh as a collision body, so a swing foot that brushes the other shank is caught.
 
-Floor clearance uses the convex hull vertices of each mesh (the lowest point of a mesh is a hull
-vertex), the spheres and the shoulder cylinders analytically. The feet's visual meshes are not used for
+Floor clearance uses each mesh's extreme vertices along 600 directions (see `_hull_points`), the
+spheres and the shoulder cylinders analytically. The feet's visual meshes are not used for
 the floor: flat on the floor they dip 0.4 mm below the contact spheres, which are the contact model.
 """
 
@@ -104,24 +104,67 @@ class BodyGeometry:
         for req in self.geom_data.collisionRequests:
             req.security_margin = security_margin
             req.enable_contact = False
+        self.security_margin = security_margin
         self.infos = tuple(infos)
         self.pairs = tuple(
             (gm.geometryObjects[cp.first].name, gm.geometryObjects[cp.second].name) for cp in gm.collisionPairs
         )
         self.bodies = tuple(info.body for info in infos)
+        joints = sorted({go.parentJoint for go in gm.geometryObjects})
+        self._joints = tuple(int(j) for j in joints)
+        self._joint_slot = np.array([joints.index(go.parentJoint) for go in gm.geometryObjects], dtype=np.int64)
+        self._local_rot = np.stack([np.asarray(go.placement.rotation) for go in gm.geometryObjects])
+        self._local_pos = np.stack([np.asarray(go.placement.translation) for go in gm.geometryObjects])
+        # broadphase: a bounding sphere per geometry (centre in the geometry frame, radius)
+        centres = np.zeros((len(infos), 3))
+        radii = np.zeros(len(infos))
+        for i, info in enumerate(infos):
+            if info.kind == "hull":
+                lo, hi = info.points.min(axis=0), info.points.max(axis=0)
+                centres[i] = 0.5 * (lo + hi)
+                radii[i] = float(np.linalg.norm(info.points - centres[i], axis=1).max())
+            elif info.kind == "sphere":
+                radii[i] = info.radius
+            else:
+                radii[i] = float(np.hypot(info.radius, info.half_length))
+        self._centres, self._radii = centres, radii
+        self._pair_a = np.array([cp.first for cp in gm.collisionPairs], dtype=np.int64)
+        self._pair_b = np.array([cp.second for cp in gm.collisionPairs], dtype=np.int64)
 
     def update(self, q: Array) -> None:
         """Place every geometry for pinocchio configuration ``q``."""
         pin.updateGeometryPlacements(self.model, self.data, self.geom_model, self.geom_data, q)
 
-    def self_collisions(self, q: Array) -> list[tuple[str, str]]:
-        """Pairs of geometries in collision at ``q`` (empty when collision-free)."""
+    def placements(self) -> tuple[Array, Array]:
+        """World rotations ([G, 3, 3]) and translations ([G, 3]) of the geometries (after `update`),
+        from the placements of their ~30 parent joints and the fixed joint → geometry offsets."""
+        jr = np.empty((len(self._joints), 3, 3))
+        jp = np.empty((len(self._joints), 3))
+        for slot, j in enumerate(self._joints):
+            m = self.data.oMi[j]
+            jr[slot] = m.rotation
+            jp[slot] = m.translation
+        rot = np.einsum("gij,gjk->gik", jr[self._joint_slot], self._local_rot)
+        pos = np.einsum("gij,gj->gi", jr[self._joint_slot], self._local_pos) + jp[self._joint_slot]
+        return rot, pos
+
+    def self_collisions(self, q: Array, *, first_only: bool = False) -> list[tuple[str, str]]:
+        """Pairs of geometries in collision at ``q`` (empty when collision-free).
+
+        Pairs whose bounding spheres are apart (more than the security margin) are skipped; the rest
+        go to coal's exact mesh test.
+        """
         self.update(q)
-        pin.computeCollisions(self.geom_model, self.geom_data, False)
+        rot, pos = self.placements()
+        centres = pos + np.einsum("gij,gj->gi", rot, self._centres)
+        gap = np.linalg.norm(centres[self._pair_a] - centres[self._pair_b], axis=1)
+        near = np.flatnonzero(gap <= self._radii[self._pair_a] + self._radii[self._pair_b] + self.security_margin)
         hits = []
-        for k, res in enumerate(self.geom_data.collisionResults):
-            if res.isCollision():
+        for k in near:
+            if pin.computeCollision(self.geom_model, self.geom_data, int(k)):
                 hits.append(self.pairs[k])
+                if first_only:
+                    break
         return hits
 
     def lowest_points(self, q: Array | None = None) -> Array:
@@ -131,30 +174,51 @@ class BodyGeometry:
         """
         if q is not None:
             self.update(q)
-        out = np.full(len(self.infos), np.nan)
+        rot, pos = self.placements()
+        return self.lowest_from(rot[None], pos[None])[0]
+
+    def lowest_from(self, rot: Array, pos: Array) -> Array:
+        """`lowest_points` for stacked placements ([T, G, 3, 3], [T, G, 3]) → [T, G]."""
+        T = rot.shape[0]
+        out = np.full((T, len(self.infos)), np.nan)
+        row3 = rot[:, :, 2, :]  # third row of each rotation: world z of the geometry-frame axes
         for i, info in enumerate(self.infos):
             if not info.floor:
                 continue
-            placement = self.geom_data.oMg[i]
-            z0 = placement.translation[2]
-            r3 = placement.rotation[2]
             if info.kind == "hull":
-                out[i] = z0 + float((info.points @ r3).min())
+                out[:, i] = pos[:, i, 2] + (row3[:, i] @ info.points.T).min(axis=1)
             elif info.kind == "sphere":
-                out[i] = z0 - info.radius
+                out[:, i] = pos[:, i, 2] - info.radius
             else:  # cylinder along its local z
-                az = abs(float(r3[2]))
-                out[i] = z0 - az * info.half_length - info.radius * float(np.sqrt(max(0.0, 1.0 - az * az)))
+                az = np.abs(row3[:, i, 2])
+                out[:, i] = pos[:, i, 2] - az * info.half_length - info.radius * np.sqrt(np.maximum(0.0, 1.0 - az**2))
         return out
 
 
 def _hull_points(vertices: Array) -> Array:
-    """Vertices of the convex hull of a mesh (coal's qhull)."""
+    """The mesh's support points for floor clearance: for each of `EXTREME_DIRECTIONS` directions on a
+    Fibonacci sphere, the vertex furthest along it.
+
+    The lowest point of a mesh in any orientation is a convex-hull vertex (coal's qhull) extreme along
+    the (rotated) down direction; with 600 directions the angular gap is ≤ 0.08 rad, so a reduced set underestimates no
+    height by more than ``r (1 − cos 0.08)`` ≈ 0.6 mm for the largest (r ≈ 0.2 m) links — and keeps a few
+    hundred points per link instead of thousands (the floor check is then cheap enough for every frame).
+    """
+    n = EXTREME_DIRECTIONS
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    r = np.sqrt(1.0 - z * z)
+    phi = np.pi * (1.0 + 5**0.5) * i
+    dirs = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
     vec = coal.StdVec_Vec3s()
     for v in vertices:
         vec.append(v)
-    hull = coal.Convex.convexHull(vec, False, "")
-    return np.asarray(hull.points(), dtype=np.float64).copy()
+    hull = np.asarray(coal.Convex.convexHull(vec, False, "").points(), dtype=np.float64)
+    keep = np.unique(np.argmax(hull @ dirs.T, axis=0))
+    return hull[keep].copy()
+
+
+EXTREME_DIRECTIONS = 600
 
 
 @functools.cache

@@ -127,6 +127,14 @@ _MODE_WEIGHTS: tuple[dict[str, float], ...] = (
     {"front": 3.0, "side": 0.2, "back": 0.7, "front-side": 0.7, "knee-up": 0.2},
 )
 """Mode probabilities per swing-foot bin: the highest feet come from forward raises and back kicks."""
+_NEIGHBOURS = {
+    "front": ("front", "front-side", "knee-up"),
+    "front-side": ("front-side", "front", "side"),
+    "side": ("side", "front-side", "back"),
+    "back": ("back", "side"),
+    "knee-up": ("knee-up", "front"),
+}
+"""Modes a later key may switch to from each mode."""
 _SS_RISE = ((-0.04, 0.04), (-0.03, 0.06), (0.0, 0.1))
 """Range of the single-support pelvis offset from the double-support stance (m), per swing-foot bin."""
 _LEAN = {"front": -0.55, "side": 0.05, "back": 0.45, "front-side": -0.25, "knee-up": -0.3}
@@ -314,13 +322,25 @@ class Design:
             rot = np.einsum("ij,tjk->tik", correction, rot)
         return dataclasses.replace(self, leg_raw=leg_raw)._with_path(rot)
 
-    def with_pelvis_motion(self, pelvis_rot: Array) -> Design:
+    def with_pelvis_motion(self, pelvis_rot: Array, blend_frames: float = 15.0) -> Design:
         """The design with the swing path recomputed under the pelvis orientations ``pelvis_rot``
         ([T, 3, 3]) — those a first solve actually reached — which also become the pelvis orientation
         targets. The world-axes swing targets are then consistent with where balance puts the pelvis,
         so the leg really follows its joint-space path instead of straining after a foot point that
-        assumed another pelvis attitude."""
-        rot = np.asarray(pelvis_rot, dtype=np.float64)
+        assumed another pelvis attitude.
+        The new targets blend in from the designed ones over ``blend_frames`` after lift-off, so the
+        pelvis orientation target stays continuous across the switch to single support.
+        """
+        design = np.stack([rpy_matrix(r) for r in self.pelvis_rpy])
+        frames = np.arange(self.num_frames, dtype=np.float64)
+        w = ramp(frames, self.ss_start - 1.0, self.ss_start - 1.0 + blend_frames)
+        rot = np.empty_like(design)
+        for k in range(self.num_frames):
+            if w[k] <= 0.0:
+                rot[k] = design[k]
+            else:
+                qa, qb = pin.Quaternion(design[k]), pin.Quaternion(np.asarray(pelvis_rot[k]))
+                rot[k] = qa.slerp(float(w[k]), qb).toRotationMatrix()
         return dataclasses.replace(self, pelvis_rot_track=rot)._with_path(rot)
 
     def _with_path(self, rot: Array) -> Design:
@@ -558,9 +578,13 @@ def sample_design(rng: np.random.Generator, cls: str, support: int, cfg: Generat
     mode_p = np.array([_MODE_WEIGHTS[foot_bin][m] for m in MODES])
     mode_p /= mode_p.sum()
     first = str(rng.choice(MODES, p=mode_p))
-    modes = [first] + [
-        str(rng.choice(MODES, p=mode_p)) if rng.random() < 0.5 else first for _ in range(n_keys - 1)
-    ]
+    modes = [first]
+    for _ in range(n_keys - 1):
+        # a later key keeps the mode or moves to a neighbouring one (front ↔ back would sweep the foot
+        # under the hip)
+        near = [m for m in MODES if m in _NEIGHBOURS[modes[-1]]]
+        p_near = np.array([_MODE_WEIGHTS[foot_bin][m] for m in near])
+        modes.append(str(rng.choice(near, p=p_near / p_near.sum())) if rng.random() < 0.5 else modes[-1])
     intensity = rng.uniform(*_INTENSITY[foot_bin], size=n_keys)
     lean = 1.1 * depth + rng.uniform(-0.1, 0.1, size=n_keys)
     lean += np.array([_LEAN[m] for m in modes]) * intensity

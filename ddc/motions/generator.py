@@ -7,6 +7,7 @@ depend on which worker makes it or in which order.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -19,7 +20,7 @@ from ddc.motions import classes
 from ddc.motions.config import GeneratorCfg
 from ddc.motions.design import LEG_REST, Design, Plan, draw_leg_keys, leg_indices, leg_signs, sample_design
 from ddc.motions.ik import IKSettings, SupportFootIK
-from ddc.motions.validity import ClipMeasures, class_axes, measure, violations
+from ddc.motions.validity import ClipMeasures, class_axes, first_self_collision, measure, violations
 from ddc.robot import g1
 
 Array = npt.NDArray[np.float64]
@@ -47,22 +48,35 @@ class GenerationError(RuntimeError):
 
 @dataclass
 class Solved:
-    """The solved configurations of one plan."""
+    """The result of solving a range of frames."""
 
-    q: Array
-    """[T, 36] pinocchio configurations (base xyz, quat xyzw, 29 joints)."""
     ok: bool
+    reason: str = ""
+    """Why not ok: 'ik' (a hard constraint could not be met), 'joint-velocity', 'joint-acceleration'."""
     failed_frame: int = -1
     iters: float = 0.0
 
 
-def solve_frames(plan: Plan, q: Array, start: int, stop: int, settings: IKSettings | None = None) -> Solved:
+def solve_frames(
+    plan: Plan,
+    q: Array,
+    start: int,
+    stop: int,
+    settings: IKSettings | None = None,
+    cfg: GeneratorCfg | None = None,
+) -> Solved:
     """Solve frames ``[start, stop)`` of ``plan`` into ``q`` (rows before ``start`` must hold the solved
-    earlier frames), each warm-started by linear extrapolation of the previous two."""
+    earlier frames), each warm-started by linear extrapolation of the previous two.
+
+    With ``cfg``, stop as soon as a joint's central-difference velocity or second-difference
+    acceleration breaks its validity bound (the same formulas `validity` applies afterwards).
+    """
     d = plan.design
     settings = settings or IKSettings()
     ik = SupportFootIK(d.support, d.support_pose, settings)
     iters = 0
+    vel_limit = None if cfg is None else cfg.max_joint_vel_fraction * g1.VELOCITY_LIMIT
+    dt = 1.0 / (cfg.fps if cfg is not None else 50.0)
     for k in range(start, stop):
         if k >= 2:
             guess = 2.0 * q[k - 1, 7:] - q[k - 2, 7:]
@@ -75,9 +89,15 @@ def solve_frames(plan: Plan, q: Array, start: int, stop: int, settings: IKSettin
         ik.settings = settings
         iters += res.iters
         if res.constraint_residual > CONSTRAINT_TOL or not np.all(np.isfinite(res.q)):
-            return Solved(q=q[:k], ok=False, failed_frame=k, iters=iters / (k - start + 1))
+            return Solved(ok=False, reason="ik", failed_frame=k, iters=iters / (k - start + 1))
         q[k] = res.q
-    return Solved(q=q, ok=True, iters=iters / max(1, stop - start))
+        if cfg is not None and vel_limit is not None and k >= 2 and k - 1 >= start:
+            a, b, c = q[k - 2, 7:], q[k - 1, 7:], q[k, 7:]
+            if np.any(np.abs(c - a) / (2.0 * dt) > vel_limit):
+                return Solved(ok=False, reason="joint-velocity", failed_frame=k - 1)
+            if float(np.abs(c - 2.0 * b + a).max()) / dt**2 > cfg.max_joint_acc:
+                return Solved(ok=False, reason="joint-acceleration", failed_frame=k - 1)
+    return Solved(ok=True, iters=iters / max(1, stop - start))
 
 
 @dataclass
@@ -166,8 +186,9 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
         # double support before the window does not depend on the swing path: solve it first, then
         # start the leg's path from its actual pose at lift-off
         q = np.empty((T, 36))
-        if not solve_frames(design.double_support_plan(), q, 0, design.ss_start).ok:
-            rejections["ik-double-support"] += 1
+        solved = solve_frames(design.double_support_plan(), q, 0, design.ss_start, cfg=cfg)
+        if not solved.ok:
+            rejections[f"{solved.reason}-double-support"] += 1
             continue
         leg = design_leg_joints(design, q[design.lift_off_frame])
         lift_off_rot = pin.Quaternion(q[design.lift_off_frame, 3:7]).toRotationMatrix()
@@ -191,8 +212,9 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
         if not 0.0 <= lam <= 1.0:
             rejections["unreachable-after-balance"] += 1
             continue
-        if not solve_frames(design.plan(lam), q, design.ss_start, T).ok:
-            rejections["ik"] += 1
+        solved = solve_frames(design.plan(lam), q, design.ss_start, T, cfg=cfg)
+        if not solved.ok:
+            rejections[solved.reason] += 1
             continue
         pelvis_mean, swing_mean = class_axes(q, support)
         if not (f_lo <= swing_mean < f_hi and p_lo <= pelvis_mean < p_hi):
@@ -205,8 +227,9 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
             if not 0.0 <= lam <= 1.0:
                 rejections["swing-bin"] += 1
                 continue
-            if not solve_frames(design.plan(lam), q, design.ss_start, T).ok:
-                rejections["ik"] += 1
+            solved = solve_frames(design.plan(lam), q, design.ss_start, T, cfg=cfg)
+            if not solved.ok:
+                rejections[solved.reason] += 1
                 continue
             pelvis_mean, swing_mean = class_axes(q, support)
         if not (p_lo <= pelvis_mean < p_hi):
@@ -215,8 +238,15 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
         if not (f_lo <= swing_mean < f_hi):
             rejections["swing-bin"] += 1
             continue
-        m = measure(q, design, cfg)
+        # cheap checks first; the self-collision sweep (the costly one) only for otherwise valid clips,
+        # stopping at the first colliding frame
+        m = measure(q, design, cfg, collisions="none")
         bad = violations(m, cfg)
+        if not bad:
+            hit = first_self_collision(q, cfg.self_collision_margin)
+            if hit:
+                bad = ["self-collision"]
+                m = dataclasses.replace(m, self_collision_frames=1, first_collision=hit)
         if bad and DEBUG:
             print(
                 "rejected", bad, m.worst, m.first_collision, design.params["modes"],

@@ -123,16 +123,19 @@ def measure_arrays(
     fps: float,
     cfg: GeneratorCfg | None = None,
     *,
-    check_collisions: bool = True,
+    collisions: str = "all",
 ) -> ClipMeasures:
     """Measure a clip given as arrays (root position, root quaternion w x y z, joints, support flags
-    [T, 2] (left, right), single-support window, support side 0 = left / 1 = right, fps)."""
+    [T, 2] (left, right), single-support window, support side 0 = left / 1 = right, fps).
+
+    ``collisions``: "all" counts the self-colliding frames; "none" skips the check (the two collision
+    fields then read 0 / ""), for a cheap first look; see `first_self_collision`.
+    """
     cfg = cfg or GeneratorCfg()
     T = joint_pos.shape[0]
     q = np.concatenate([root_pos, root_quat_wxyz[:, 1:4], root_quat_wxyz[:, 0:1], joint_pos], axis=1)
     geo = body_geometry(cfg.self_collision_margin)
-    model = kinematics.pin_model()
-    data = model.createData()
+    model, data = geo.model, geo.data
     foot_ids = [model.getFrameId(b, pin.FrameType.BODY) for b in g1.FOOT_BODIES]
     swing = 1 - support_side
     foot_geoms = [i for i, b in enumerate(geo.bodies) if b in g1.FOOT_BODIES]
@@ -143,23 +146,26 @@ def measure_arrays(
     com = np.empty((T, 3))
     foot_pos = np.empty((T, 2, 3))
     foot_rot = np.empty((T, 2, 3, 3))
-    lowest = np.empty((T, len(geo.infos)))
-    collision_frames = 0
-    first = ""
+    g_rot = np.empty((T, len(geo.infos), 3, 3))
+    g_pos = np.empty((T, len(geo.infos), 3))
     for k in range(T):
-        pin.framesForwardKinematics(model, data, q[k])
-        com[k] = pin.centerOfMass(model, data, q[k], False)
+        pin.forwardKinematics(model, data, q[k])
+        com[k] = pin.centerOfMass(model, data, pin.KinematicLevel.POSITION, False)
         for j, fid in enumerate(foot_ids):
-            foot_pos[k, j] = data.oMf[fid].translation
-            foot_rot[k, j] = data.oMf[fid].rotation
-        if check_collisions:
+            placement = pin.updateFramePlacement(model, data, fid)
+            foot_pos[k, j] = placement.translation
+            foot_rot[k, j] = placement.rotation
+        g_rot[k], g_pos[k] = geo.placements()
+    lowest = geo.lowest_from(g_rot, g_pos)
+    collision_frames, first = 0, ""
+    if collisions == "all":
+        for k in range(T):
             hits = geo.self_collisions(q[k])
             if hits:
                 collision_frames += 1
                 first = first or f"{hits[0][0]}|{hits[0][1]}@{k}"
-            lowest[k] = geo.lowest_points()
-        else:
-            lowest[k] = geo.lowest_points(q[k])
+    elif collisions != "none":
+        raise ValueError(f"collisions must be 'all' or 'none', got {collisions!r}")
 
     sole_swing = foot_pos[:, swing] + np.einsum("tij,j->ti", foot_rot[:, swing], feet.SOLE_CENTER_FOOT)
     poly = feet.support_polygon_world  # alias for brevity
@@ -225,6 +231,17 @@ def measure_arrays(
     )
 
 
+def first_self_collision(q: Array, margin: float = 0.0) -> str:
+    """The first self-colliding frame of pinocchio configurations ``q`` [T, 36], as
+    ``"<geometry>|<geometry>@<frame>"``, or "" when there is none (stops at the first)."""
+    geo = body_geometry(margin)
+    for k, qk in enumerate(q):
+        hits = geo.self_collisions(qk, first_only=True)
+        if hits:
+            return f"{hits[0][0]}|{hits[0][1]}@{k}"
+    return ""
+
+
 def class_axes(q: Array, support_side: int) -> tuple[float, float]:
     """(mean pelvis height, mean swing sole-centre height) of pinocchio configurations ``q`` [T, 36]."""
     model = kinematics.pin_model()
@@ -237,7 +254,7 @@ def class_axes(q: Array, support_side: int) -> tuple[float, float]:
     return float(q[:, 2].mean()), float(z.mean())
 
 
-def measure(q: Array, design: object, cfg: GeneratorCfg | None = None) -> ClipMeasures:
+def measure(q: Array, design: object, cfg: GeneratorCfg | None = None, *, collisions: str = "all") -> ClipMeasures:
     """Measure solved pinocchio configurations ``q`` [T, 36] of a `design.Design`."""
     from ddc.motions.design import Design
 
@@ -248,5 +265,6 @@ def measure(q: Array, design: object, cfg: GeneratorCfg | None = None) -> ClipMe
     support[design.ss_start : design.ss_end, 1 - design.support] = False
     quat = np.concatenate([q[:, 6:7], q[:, 3:6]], axis=1)
     return measure_arrays(
-        q[:, :3], quat, q[:, 7:], support, (design.ss_start, design.ss_end), design.support, cfg.fps, cfg
+        q[:, :3], quat, q[:, 7:], support, (design.ss_start, design.ss_end), design.support, cfg.fps, cfg,
+        collisions=collisions,
     )
