@@ -151,19 +151,21 @@ def lockstep_rate(session: Any, endpoint: str, k: int, ticks: int) -> float:
         _stop(ctl)
 
 
-def write_mlp(path: pathlib.Path, hidden: int = 512) -> None:
-    """A random 463 → hidden → hidden → 29 ELU MLP with the project's contract, for timing."""
+def write_mlp(path: pathlib.Path, hidden: int = 512, *, seed: int = 0, scale: float = 1.0,
+              **meta: str) -> None:
+    """A random 463 → hidden → hidden → 29 ELU MLP with the project's contract (plus ``meta``), for timing
+    and for exercising the ONNX path end to end."""
     import onnx
     from onnx import TensorProto, helper
 
     from ddc.controller.contract import contract_metadata
     from ddc.controller.obs import ACTOR_LAYOUT
 
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(seed)
     dims = [ACTOR_LAYOUT.dim, hidden, hidden, 29]
     nodes, inits, x = [], [], "obs"
     for i, (a, b) in enumerate(itertools.pairwise(dims)):
-        w = rng.normal(scale=1 / np.sqrt(a), size=(a, b)).astype(np.float32)
+        w = rng.normal(scale=scale / np.sqrt(a), size=(a, b)).astype(np.float32)
         inits.append(helper.make_tensor(f"W{i}", TensorProto.FLOAT, w.shape, w.flatten().tolist()))
         nodes.append(helper.make_node("MatMul", [x, f"W{i}"], [f"z{i}"]))
         x = f"z{i}"
@@ -175,7 +177,7 @@ def write_mlp(path: pathlib.Path, hidden: int = 512) -> None:
                               [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["batch", dims[0]])],
                               [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", 29])], inits)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    helper.set_model_props(model, contract_metadata())
+    helper.set_model_props(model, contract_metadata(**meta))
     onnx.save(model, str(path))
 
 

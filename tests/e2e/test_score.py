@@ -74,3 +74,23 @@ def test_an_interrupted_run_resumes_from_its_store(motions: pathlib.Path, tmp_pa
     after = sorted((out / "store").glob("*.json"))
     assert len(after) == 4
     assert all(p.stat().st_mtime_ns == before[p.name] for p in after if p.name in before)  # not redone
+
+
+def test_checkpoint_sweep_scores_onnx_checkpoints_and_picks_one(motions: pathlib.Path,
+                                                                tmp_path: pathlib.Path) -> None:
+    from ddc.bench.loop import write_mlp
+
+    ckpts = tmp_path / "ckpts"
+    ckpts.mkdir()
+    for step, scale in ((1000, 0.01), (2000, 0.02)):  # small random actors: near the default pose
+        write_mlp(ckpts / f"actor_{step}.onnx", hidden=32, seed=step, scale=scale, step=str(step),
+                  train_reward=str(step / 100))
+    proc = subprocess.run([sys.executable, "-m", "ddc", "score", "sweep", str(ckpts), "--split", "val",
+                           "--motions", str(motions), "--envs", "4"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    sweep = json.loads((ckpts / "sweep" / "sweep.json").read_text())
+    assert [p["step"] for p in sweep["points"]] == [1000, 2000]
+    assert [p["reward"] for p in sweep["points"]] == [10.0, 20.0]
+    assert sweep["best"]["step"] in (1000, 2000)
+    assert (ckpts / "sweep" / "sweep.png").stat().st_size > 1000
+    assert "best checkpoint" in proc.stdout
