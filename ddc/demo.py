@@ -89,11 +89,11 @@ def run(cfg: DemoCfg) -> DemoResult:
     rrd = (cfg.out / "demo.rrd").resolve()
     rrd.unlink(missing_ok=True)
     endpoint = free_tcp_endpoint()
-    view = ["ddc", "view", "--rrd", str(rrd), "--batch-rows", "10", "--joints", "legs"]
+    view = ["ddc", "view", "--rrd", str(rrd), "--batch-rows", "1", "--joints", "legs"]
     view += ["--serve"] if cfg.serve else ["--no-serve"]
     stack = parse_stack({
         "name": "demo",
-        "grace_s": 5.0,
+        "grace_s": 15.0,  # the viewer flushes its recording on the way out
         "zenoh": {"router": True, "endpoint": endpoint},
         "role": [
             {"name": "sim", "argv": ["ddc", "sim", "--mode", "realtime", "--band", "--report-every", "0"],

@@ -135,7 +135,7 @@ _NEIGHBOURS = {
     "knee-up": ("knee-up", "front"),
 }
 """Modes a later key may switch to from each mode."""
-_SS_RISE = ((-0.04, 0.04), (-0.03, 0.06), (0.0, 0.1))
+_SS_RISE = ((-0.04, 0.04), (-0.03, 0.06), (0.03, 0.15))
 """Range of the single-support pelvis offset from the double-support stance (m), per swing-foot bin."""
 _LEAN = {"front": -0.55, "side": 0.05, "back": 0.45, "front-side": -0.25, "knee-up": -0.3}
 """Pelvis pitch (forward lean) added per mode at full intensity: a forward raise leans back, a back
@@ -267,6 +267,8 @@ class Design:
     """The λ = 0 end: under the swing hip, ``clearance`` above the floor (world axes, [T, 3])."""
     foot_rot_raw: Array | None = None
     """Swing-foot orientation (world, [T, 3, 3]) along the raw path."""
+    path_rot: Array | None = None
+    """Pelvis orientations ([T, 3, 3]) the world-axes path offsets were computed under."""
     pelvis_rot_track: Array | None = None
     """Pelvis orientation targets ([T, 3, 3]) that replace ``pelvis_rpy`` (see `with_pelvis_motion`)."""
 
@@ -365,7 +367,9 @@ class Design:
         hip = np.einsum("tij,j->ti", rot[air], predictor.hip_in_pelvis)
         offset_low[air, :2] = hip[:, :2]
         offset_low[air, 2] = self.clearance - self.pelvis_z[air]
-        return dataclasses.replace(self, offset_raw=offset_raw, offset_low=offset_low, foot_rot_raw=foot_rot)
+        return dataclasses.replace(
+            self, offset_raw=offset_raw, offset_low=offset_low, foot_rot_raw=foot_rot, path_rot=rot.copy()
+        )
 
     def with_pelvis_shift(self, dz: float) -> Design:
         """The design with the pelvis height target shifted by ``dz`` from the window on (the frames
@@ -384,6 +388,12 @@ class Design:
         """Pelvis-relative swing sole-centre target for lift λ ([T, 3])."""
         _, raw, low, _ = self._path()
         return low + lift_scale * (raw - low)
+
+    def swing_offset_local(self, lift_scale: float) -> Array:
+        """`swing_offset` expressed in the pelvis frame of `path_rot` (what the IK tracks)."""
+        if self.path_rot is None:
+            raise RuntimeError("Design.with_lift_off has not been called: the swing path is unknown")
+        return np.einsum("tji,tj->ti", self.path_rot, self.swing_offset(lift_scale))
 
     def sole_height(self, lift_scale: float) -> Array:
         """Designed swing sole-centre height per frame ([T]), including the floor-anchored blend."""
@@ -439,7 +449,7 @@ class Design:
             lift_scale=lift_scale,
             posture=posture,
             posture_weight=weight,
-            swing_offset=self.swing_offset(lift_scale),
+            swing_offset=self.swing_offset_local(lift_scale),
             foot_rot=self.foot_rot_target(lift_scale),
         )
 
@@ -472,6 +482,7 @@ class Plan:
     posture: Array
     posture_weight: Array
     swing_offset: Array
+    """Swing sole-centre target offset from the pelvis origin, pelvis frame ([T, 3])."""
     foot_rot: Array
 
     @property
@@ -545,7 +556,7 @@ def sample_design(rng: np.random.Generator, cls: str, support: int, cfg: Generat
     down1 = float(ss_end)  # the first double-support frame after the window: the foot is back
     in_ss = (frames >= ss_start) & (frames < ss_end)
     lift = clearance * np.minimum(ramp(frames, up0, up0 + n_vert), ramp(-frames, -down1, -(down1 - n_vert)))
-    n_beta = max(n_vert, int(round(0.75 * n_lift)))
+    n_beta = n_vert
     beta = np.minimum(ramp(frames, up0, up0 + n_beta), ramp(-frames, -down1, -(down1 - n_beta)))
     beta[~in_ss] = 0.0
     lift[~in_ss] = 0.0

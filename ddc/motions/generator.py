@@ -94,8 +94,16 @@ def solve_frames(
         if cfg is not None and vel_limit is not None and k >= 2 and k - 1 >= start:
             a, b, c = q[k - 2, 7:], q[k - 1, 7:], q[k, 7:]
             if np.any(np.abs(c - a) / (2.0 * dt) > vel_limit):
+                if DEBUG:
+                    ratio = np.abs(c - a) / (2.0 * dt) / g1.VELOCITY_LIMIT
+                    print(f"  vel {ratio.max():.2f} {g1.JOINT_NAMES[int(ratio.argmax())]} @ {k - 1} "
+                          f"ss {d.ss_start}-{d.ss_end} modes {d.params.get('modes')}")
                 return Solved(ok=False, reason="joint-velocity", failed_frame=k - 1)
-            if float(np.abs(c - 2.0 * b + a).max()) / dt**2 > cfg.max_joint_acc:
+            acc = np.abs(c - 2.0 * b + a) / dt**2
+            if float(acc.max()) > cfg.max_joint_acc:
+                if DEBUG:
+                    print(f"  acc {acc.max():.0f} {g1.JOINT_NAMES[int(acc.argmax())]} @ {k - 1} "
+                          f"ss {d.ss_start}-{d.ss_end} modes {d.params.get('modes')}")
                 return Solved(ok=False, reason="joint-acceleration", failed_frame=k - 1)
     return Solved(ok=True, iters=iters / max(1, stop - start))
 

@@ -83,8 +83,9 @@ class FrameTargets:
     """Hard: the other foot's exact world pose (double support)."""
     swing_pos: Array | None = None
     """Soft target of the swing foot's *sole centre* (`feet.SOLE_CENTER_FOOT`): an offset from the pelvis
-    origin in world axes, blended as ``(1−β)·swing_pos_abs + β·(pelvis + swing_pos)``. Used when
-    ``swing_pose`` is None."""
+    origin in the *pelvis frame* (it turns with the pelvis, so a leg pose drawn in joint space stays
+    reachable whatever attitude balance gives the pelvis), blended as
+    ``(1−β)·swing_pos_abs + β·(p_pelvis + R_pelvis·swing_pos)``. Used when ``swing_pose`` is None."""
     swing_pos_rel: float = 1.0
     """β of the blend above: 0 = the absolute anchor only, 1 = pelvis-relative only."""
     swing_pos_abs: Array | None = None
@@ -248,10 +249,12 @@ class SupportFootIK:
                 Jpt = Jsw[:3] - _skew(arm) @ Jsw[3:6]
                 beta = t.swing_pos_rel
                 anchor = t.swing_pos_abs if t.swing_pos_abs is not None else np.zeros(3)
-                target = (1.0 - beta) * anchor + beta * (pelvis.translation + t.swing_pos)
+                offset = pelvis.rotation @ t.swing_pos
+                target = (1.0 - beta) * anchor + beta * (pelvis.translation + offset)
+                J_target = beta * (Jp[:3] - _skew(offset) @ Jp[3:6])
                 r = np.sqrt(t.swing_pos_weight)
                 es.append(r * (target - point))
-                Jrows.append(r * (Jpt - beta * Jp[:3]))
+                Jrows.append(r * (Jpt - J_target))
             if t.swing_rot is not None and t.swing_rot_weight > 0:
                 r = np.sqrt(t.swing_rot_weight)
                 es.append(r * pin.log3(t.swing_rot @ swing.rotation.T))
