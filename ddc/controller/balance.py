@@ -173,7 +173,7 @@ class BalanceCfg:
     """Run the per-env `estimator.ProprioEstimator` on the proprioception (joint velocities from the
     encoders where the reported ones are noisy, gravity direction and gyro bias from the IMU, the gyro and
     the support soles) instead of taking the LowState's values as they come."""
-    estimator: EstimatorCfg = EstimatorCfg()
+    estimator: EstimatorCfg = dataclasses.field(default_factory=EstimatorCfg)
     """Models and tuning of the estimator."""
     dcm_gain_uncertain: float = 1.5
     """``k_ξ`` when the estimator finds the reported joint velocities unusable (velocity trust 0); the
@@ -632,33 +632,25 @@ class BalanceController:
         quat = np.asarray(step.proprio.quat, dtype=np.float64)
         R_imu = _quat_matrix(quat)
 
-        # 1. support phase: reference flags cross-checked with the gravity-aligned lower-sole rule (IMU up)
+        # 1. support phase: reference flags cross-checked with the gravity-aligned lower-sole rule (the up
+        # axis of the IMU, or of the estimator where the IMU is found to wander: 1° over the 24 cm between
+        # the soles is 4 mm, a good part of the 1 cm landing band)
+        est = self.estimator(step.env) if cfg.estimate else None
         qp = self._q_base.copy()
         qp[7:] = q
         pin.framesForwardKinematics(model, data, qp)
         sole_b = np.stack([data.oMf[fid].translation for fid in self._soles])
-        stance = self._stance(ref, f, sole_b @ R_imu[2])
+        up = R_imu[2] if est is None else est.up_prediction(R_imu, gyro)
+        stance = self._stance(ref, f, sole_b @ up)
 
-        # 2. state estimate: joint velocities, gravity direction, gyro bias (`estimator`)
-        trust = 1.0
-        loaded = np.zeros(2, dtype=bool)
-        share = np.zeros(2)
-        if cfg.estimate:
-            est = self.estimator(step.env)
+        # 2. state estimate (`estimator`): joint velocities, gravity direction, gyro bias; with exact
+        # sensors it passes them through
+        R = R_imu
+        if est is not None:
             dq = est.joint_velocity(q, dq)
-            trust = est.velocity.trust
-            # the soles that carried the load with their CoP inside (as commanded last tick) are flat
-            share = np.asarray(stance, dtype=np.float64) * est.sole_load
-            share = share / max(float(share.sum()), 1e-9)
-            loaded = (share >= cfg.estimator.loaded_share) & est.sole_flat
-            up_soles = sum(share[i] * data.oMf[fid].rotation[:, 2] for i, fid in enumerate(self._soles) if loaded[i])
-            up_soles = up_soles / np.linalg.norm(up_soles) if loaded.any() else None
-            if getattr(self, "_xp_no_tilt", False):
-                R = R_imu
-            else:
-                R, gyro = est.attitude(R_imu, gyro, up_soles, single=int(loaded.sum()) < 2)
-        else:
-            R = R_imu
+            normals = np.stack([data.oMf[fid].rotation[:, 2] for fid in self._soles])
+            R, gyro = est.attitude(R_imu, gyro, stance, normals)
+        trust = est.velocity.trust if est is not None else 1.0
 
         # 3. kinematics in the gravity-aligned frame at the base origin
         qp[3:7] = pin.Quaternion(R).coeffs()
@@ -673,29 +665,23 @@ class BalanceController:
         rot = [np.array(data.oMf[fid].rotation) for fid in self._soles]
         yaw = [_yaw2(Ri) for Ri in rot]
         J = [pin.getFrameJacobian(model, data, fid, _LWA) for fid in self._soles]
-        if cfg.estimate and loaded.any() and not getattr(self, "_xp_no_kin_rate", False):
-            # the base rate the flat soles imply (consistent with the joint-velocity estimate), blended with
-            # the gyro by how much the IMU is measured to wander
-            w_kin = -sum(share[i] * (R.T @ (J[i][3:6, _NB:] @ dq)) for i in range(2) if loaded[i])
-            w_kin = w_kin / float(share[loaded].sum())
+        if est is not None and est.flat.any() and est.tilt.level > 0.0:
+            # the base rate over the period that the flat soles imply (consistent with the encoder-difference
+            # velocities, and free of gyro bias), preferred to the gyro as far as the IMU is found to wander
+            w_kin = -sum(est.flat_share[i] * (R.T @ (J[i][3:6, _NB:] @ dq)) for i in range(2) if est.flat[i])
             v[3:6] = w_kin + (1.0 - est.tilt.level) * (v[3:6] - w_kin)
 
+        # 4. support weights; capture point relative to the support centre, ṙ = (J_c − J_s) v without the
+        # base linear velocity
         weights = np.array(stance, dtype=np.float64) / sum(stance)
-
-        # 4. capture point relative to the support centre; ṙ = (J_c − J_s) v, no base linear velocity
         s = weights @ pos
         r = c - s
         rdot = (J_c - (weights[0] * J[0][:3] + weights[1] * J[1][:3])) @ v
         h = max(float(r[2]), 0.2)
         omega = math.sqrt(cfg.gravity / h)
         xi = r[:2] + rdot[:2] / omega
-        self._dbg = (r.copy(), rdot.copy(), omega)
-        if cfg.estimate:
-            # capture point through its own dynamics, with the measurement's slow offset removed
-            shift = (weights - est.support_weights) @ pos[:, :2] if est.support_weights is not None else np.zeros(2)
-            est.support_weights = weights
-            xi = est.capture.update(xi, omega, shift, cfg.estimator.offset_std * est.tilt.level,
-                                    cfg.estimator.capture_noise_std * (1.0 - trust), double=stance[0] and stance[1])
+        if est is not None:
+            xi = est.capture_point(xi, omega, weights, pos[:, :2], double=stance[0] and stance[1])
         if cfg.com_target == "reference":
             table_t = table.dcm_in_sole if cfg.preview else table.com_in_sole
             c_t = weights[0] * (pos[0] + rot[0] @ table.com_in_sole[f, 0]) + weights[1] * (
@@ -737,13 +723,10 @@ class BalanceController:
         # inverted-pendulum horizontal force towards the achievable CMP, and beyond it (hip strategy)
         hip = excess * min(1.0, cfg.hip_excess_max / max(float(np.linalg.norm(excess)), 1e-9))
         cmp_force = cmp - excess + cfg.hip_strategy * hip
-        if cfg.estimate:
-            est.capture.command(cmp_force)
         net[0:2] += cfg.horizontal_force * self._mass * omega**2 * (r[:2] - cmp_force)
         lam = self._distribute(net, s, pos, yaw, stance, cop)
-        if cfg.estimate:
-            est.sole_load = np.maximum(lam[:, 2], 0.0)
-            est.sole_flat = self._cop_inside(lam, yaw) >= cfg.estimator.sole_edge
+        if est is not None:
+            est.command(cmp_force, lam[:, 2], self._cop_inside(lam, yaw) >= cfg.estimator.sole_edge)
         if cfg.whole_body_dynamics:
             tau = self._whole_body_torques(qp, vel, acc[_NB:], J, stance, lam)
         else:

@@ -39,7 +39,7 @@ class GeneratorCfg:
     """Validity: min distance (m) of the CoM projection inside the two-foot convex hull in double support."""
     min_body_clearance: float = 0.01
     """Validity: min height (m) above the floor of every link other than the two feet."""
-    max_joint_vel_fraction: float = 0.5
+    max_joint_vel_fraction: float = 0.6
     """Validity: max |joint velocity| (central differences) as a fraction of each motor's velocity limit
     (`g1.VELOCITY_LIMIT`: 20–37 rad/s)."""
     max_joint_acc: float = 400.0

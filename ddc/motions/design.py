@@ -70,7 +70,7 @@ W_PELVIS_ROT = np.array([0.3, 0.5, 0.5])
 """Pelvis orientation weights (world x, y, z components). Moderate: balance still bends them, but the
 designed lean (which the swing path is computed under) is mostly kept."""
 
-LEG_SPEED = 7.0
+LEG_SPEED = 6.0
 """Peak joint speed (rad/s) the first swing off the floor and the last one back are timed for."""
 MINJERK_PEAK = 1.875
 """Peak speed of a minimum-jerk segment, in units of (distance / duration)."""
@@ -127,6 +127,9 @@ _MODE_WEIGHTS: tuple[dict[str, float], ...] = (
     {"front": 3.0, "side": 0.2, "back": 0.7, "front-side": 0.7, "knee-up": 0.2},
 )
 """Mode probabilities per swing-foot bin: the highest feet come from forward raises and back kicks."""
+MIN_STANCE_PELVIS = 0.40
+"""Lowest double-support pelvis height a design asks for (m): deeper, the two-foot crouch runs the waist
+into its limits."""
 _NEIGHBOURS = {
     "front": ("front", "front-side", "knee-up"),
     "front-side": ("front-side", "front", "side"),
@@ -556,7 +559,7 @@ def sample_design(rng: np.random.Generator, cls: str, support: int, cfg: Generat
     down1 = float(ss_end)  # the first double-support frame after the window: the foot is back
     in_ss = (frames >= ss_start) & (frames < ss_end)
     lift = clearance * np.minimum(ramp(frames, up0, up0 + n_vert), ramp(-frames, -down1, -(down1 - n_vert)))
-    n_beta = n_vert
+    n_beta = max(n_vert, int(round(0.75 * n_lift)))
     beta = np.minimum(ramp(frames, up0, up0 + n_beta), ramp(-frames, -down1, -(down1 - n_beta)))
     beta[~in_ss] = 0.0
     lift[~in_ss] = 0.0
@@ -584,6 +587,8 @@ def sample_design(rng: np.random.Generator, cls: str, support: int, cfg: Generat
     # stand up a little in single support (a higher hip lifts the foot higher) and crouch lower in
     # double support, keeping the per-clip mean in the class
     rise = float(rng.uniform(*_SS_RISE[foot_bin]))
+    # ... but the double-support crouch stays above MIN_STANCE_PELVIS (the window is ~2/3 of the clip)
+    rise = min(rise, max(0.0, (pelvis_target - MIN_STANCE_PELVIS) / 0.7))
     pelvis_dz = rise + rng.uniform(-0.03, 0.03, size=n_keys)
     depth = float(np.clip(0.72 - pelvis_target, 0.0, 0.35))
     mode_p = np.array([_MODE_WEIGHTS[foot_bin][m] for m in MODES])

@@ -10,10 +10,10 @@ from ddc.motions.dataset import MotionSet
 from ddc.motions.validity import ClipMeasures, measure_arrays, violations
 
 
-def measure_clip(clip: Clip, cfg: GeneratorCfg | None = None, *, check_collisions: bool = True) -> ClipMeasures:
-    """Every validity measure of a clip as loaded from disk."""
+def measure_clip(clip: Clip, cfg: GeneratorCfg | None = None) -> ClipMeasures:
+    """Every validity measure of a clip as loaded from disk (self-collision of every frame included)."""
     return measure_arrays(clip.root_pos, clip.root_quat, clip.joint_pos, clip.support.astype(bool), clip.ss_window,
-                          0 if clip.side == "left" else 1, clip.fps, cfg, check_collisions=check_collisions)
+                          0 if clip.side == "left" else 1, clip.fps, cfg, collisions="all")
 
 
 def check_set(ms: MotionSet, cfg: GeneratorCfg | None = None) -> list[str]:

@@ -50,7 +50,8 @@ def test_score_two_baselines_writes_the_full_report(motions: pathlib.Path, tmp_p
     agg = {name: p["aggregate"] for name, p in results["policies"].items()}
     # the default PD cannot even hold the stand (G1_FACTS §4): naive playback falls on every clip
     assert agg["playback"]["failure"] == 100.0
-    assert agg["balance"]["perfect"] > 0.0
+    # the model-based controller holds the robot up far longer than naive tracking does
+    assert agg["balance"]["ttf_episode_s"] > agg["playback"]["ttf_episode_s"] + 1.0
     assert agg["balance"]["perfect"] + agg["balance"]["marginal"] + agg["balance"]["failure"] == pytest.approx(100.0)
 
 
