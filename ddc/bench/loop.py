@@ -177,7 +177,7 @@ def write_mlp(path: pathlib.Path, hidden: int = 512, *, seed: int = 0, scale: fl
                               [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["batch", dims[0]])],
                               [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", 29])], inits)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    helper.set_model_props(model, contract_metadata(**meta))
+    helper.set_model_props(model, contract_metadata(ACTOR_LAYOUT, **meta))
     onnx.save(model, str(path))
 
 

@@ -5,25 +5,34 @@ learned actor sees on the robot — one `LowState` (encoders, gyro, IMU quaterni
 reference — and writes the same LowCmd fields (q, dq, kp, kd, tau). No simulator truth, no base linear
 velocity. Per env and control tick (50 Hz):
 
-1. **Model state from proprioception.** The pinocchio model of the URDF (true link inertias) is placed
-   with its base at the origin, oriented by the IMU quaternion, joints at the encoders. In this
-   gravity-aligned frame, with the base twist ``[0, ωᴮ, q̇]``, every *relative* position and velocity
-   is exact without the base linear velocity (it cancels, as in `dyncom`): the CoM ``c``, the sole
-   centres ``sᵢ`` and ``ṙ = (J_c − J_s) v`` of ``r = c − s``. The true-model CoM is used rather than
-   the link-origin proxy of the observation: it is just as deployable (same model, same encoders) and
-   it is the point the contact forces must balance.
-2. **Support phase** from the reference's support flags, cross-checked with the on-board rule (the
+1. **Support phase** from the reference's support flags, cross-checked with the on-board rule (the
    gravity-aligned lower sole supports; within `dyncom.DOUBLE_SUPPORT_BAND` both do): where the
    measurement says one foot is clearly up, or the robot clearly stands on the other foot, the
    measurement wins; where it says "both feet near the floor" the reference's single support wins, so
    the swing foot is unloaded *before* it lifts; a landing foot gets load only once it is within 1 cm.
-3. **Capture-point (DCM) law → CMP.** ``ω = √(g / r_z)``, ``ξ = r + ṙ/ω`` (xy, relative to the
-   support centre ``s``). The target ``ξ_d`` is precomputed per clip (`reference_table`): the DCM whose
-   CMP follows the reference CoM's ground projection (`dcm_preview`, a ≈ 1/ω look-ahead of the clip),
-   shifted where the clip's own ZMP would leave the stance sole, stored per sole frame, placed on the
-   measured soles and clipped into the support polygon. ``cmp = ξ_d + (1 + k_ξ)(ξ − ξ_d)`` makes the
-   DCM error decay at ``k_ξ ω`` (``ξ̇ = ω(ξ − cmp)``).
-4. **Contact wrench.** The floating-base rows of the inverse dynamics at the measured state (with the
+2. **State estimate** (`estimator.ProprioEstimator`, one per env, reset at each episode): joint
+   velocities from the reported ones and the encoder difference, gravity direction and gyro bias from
+   the IMU, the gyro and the soles that stand flat, each weighted by the noise the estimator *measures*
+   in its sensors. With exact sensors (the clean protocol) it passes them through and the controller is
+   exactly the one described here; in the noisy protocol it is what keeps the stand and single support.
+3. **Model state.** The pinocchio model of the URDF (true link inertias) is placed with its base at the
+   origin, oriented by the estimated attitude, joints at the encoders. In this gravity-aligned frame, with
+   the base twist ``[0, ωᴮ, q̇]``, every *relative* position and velocity is exact without the base linear
+   velocity (it cancels, as in `dyncom`): the CoM ``c``, the sole centres ``sᵢ`` and ``ṙ = (J_c − J_s) v``
+   of ``r = c − s``. The true-model CoM is used rather than the link-origin proxy of the observation: it
+   is just as deployable (same model, same encoders) and it is the point the contact forces must balance.
+   Where the IMU is found to wander, the base rate comes from the flat soles' kinematics instead of the
+   (biased) gyro.
+4. **Capture-point (DCM) law → CMP.** ``ω = √(g / r_z)``, ``ξ = r + ṙ/ω`` (xy, relative to the
+   support centre ``s``), filtered along its own dynamics with the last commanded CMP where the joint
+   velocities are the encoder difference (`estimator.CapturePointFilter`). The target ``ξ_d`` is
+   precomputed per clip (`reference_table`): the DCM whose CMP follows the reference CoM's ground
+   projection (`dcm_preview`, a ≈ 1/ω look-ahead of the clip), shifted where the clip's own ZMP would
+   leave the stance sole, stored per sole frame, placed on the measured soles and clipped into the support
+   polygon. ``cmp = ξ_d + (1 + k_ξ)(ξ − ξ_d)`` makes the DCM error decay at ``k_ξ ω`` (``ξ̇ = ω(ξ − cmp)``);
+   ``k_ξ`` goes from `BalanceCfg.dcm_gain` to `BalanceCfg.dcm_gain_uncertain` as the estimator's trust in
+   the current joint velocities goes from 1 to 0.
+5. **Contact wrench.** The floating-base rows of the inverse dynamics at the measured state (with the
    reference's accelerations on the joints that carry no weight) give the net contact wrench that
    holds the robot; its CoP is the CoM projection plus the swing motion's reaction. The commanded CoP
    is that CoP moved by ``cmp − r``, clipped into the support polygon inset by a margin — the *ankle
@@ -32,12 +41,12 @@ velocity. Per env and control tick (50 Hz):
    clipping removed is asked of the horizontal force as well, i.e. of angular momentum. In double
    support the wrench is split between the soles by the lever rule on the CoP, each sole's CoP kept
    in its own polygon.
-5. **Joint torques** from the full floating-base dynamics: the joint accelerations the wrench implies
+6. **Joint torques** from the full floating-base dynamics: the joint accelerations the wrench implies
    (base rows of ``M a + h = Sᵀ τ + Σ Jᵢᵀ λᵢ``, support soles fixed) as the weighted least-norm
    deviation from the reference accelerations, then ``τ = (M a + h)_j − Σ J_{i,j}ᵀ λᵢ`` — gravity and
    inertia compensation with the feet carrying the weight plus the balance torques, in one formula —
    sent as ``tau``, clipped to the effort limits.
-6. **Joint PD on the reference posture** through the motors' own 200 Hz PD: a stiff stance leg (a rigid
+7. **Joint PD on the reference posture** through the motors' own 200 Hz PD: a stiff stance leg (a rigid
    strut), a softer swing leg that follows the reference, waist and arms. The stance ankles are
    torque-controlled: their PD is anchored at the measured angle (``q* = q``, ``q̇* = 0``), so the
    motor delivers exactly the balance torque at the sample instant and only resists fast deviations
@@ -46,9 +55,8 @@ velocity. Per env and control tick (50 Hz):
    (feet fixed, pelvis orientation kept) to the measured CoM offset, so the PD holds the posture and
    leaves the CoM to the capture-point law instead of dragging it along the kinematic reference.
 
-Everything is a pure function of the `StepInput` (the runner interface carries no env index, so the
-controller keeps no per-env memory: no state estimator, no filters); the only cache is the per-clip
-reference table (≈ 15 ms to build for a 249-frame clip).
+Per env the controller remembers only its estimator (`estimator`, cleared by `reset`); the other cache
+is the per-clip reference table (≈ 15 ms to build for a 249-frame clip).
 """
 
 from __future__ import annotations
@@ -172,14 +180,18 @@ class BalanceCfg:
     estimate: bool = True
     """Run the per-env `estimator.ProprioEstimator` on the proprioception (joint velocities from the
     encoders where the reported ones are noisy, gravity direction and gyro bias from the IMU, the gyro and
-    the support soles) instead of taking the LowState's values as they come."""
+    the flat soles, the capture point along its dynamics) instead of taking the LowState's values as they
+    come. With exact sensors it changes nothing (bit for bit); False: the controller as it was before the
+    estimator (the noisy protocol's stand falls within seconds)."""
     estimator: EstimatorCfg = dataclasses.field(default_factory=EstimatorCfg)
     """Models and tuning of the estimator."""
     dcm_gain_uncertain: float = 1.5
-    """``k_ξ`` when the estimator finds the reported joint velocities unusable (velocity trust 0); the
-    gain moves linearly to `dcm_gain` as the trust goes to 1. The encoder difference is the mean velocity
-    of the last period, and the tight loop of `dcm_gain` needs the current one: with it, 5 of 31 generated
-    clips are held (25 with exact velocities); at 1.5, 20."""
+    """``k_ξ`` when the estimator finds the reported joint velocities unusable (velocity trust 0, as in the
+    noisy protocol); the gain moves linearly to `dcm_gain` as the trust goes to 1. The encoder difference
+    then stands in for them, and it is the mean velocity of the last period, while the tight loop of
+    `dcm_gain` needs the current one: with exact attitude and gyro but encoder-difference velocities,
+    31 generated clips: 5 held at 5, 15 / 20 / 18 / 14 at 1 / 1.5 / 2 / 2.5 (noisy protocol, 90 clips of
+    the built set: 1.0 / 1.5 / 2.0 / 2.5 → 3 / 6 / 4 / 6 perfect, within the seed-to-seed spread)."""
     ankle_torque_mode: bool = True
     """Anchor the stance ankles' PD at the measured angle, so they deliver the balance torque (module
     doc, step 6). False: the stance ankles track the reference angle with the stance gains (22 vs 25
@@ -527,7 +539,7 @@ class BalanceDiagnostics(NamedTuple):
     weights: Array
     """(2,) support weights of the support centre."""
     capture_point: Array
-    """(2,) ξ relative to the support centre, gravity-aligned axes with the IMU's yaw (m)."""
+    """(2,) ξ (as estimated) relative to the support centre, gravity-aligned axes with the IMU's yaw (m)."""
     capture_target: Array
     """(2,) ξ_d, same frame (m)."""
     cop: Array
@@ -538,6 +550,12 @@ class BalanceDiagnostics(NamedTuple):
     """(2, 6) commanded contact wrench at each sole centre."""
     tau: Array
     """(29,) feedforward joint torques (N·m)."""
+    dcm_gain: float = 0.0
+    """``k_ξ`` used this tick."""
+    velocity_trust: float = 1.0
+    """The estimator's weight of the reported joint velocities (1: found exact, or no estimator)."""
+    imu_noise: float = 0.0
+    """The estimator's measured IMU error relative to its reference level (0: exact, or no estimator)."""
 
 
 class BalanceController:
@@ -748,7 +766,8 @@ class BalanceController:
                     dq_t[ankle] = 0.0  # damping only: no (noisy) velocity estimate in the command
         targets = MotorTargets(q=q_t, dq=dq_t, kp=kp.copy(), kd=kd.copy(), tau=tau, enable=True)
         diag = BalanceDiagnostics(stance=stance, weights=weights, capture_point=xi, capture_target=xi_t,
-                                  cop=cop, cop_excess=excess, wrenches=lam, tau=tau)
+                                  cop=cop, cop_excess=excess, wrenches=lam, tau=tau, dcm_gain=gain,
+                                  velocity_trust=trust, imu_noise=0.0 if est is None else est.tilt.level)
         return targets, diag
 
     def _cop_inside(self, lam: Array, yaw: list[Array]) -> Array:

@@ -288,13 +288,15 @@ class Design:
         """The last double-support frame before the window: the leg's path starts from its pose there."""
         return self.ss_start - 1
 
-    def with_lift_off(self, leg_joints: Array, pelvis_rot: Array | None = None) -> Design:
+    def with_lift_off(self, leg_joints: Array, pelvis_rot: Array | None = None, *, stride: int = 1) -> Design:
         """The design with its swing-leg path, starting from and returning to ``leg_joints`` (the swing
         leg's joint angles at the lift-off frame, joint convention).
 
         ``pelvis_rot`` is the pelvis orientation actually reached at the lift-off frame; the designed
         pelvis orientation track is re-anchored to it (a constant correction ``R_actual R_design⁻¹``), so
         that the path's first point and foot orientation are exactly those of the foot on the floor.
+        ``stride`` > 1 evaluates the leg's forward kinematics on every ``stride``-th frame only and
+        interpolates (a cheap estimate, for screening designs).
         """
         T = self.num_frames
         signs = leg_signs(self.swing_side)
@@ -305,7 +307,7 @@ class Design:
         times = [list(t) for t in self.key_times]
         # a big first (last) swing takes longer: its minimum-jerk peak joint speed stays ≤ LEG_SPEED
         dt = 1.0 / 50.0
-        for idx, end in ((0, up0), (-1, down1)):
+        for idx, _end in ((0, up0), (-1, down1)):
             travel = float(np.abs(np.array(self.leg_keys[idx]) - start).max())
             frames = min(MINJERK_PEAK * travel / (LEG_SPEED * dt), MAX_SWING_FRAMES)
             a, lv = times[idx]
@@ -325,7 +327,7 @@ class Design:
         if pelvis_rot is not None:
             correction = np.asarray(pelvis_rot) @ rot[self.lift_off_frame].T
             rot = np.einsum("ij,tjk->tik", correction, rot)
-        return dataclasses.replace(self, leg_raw=leg_raw)._with_path(rot)
+        return dataclasses.replace(self, leg_raw=leg_raw)._with_path(rot, stride)
 
     def with_pelvis_motion(self, pelvis_rot: Array, blend_frames: float = 15.0) -> Design:
         """The design with the swing path recomputed under the pelvis orientations ``pelvis_rot``
@@ -348,8 +350,9 @@ class Design:
                 rot[k] = qa.slerp(float(w[k]), qb).toRotationMatrix()
         return dataclasses.replace(self, pelvis_rot_track=rot)._with_path(rot)
 
-    def _with_path(self, rot: Array) -> Design:
-        """Cartesian swing path (world axes, pelvis-relative) of ``leg_raw`` under pelvis orientations ``rot``."""
+    def _with_path(self, rot: Array, stride: int = 1) -> Design:
+        """Cartesian swing path (world axes, pelvis-relative) of ``leg_raw`` under pelvis orientations ``rot``
+        (forward kinematics on every ``stride``-th air frame, linearly interpolated in between)."""
         if self.leg_raw is None:
             raise RuntimeError("Design.with_lift_off has not been called")
         T = self.num_frames
@@ -359,7 +362,14 @@ class Design:
         offset_raw = np.zeros((T, 3))
         offset_low = np.zeros((T, 3))
         foot_rot = np.tile(np.eye(3), (T, 1, 1))
-        rel_pos, rel_rot = predictor.sole_in_pelvis((self.leg_raw * signs)[air])
+        if stride > 1:
+            knots = np.unique(np.concatenate([air[::stride], air[-1:]]))
+            kpos, krot = predictor.sole_in_pelvis((self.leg_raw * signs)[knots])
+            rel_pos = np.stack([np.interp(air, knots, kpos[:, i]) for i in range(3)], axis=1)
+            nearest = np.clip(np.searchsorted(knots, air), 0, len(knots) - 1)
+            rel_rot = krot[nearest]
+        else:
+            rel_pos, rel_rot = predictor.sole_in_pelvis((self.leg_raw * signs)[air])
         offset_raw[air] = np.einsum("tij,tj->ti", rot[air], rel_pos)
         # where the joint-space path would dip below the clearance height (a knee straightening right
         # after lift-off, say), lift it smoothly: h ← c + smax(h − c), smax(x) = (x + √(x² + w²)) / 2
@@ -542,7 +552,7 @@ def sample_design(rng: np.random.Generator, cls: str, support: int, cfg: Generat
     swing_target = float(rng.uniform(f_lo + inset, f_hi - inset))
 
     s = 1.0 if support == 1 else -1.0  # lateral sign of the swing foot
-    width = float(rng.uniform(*cfg.stance_width))
+    width = float(rng.uniform(cfg.stance_width[0], cfg.stance_width[1]))
     stagger = float(rng.uniform(-0.03, 0.03))
     support_pose = pin.SE3(np.eye(3), np.array([-stagger / 2, -s * width / 2, feet.SOLE_HEIGHT]))
     swing_floor_pose = pin.SE3(np.eye(3), np.array([stagger / 2, s * width / 2, feet.SOLE_HEIGHT]))
@@ -553,7 +563,7 @@ def sample_design(rng: np.random.Generator, cls: str, support: int, cfg: Generat
     ss_start = int(rng.integers(cfg.ss_start[0], cfg.ss_start[1] + 1))
     ss_end = ss_start + int(rng.integers(cfg.ss_frames[0], cfg.ss_frames[1] + 1))
     n_lift = int(rng.integers(cfg.lift_frames[0], cfg.lift_frames[1] + 1))
-    clearance = float(rng.uniform(*cfg.lift_clearance))
+    clearance = float(rng.uniform(cfg.lift_clearance[0], cfg.lift_clearance[1]))
     n_vert = max(6, n_lift // 2)
     up0 = ss_start - 1.0  # the last double-support frame: the foot starts to move right after it
     down1 = float(ss_end)  # the first double-support frame after the window: the foot is back

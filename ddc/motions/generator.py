@@ -8,6 +8,7 @@ depend on which worker makes it or in which order.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -34,6 +35,11 @@ MAX_DRAWS_PER_ATTEMPT = 200
 """Designs drawn per allowed attempt before a clip is given up."""
 PRECHECK_DRAWS = 6
 """Leg-key draws of the pre-check (forward kinematics only, nominal lift-off pose)."""
+PRECHECK_STRIDE = 5
+"""Frame stride of the pre-check's forward kinematics."""
+PRECHECK_HOPELESS = 1.6
+"""A first pre-check draw needing a lift beyond this ends the pre-check (the jitter between draws is
+too small to close such a gap)."""
 PRECHECK_SLACK = 1.08
 """The pre-check passes a design whose lift λ (to reach its swing target) is at most this: the nominal
 lift-off pose makes the estimate a little off."""
@@ -134,6 +140,20 @@ def clip_rng(seed: int, class_index: int, clip_index: int) -> np.random.Generato
     return np.random.default_rng(np.random.SeedSequence((seed, class_index, clip_index)))
 
 
+def precheck(rng: np.random.Generator, design: Design) -> bool:
+    """Cheap screen before any IK: can some drawn leg keys reach the design's swing target, estimated
+    with a nominal lift-off pose and subsampled forward kinematics? A design hopelessly short on the
+    first draw is dropped at once."""
+    nominal = LEG_REST * leg_signs(design.swing_side)
+    for i in range(PRECHECK_DRAWS):
+        lam = draw_leg_keys(rng, design).with_lift_off(nominal, stride=PRECHECK_STRIDE).lift_for(design.swing_target)
+        if lam <= PRECHECK_SLACK:
+            return True
+        if i == 0 and lam > PRECHECK_HOPELESS:
+            return False
+    return False
+
+
 def solve_coarse(plan: Plan, q: Array, start: int, stop: int, stride: int) -> tuple[bool, Array]:
     """Solve every ``stride``-th frame of ``[start, stop)`` (and the last) into a scratch copy of ``q``
     and return the pelvis orientations of all frames ``[0, stop)``, slerp-interpolated in between."""
@@ -154,7 +174,7 @@ def solve_coarse(plan: Plan, q: Array, start: int, stop: int, stride: int) -> tu
     for k in range(start):
         rot[k] = pin.Quaternion(q[k, 3:7]).toRotationMatrix()
     knots = [start - 1, *frames]
-    for a, b in zip(knots[:-1], knots[1:]):
+    for a, b in itertools.pairwise(knots):
         qa, qb = pin.Quaternion(scratch[a, 3:7]), pin.Quaternion(scratch[b, 3:7])
         for k in range(a + 1, b + 1):
             rot[k] = qa.slerp((k - a) / (b - a), qb).toRotationMatrix()
@@ -184,11 +204,7 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
         draws += 1
         design = sample_design(rng, cls, support, cfg)
         # cheap pre-check before any IK: can some leg keys reach the class with a nominal lift-off pose?
-        nominal = LEG_REST * leg_signs(design.swing_side)
-        if not any(
-            draw_leg_keys(rng, design).with_lift_off(nominal).lift_for(design.swing_target) <= PRECHECK_SLACK
-            for _ in range(PRECHECK_DRAWS)
-        ):
+        if not precheck(rng, design):
             rejections["precheck-unreachable"] += 1
             continue
         # double support before the window does not depend on the swing path: solve it first, then

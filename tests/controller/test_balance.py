@@ -1,8 +1,10 @@
-"""The model-based balance controller: its feedforward is right, and closed loop it does the work.
+"""The model-based balance controller: its feedforward is right, and closed loop it does the work — with
+exact sensors and under the noisy protocol.
 
 Closed loop in process: `ControllerCore` around the runner, `SimEnv` as the robot, LowCmd/LowState between
-them exactly as over Zenoh (no Zenoh here). The single-leg reference is built in this file with a small
-pinocchio IK, so the test does not depend on the motion set.
+them exactly as over Zenoh (no Zenoh here); the noisy protocol's corruption is the core's, as in scoring.
+The single-leg reference is built in this file with a small pinocchio IK, so the test does not depend on
+the motion set.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from ddc.controller.balance import (
     static_contact_torques,
 )
 from ddc.controller.core import ControllerCore
+from ddc.controller.noise import NoiseCfg
 from ddc.controller.obs import Proprio
 from ddc.controller.policies import HoldPolicy, Policy, StepInput
 from ddc.controller.reference import Reference
@@ -44,14 +47,15 @@ def _pin_q(qpos: np.ndarray) -> np.ndarray:
 
 
 def _closed_loop(policy: Policy, reference: Reference, qpos: np.ndarray, ticks: int,
-                 *, stop_on_fall: bool = False) -> list[SimTruth]:
-    """Run ``ticks`` control ticks of policy + robot; the truth after each tick."""
+                 *, stop_on_fall: bool = False, noise: NoiseCfg | None = None, seed: int = 0) -> list[SimTruth]:
+    """Run ``ticks`` control ticks of policy + robot (the noisy protocol with ``noise``); the truth after
+    each tick."""
     env = SimEnv()
-    core = ControllerCore(policy=policy)
+    core = ControllerCore(policy=policy, noise=noise)
     env.reset(qpos)
     t = 0.0
     core.on_lowstate(t, env.lowstate())
-    core.start_episode(t, 0, reference, skip_ramp=True)
+    core.start_episode(t, 0, reference, skip_ramp=True, seed=seed)
     out = []
     for _ in range(ticks):
         core.on_lowstate(t, env.lowstate())
@@ -268,25 +272,73 @@ def test_holds_the_default_stand_where_pd_alone_falls() -> None:
     assert _fallen(pd[-1]), "the default PD alone was expected to fall (G1_FACTS §4)"
 
 
+def _single_leg_failures(case: SingleLeg, log: list[SimTruth]) -> list[str]:
+    """What went wrong in a single-leg trial (empty: it was held)."""
+    ref = case.reference
+    i, o = case.stance, 1 - case.stance
+    lift = log[case.lift_window[0]:case.lift_window[1]]
+    a, b = ref.ss_window or (0, 0)
+    margins = np.array([_com_margin(tr, i) for tr in log[a:b]])
+    checks = {
+        "fell": all(tr.base_pos[2] > 0.65 for tr in log) and max(tilt_of(tr.base_quat) for tr in log) < 0.2,
+        "not back on two feet": not _fallen(log[-1]) and log[-1].foot_force_z.min() > 0.3 * MG,
+        "stance foot unloaded": min(tr.foot_force_z[i] for tr in lift) > 0.85 * MG,
+        "swing foot touched": max(tr.foot_force_z[o] for tr in lift) < 0.05 * MG,
+        "CoM off the stance sole": np.mean(margins > 0.0) > 0.9,
+    }
+    return [name for name, ok in checks.items() if not ok]
+
+
 @pytest.mark.parametrize("stance", ["left", "right"])
 def test_single_leg_stance(stance: str) -> None:
     """Shift onto one foot, lift the other 10 cm for ~3 s, put it down, shift back: the robot ends
     standing, the stance foot carries the weight while the other is up, and the true CoM stays over the
     stance sole through single support."""
     case = single_leg_reference(stance)
-    ref = case.reference
-    log = _closed_loop(BalanceController(), ref, case.qpos, ref.num_frames + 25)
-    i, o = case.stance, 1 - case.stance
+    log = _closed_loop(BalanceController(), case.reference, case.qpos, case.reference.num_frames + 25)
+    assert _single_leg_failures(case, log) == []
 
-    assert all(tr.base_pos[2] > 0.65 for tr in log)
-    assert max(tilt_of(tr.base_quat) for tr in log) < 0.2
-    end = log[-1]
-    assert not _fallen(end) and end.foot_force_z.min() > 0.3 * MG  # back on two feet
 
-    lift = log[case.lift_window[0]:case.lift_window[1]]
-    assert min(tr.foot_force_z[i] for tr in lift) > 0.85 * MG
-    assert max(tr.foot_force_z[o] for tr in lift) < 0.05 * MG
+def test_exact_sensors_leave_the_controller_as_it_was() -> None:
+    """With exact sensors (the clean protocol) the estimator passes them through: the closed loop is the
+    same, bit for bit, as the controller's without the estimator."""
+    case = single_leg_reference("left")
+    ticks = case.reference.num_frames
+    with_estimator = _closed_loop(BalanceController(), case.reference, case.qpos, ticks)
+    without = _closed_loop(BalanceController(BalanceCfg(estimate=False)), case.reference, case.qpos, ticks)
+    assert all(np.array_equal(a.qpos, b.qpos) for a, b in zip(with_estimator, without))
 
-    a, b = ref.ss_window or (0, 0)
-    margins = np.array([_com_margin(tr, i) for tr in log[a:b]])
-    assert np.mean(margins > 0.0) > 0.9
+
+# --------------------------------------------------------------------------------------------------
+# closed loop, noisy protocol
+
+
+def test_holds_the_default_stand_under_noise() -> None:
+    """10 s of the default stand in the noisy protocol (IMU attitude and gyro wander, joint velocities
+    noisy and a tick late): held with the estimator, which finds both sensors noisy; without it the
+    capture-point law turns the velocity noise into a jumping CoP and the robot falls within seconds."""
+    ref = Reference.hold(frames=1)
+    ctrl = BalanceController()
+    held = _closed_loop(ctrl, ref, plant.stand_qpos(), 500, noise=NoiseCfg(), seed=0)
+    assert min(tr.base_pos[2] for tr in held) > 0.7
+    assert max(tilt_of(tr.base_quat) for tr in held) < 0.2
+    np.testing.assert_allclose(held[-1].foot_force_z.sum(), MG, rtol=0.05)
+    est = ctrl.estimator(0)
+    assert est.velocity.trust < 0.2 and est.tilt.level > 0.5
+
+    raw = _closed_loop(BalanceController(BalanceCfg(estimate=False)), ref, plant.stand_qpos(), 500,
+                       noise=NoiseCfg(), seed=0, stop_on_fall=True)
+    assert _fallen(raw[-1]), "without the estimator the noisy stand was expected to fall"
+
+
+@pytest.mark.parametrize("stance", ["left", "right"])
+def test_single_leg_stance_under_noise(stance: str) -> None:
+    """The single-leg reference in the noisy protocol, seeds 0–2: held (as in the clean test) in at least
+    two of the three. Measured on seeds 0–9: 8 of 10 left and 8 of 10 right held by these criteria."""
+    case = single_leg_reference(stance)
+    failures = {}
+    for seed in range(3):
+        log = _closed_loop(BalanceController(), case.reference, case.qpos, case.reference.num_frames + 25,
+                           noise=NoiseCfg(), seed=seed)
+        failures[seed] = _single_leg_failures(case, log)
+    assert sum(not f for f in failures.values()) >= 2, failures

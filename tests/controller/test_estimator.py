@@ -155,6 +155,7 @@ def test_capture_point_filter_smooths_along_its_dynamics() -> None:
         est_err.append(out - xi)
         xi = cmp + A * (xi - cmp)
     assert np.sqrt(np.mean(np.square(est_err[20:]))) < 0.6 * np.sqrt(np.mean(np.square(meas_err[20:])))
+    assert f.xi is not None
     before = f.xi.copy()
     shift = np.array([0.0, 0.12])  # the support centre moves to the stance sole
     out = f.update(before - shift, omega, shift, 1e-6, double=False)
