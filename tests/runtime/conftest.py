@@ -2,40 +2,15 @@
 
 from __future__ import annotations
 
-import dataclasses
-import json
 from collections.abc import Callable
-from typing import Any, ClassVar
+from typing import Any
 
 import pytest
 
+# one fake message set and JSON codec, shared with the launcher's stand-in roles
+from tests.e2e.launcher_roles import FakeLowCmd, FakeLowState, JsonCodec
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class FakeLowState:
-    NAME: ClassVar[str] = "LowState"
-    tick: int
-
-
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class FakeLowCmd:
-    NAME: ClassVar[str] = "LowCmd"
-    tick: int
-
-
-class JsonCodec:
-    """A stand-in with the shape of ``ddc.schemas.codec`` (encode / decode(expect=) / MESSAGE_TYPES)."""
-
-    MESSAGE_TYPES: ClassVar[dict[str, type]] = {"LowState": FakeLowState, "LowCmd": FakeLowCmd}
-
-    def encode(self, msg: Any) -> bytes:
-        return json.dumps({"type": msg.NAME, "fields": dataclasses.asdict(msg)}).encode()
-
-    def decode(self, data: bytes, expect: Any = None) -> Any:
-        obj = json.loads(data)
-        cls = self.MESSAGE_TYPES[obj["type"]]
-        if expect is not None and cls is not expect:
-            raise ValueError(f"expected {expect.NAME}, got {obj['type']}")
-        return cls(**obj["fields"])
+__all__ = ["FakeLowCmd", "FakeLowState", "JsonCodec"]
 
 
 class FakePayload:
