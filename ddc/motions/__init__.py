@@ -1,44 +1,82 @@
 """The stratified single-leg motion set: generator, classes, splits, clip format and loaders.
 
-- `clip`: the clip format (npz, v1), `load_clip`, derived quantities by forward kinematics;
+- `clip`: the clip format (npz, v1), `load_clip`, `Clip` (derived quantities by forward kinematics),
+  `MotionError`;
 - `dataset`: `build` (cached), `MotionSet` / `open_motion_set`, `reference_for_clip`, `episode_data`;
 - `ams`: `load_ams` for AMS-format pickles (resampled to 50 Hz);
 - `splits`: the leak-free 720 / 90 / 90 split;
+- `classes`: the 3 × 3 pose classes and their bin edges;
 - `generator`, `design`, `ik`, `validity`, `collision`: how clips are made and checked.
 
-Importing does nothing; the functions below import their modules on first use.
+Importing does nothing: the names below are resolved from their modules on first use.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # the real names for the type checker; at run time `__getattr__` imports them lazily
+    from ddc.motions.ams import load_ams
+    from ddc.motions.classes import CLASS_NAMES, classify
+    from ddc.motions.clip import Clip, Derived, FrameReference, MotionError, load_clip
+    from ddc.motions.config import GeneratorCfg, MotionsCfg
+    from ddc.motions.dataset import ClipEntry, MotionSet, build, episode_data, open_motion_set, reference_for_clip
+    from ddc.motions.generator import generate_clip
+    from ddc.motions.splits import assign_splits
+
+_EXPORTS = {
+    "Clip": "ddc.motions.clip",
+    "Derived": "ddc.motions.clip",
+    "FrameReference": "ddc.motions.clip",
+    "MotionError": "ddc.motions.clip",
+    "load_clip": "ddc.motions.clip",
+    "ClipEntry": "ddc.motions.dataset",
+    "MotionSet": "ddc.motions.dataset",
+    "build": "ddc.motions.dataset",
+    "open_motion_set": "ddc.motions.dataset",
+    "reference_for_clip": "ddc.motions.dataset",
+    "episode_data": "ddc.motions.dataset",
+    "load_ams": "ddc.motions.ams",
+    "assign_splits": "ddc.motions.splits",
+    "CLASS_NAMES": "ddc.motions.classes",
+    "classify": "ddc.motions.classes",
+    "GeneratorCfg": "ddc.motions.config",
+    "MotionsCfg": "ddc.motions.config",
+    "generate_clip": "ddc.motions.generator",
+}
+
+__all__ = [
+    "CLASS_NAMES",
+    "Clip",
+    "ClipEntry",
+    "Derived",
+    "FrameReference",
+    "GeneratorCfg",
+    "MotionError",
+    "MotionSet",
+    "MotionsCfg",
+    "assign_splits",
+    "build",
+    "classify",
+    "episode_data",
+    "episode_for_clip",
+    "generate_clip",
+    "load_ams",
+    "load_clip",
+    "open_motion_set",
+    "reference_for_clip",
+]
 
 
-def open_motion_set(path: Any = None, **kwargs: Any) -> Any:
-    from ddc.motions.dataset import open_motion_set as _open
-
-    return _open(path, **kwargs)
-
-
-def reference_for_clip(clip_id: str, motions_dir: str | None = None) -> Any:
-    from ddc.motions.dataset import reference_for_clip as _ref
-
-    return _ref(clip_id, motions_dir)
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'ddc.motions' has no attribute {name!r}")
 
 
 def episode_for_clip(clip_id: str, motions_dir: str | None = None) -> Any:
+    """The scorer's `EpisodeData` of a clip (`dataset.episode_data`)."""
     from ddc.motions.dataset import episode_data
 
     return episode_data(clip_id, motions_dir)
-
-
-def load_clip(path: Any) -> Any:
-    from ddc.motions.clip import load_clip as _load
-
-    return _load(path)
-
-
-def load_ams(path: Any, **kwargs: Any) -> Any:
-    from ddc.motions.ams import load_ams as _load
-
-    return _load(path, **kwargs)

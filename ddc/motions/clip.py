@@ -30,7 +30,7 @@ import json
 import pathlib
 import zipfile
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -55,15 +55,35 @@ class Derived:
     root_lin_vel: Array
     """(T, 3) world, m/s."""
     root_ang_vel: Array
-    """(T, 3) body frame, rad/s (MuJoCo free-joint convention)."""
+    """(T, 3) body frame, rad/s (MuJoCo free-joint convention; what the pelvis gyro reads)."""
+    root_ang_vel_world: Array
+    """(T, 3) the same angular velocity in the world frame, rad/s."""
     keypoint_pos: Array
     """(T, 12, 3) world positions of `g1.KEYPOINT_BODIES`."""
+    keypoint_quat: Array
+    """(T, 12, 4) world orientations (w x y z) of `g1.KEYPOINT_BODIES`."""
     body_pos: Array
     """(T, 14, 3) world positions of `g1.CRITIC_BODIES`."""
     body_quat: Array
     """(T, 14, 4) world orientations (w x y z) of `g1.CRITIC_BODIES`."""
     com_pos: Array
     """(T, 3) true whole-body CoM."""
+
+
+@dataclass(frozen=True)
+class FrameReference:
+    """What a controller needs from the reference at one frame."""
+
+    joint_pos: Array
+    """(29,) reference joint positions, rad, Unitree order."""
+    joint_vel: Array
+    """(29,) reference joint velocities, rad/s."""
+    root_quat: Array
+    """(4,) reference root (pelvis) orientation, w x y z, world."""
+    support: Array
+    """(2,) reference support phase (left, right): 1.0 where that foot supports."""
+    root_pos: Array
+    """(3,) reference root position, m, world."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,8 +133,21 @@ class Clip:
     def derived(self) -> Derived:
         return derive(self)
 
-    def reference(self) -> Any:
-        """The controller's `Reference` of this clip."""
+    @overload
+    def reference(self, frame: None = None) -> Any: ...
+
+    @overload
+    def reference(self, frame: int) -> FrameReference: ...
+
+    def reference(self, frame: int | None = None) -> Any:
+        """With no frame, the controller's `ddc.controller.reference.Reference` of the whole clip; with
+        ``frame``, the `FrameReference` of that frame (clamped to the clip: the motion holds its first /
+        last frame beyond the ends, as a look-ahead needs)."""
+        if frame is not None:
+            k = min(max(int(frame), 0), self.num_frames - 1)
+            return FrameReference(joint_pos=self.joint_pos[k].copy(), joint_vel=self.derived.joint_vel[k].copy(),
+                                  root_quat=self.root_quat[k].copy(), support=self.support[k].astype(np.float64),
+                                  root_pos=self.root_pos[k].copy())
         from ddc.controller.reference import Reference
 
         return Reference(joint_pos=self.joint_pos.copy(), joint_vel=self.derived.joint_vel.copy(),
@@ -249,6 +282,7 @@ def derive(clip: Clip) -> Derived:
         dR = rots[a].T @ rots[b]  # body-frame rotation from frame a to b
         ang[k] = pin.log3(dR) / ((b - a) * dt)
     kp = np.zeros((T, len(kp_ids), 3))
+    kq = np.zeros((T, len(kp_ids), 4))
     bp = np.zeros((T, len(cb_ids), 3))
     bq = np.zeros((T, len(cb_ids), 4))
     com = np.zeros((T, 3))
@@ -257,12 +291,14 @@ def derive(clip: Clip) -> Derived:
         pin.framesForwardKinematics(model, data, q)
         for i, f in enumerate(kp_ids):
             kp[k, i] = data.oMf[f].translation
+            kq[k, i] = _quat_xyzw_to_wxyz(pin.Quaternion(data.oMf[f].rotation).coeffs())
         for i, f in enumerate(cb_ids):
             bp[k, i] = data.oMf[f].translation
             bq[k, i] = _quat_xyzw_to_wxyz(pin.Quaternion(data.oMf[f].rotation).coeffs())
         com[k] = pin.centerOfMass(model, data, q)
-    return Derived(joint_vel=jv, root_lin_vel=lin, root_ang_vel=ang, keypoint_pos=kp, body_pos=bp, body_quat=bq,
-                   com_pos=com)
+    ang_world = np.einsum("tij,tj->ti", rots, ang)
+    return Derived(joint_vel=jv, root_lin_vel=lin, root_ang_vel=ang, root_ang_vel_world=ang_world, keypoint_pos=kp,
+                   keypoint_quat=kq, body_pos=bp, body_quat=bq, com_pos=com)
 
 
 def clip_from_pinocchio(

@@ -8,9 +8,11 @@ import hashlib
 import json
 import os
 import pathlib
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 """Bumped whenever the generator's output for a given seed changes; part of the cache path."""
 
 
@@ -26,6 +28,15 @@ class GeneratorCfg:
     """Range (inclusive) of the first single-support frame."""
     ss_frames: tuple[int, ...] = (164, 170)
     """Range (inclusive) of the single-support window length in frames (≈ 3.3 s)."""
+    target_pelvis_range: tuple[float, ...] = (0.45, 0.78)
+    """Per-clip pelvis-height targets are drawn uniformly in the class bin ∩ this range (m). The bins'
+    outer edges are 0.38 / 0.78; the deep end starts at 0.45 for every class because the deep-squat /
+    high-foot corner is only feasible from about there, and a class whose feasible range is narrower
+    than its row's or column's would correlate the two axes (the card checks |r| < 0.1)."""
+    target_swing_range: tuple[float, ...] = (0.09, 0.56)
+    """Per-clip swing-foot-height targets are drawn uniformly in the class bin ∩ this range (m): the high
+    bin (0.48–0.67) is capped at 0.56 in every pelvis class, since a deep squat can hold the foot only
+    up to ≈ 0.53 m on average — the same reason as above."""
     stance_width: tuple[float, ...] = (0.20, 0.27)
     """Range of the lateral distance between the two ankle-roll origins in double support (m)."""
     lift_frames: tuple[int, ...] = (16, 22)
@@ -54,6 +65,13 @@ class GeneratorCfg:
     def digest(self) -> str:
         """sha256 of the canonical JSON of this config."""
         return _digest(dataclasses.asdict(self))
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> GeneratorCfg:
+        """The config a manifest recorded (JSON lists back to tuples; unknown keys ignored)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        kwargs: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items() if k in names}
+        return cls(**kwargs)
 
 
 def _digest(obj: object) -> str:

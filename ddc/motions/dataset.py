@@ -31,6 +31,8 @@ from ddc.motions.config import GENERATOR_VERSION, GeneratorCfg, MotionsCfg, cach
 from ddc.motions.splits import assign_splits
 
 MANIFEST = "manifest.json"
+FRAME_FIELDS = ("joint_pos", "joint_vel", "root_quat", "root_pos", "support")
+"""Default fields of `MotionSet.frames`."""
 
 
 def clip_id_of(cls: str, index: int) -> str:
@@ -158,10 +160,42 @@ class MotionSet:
     def __iter__(self) -> Iterator[ClipEntry]:
         return iter(self.entries)
 
+    @classmethod
+    def default(cls, *, build_missing: bool = True) -> MotionSet:
+        """The default 900-clip set (`open_motion_set` with no path): built on first use."""
+        return open_motion_set(None, build_missing=build_missing)
+
     def split(self, name: str) -> list[ClipEntry]:
+        """The entries of a split (``train``, ``val`` or ``test``), in manifest order."""
         if name not in ("train", "val", "test"):
             raise ValueError(f"unknown split {name!r}: expected train, val or test")
         return [e for e in self.entries if e.split == name]
+
+    def ids(self, split: str | None = None, *, clip_class: str | None = None, side: str | None = None) -> list[str]:
+        """Clip ids, optionally of one split, class and / or support side, in manifest order."""
+        pool = self.entries if split is None else self.split(split)
+        return [e.clip_id for e in pool
+                if (clip_class is None or e.clip_class == clip_class) and (side is None or e.side == side)]
+
+    def clips(self, split: str | None = None) -> Iterator[Clip]:
+        """The clips of a split (all with None), loaded lazily."""
+        for cid in self.ids(split):
+            yield self.clip(cid)
+
+    def frames(self, split: str | None = None, fields: tuple[str, ...] = FRAME_FIELDS) -> dict[str, np.ndarray]:
+        """Every frame of a split stacked, e.g. for sampling reference states: one (N, …) array per field
+        (clip fields, or `Derived` fields such as ``joint_vel`` or ``keypoint_pos``), plus ``clip`` (the
+        index into ``ids(split)``) and ``frame`` (the frame within its clip)."""
+        out: dict[str, list[np.ndarray]] = {f: [] for f in (*fields, "clip", "frame")}
+        for i, clip in enumerate(self.clips(split)):
+            for f in fields:
+                value = getattr(clip.derived, f) if hasattr(clip.derived, f) else getattr(clip, f, None)
+                if value is None:
+                    raise ValueError(f"unknown clip field {f!r}")
+                out[f].append(np.asarray(value))
+            out["clip"].append(np.full(clip.num_frames, i, np.int64))
+            out["frame"].append(np.arange(clip.num_frames, dtype=np.int64))
+        return {k: np.concatenate(v) if v else np.zeros((0,)) for k, v in out.items()}
 
     def clip(self, clip_id: str) -> Clip:
         if clip_id not in self.by_id:

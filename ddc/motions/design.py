@@ -12,19 +12,22 @@ A clip is double support → weight shift → single support on one leg → retu
   millimetres around the sole centre;
 - frames ``[ss_end, 249)``: both feet flat again; the CoM returns between the feet.
 
-How the swing foot is specified. Its keys are drawn as *leg joint angles*: a key pose so drawn is
-reachable and natural by construction (a Cartesian foot target behind a deep squat is not — the IK then
-turns the whole body about the support hip). The leg's path is a minimum-jerk joint-space track that
-starts at the leg's actual pose at lift-off and returns to it at touch-down (so lift-off and landing
-follow the arcs a knee and hip make, not straight lines). The IK, however, tracks the *sole centre* of
-that path in Cartesian space, relative to the pelvis origin in world axes, computed by forward
-kinematics under the designed pelvis orientation; near the floor it is blended (weight β: 0 on the
-floor, 1 in the air) with a floor-anchored target that rises vertically and keeps the foot flat.
+How the swing foot is specified. Its keys are drawn as *leg joint angles* (per class: which pose
+families, how far towards each family's extreme): a key pose so drawn is reachable and natural by
+construction (a Cartesian foot target behind a deep squat is not — the IK then turns the whole body
+about the support hip). The leg's path is a minimum-jerk joint-space track that starts at the leg's
+actual pose at lift-off and returns to it at touch-down (so lift-off and landing follow the arcs a knee
+and hip make, not straight lines), timed so its first and last swing stay under `LEG_SPEED`. The IK
+tracks the path's *sole centre* in the pelvis frame (it turns with the pelvis, so it stays reachable
+whatever attitude balance gives the pelvis); near the floor it is blended (weight β: 0 on the floor,
+1 in the air) with a floor-anchored target that rises vertically and keeps the foot flat.
 
 Hitting the class. The mean pelvis height is affine in the pelvis offset and is solved for exactly.
 For the swing foot, each frame's sole target is the segment from a low point (under the hip, a few
-centimetres off the floor) to the raw path point, at fraction λ ∈ [0, 1]: the mean sole height is affine
-in λ, so λ is solved for exactly too (λ > 1 means the drawn keys cannot reach the class: redraw).
+centimetres off the floor) to the raw path point, at fraction λ ∈ [0, 1]: given the pelvis attitude the
+mean sole height is affine in λ, so λ is solved for exactly too (λ > 1 means the drawn keys cannot reach
+the class: redraw). The generator first solves coarsely to learn where balance puts the pelvis
+(`Design.with_pelvis_motion`), then re-solves λ under that attitude.
 
 Every track is a chain of minimum-jerk segments (`trajectory.keyed`), so all targets are C².
 """
@@ -547,6 +550,8 @@ def sample_design(rng: np.random.Generator, cls: str, support: int, cfg: Generat
     T = cfg.num_frames
     frames = np.arange(T, dtype=np.float64)
     (p_lo, p_hi), (f_lo, f_hi) = classes.bin_range(cls)
+    p_lo, p_hi = max(p_lo, cfg.target_pelvis_range[0]), min(p_hi, cfg.target_pelvis_range[1])
+    f_lo, f_hi = max(f_lo, cfg.target_swing_range[0]), min(f_hi, cfg.target_swing_range[1])
     inset = 0.003
     pelvis_target = float(rng.uniform(p_lo + inset, p_hi - inset))
     swing_target = float(rng.uniform(f_lo + inset, f_hi - inset))

@@ -26,7 +26,6 @@ from ddc.robot import g1
 
 Array = npt.NDArray[np.float64]
 
-DEBUG = False
 LEG_DRAWS = 10
 """Leg-key draws per design (after its double support is solved)."""
 COARSE_STRIDE = 3
@@ -43,7 +42,6 @@ too small to close such a gap)."""
 PRECHECK_SLACK = 1.08
 """The pre-check passes a design whose lift λ (to reach its swing target) is at most this: the nominal
 lift-off pose makes the estimate a little off."""
-"""Swing-leg key draws per design before the design is given up."""
 CONSTRAINT_TOL = 1e-9
 """Max hard-constraint residual (m / rad) accepted from the IK at any frame."""
 
@@ -100,16 +98,9 @@ def solve_frames(
         if cfg is not None and vel_limit is not None and k >= 2 and k - 1 >= start:
             a, b, c = q[k - 2, 7:], q[k - 1, 7:], q[k, 7:]
             if np.any(np.abs(c - a) / (2.0 * dt) > vel_limit):
-                if DEBUG:
-                    ratio = np.abs(c - a) / (2.0 * dt) / g1.VELOCITY_LIMIT
-                    print(f"  vel {ratio.max():.2f} {g1.JOINT_NAMES[int(ratio.argmax())]} @ {k - 1} "
-                          f"ss {d.ss_start}-{d.ss_end} modes {d.params.get('modes')}")
                 return Solved(ok=False, reason="joint-velocity", failed_frame=k - 1)
             acc = np.abs(c - 2.0 * b + a) / dt**2
             if float(acc.max()) > cfg.max_joint_acc:
-                if DEBUG:
-                    print(f"  acc {acc.max():.0f} {g1.JOINT_NAMES[int(acc.argmax())]} @ {k - 1} "
-                          f"ss {d.ss_start}-{d.ss_end} modes {d.params.get('modes')}")
                 return Solved(ok=False, reason="joint-acceleration", failed_frame=k - 1)
     return Solved(ok=True, iters=iters / max(1, stop - start))
 
@@ -271,12 +262,6 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
             if hit:
                 bad = ["self-collision"]
                 m = dataclasses.replace(m, self_collision_frames=1, first_collision=hit)
-        if bad and DEBUG:
-            print(
-                "rejected", bad, m.worst, m.first_collision, design.params["modes"],
-                f"acc {m.max_joint_acc:.0f} vel {m.max_joint_vel_fraction:.2f} P {m.pelvis_height:.3f} "
-                f"F {m.swing_height:.3f}",
-            )
         if bad:
             rejections.update(bad)
             continue

@@ -22,7 +22,9 @@ the previous frame, followed by an exact projection onto the hard constraints:
   is what makes the joint trajectories smooth.
 - **Joint limits**: a barrier that is zero outside a band inside each limit and grows as depth^1.5 in
   residual form (w·d³ in cost), so its gradient and curvature are continuous and Gauss–Newton does not
-  chatter across the band edge; plus a hard clip at the (slightly shrunk) limits as a backstop.
+  chatter across the band edge; plus a hard clip at the (slightly shrunk) limits as a backstop. The
+  same barrier keeps a flexed hip from adducting into the pelvis shell (`COUPLED_LIMITS`, a linear
+  joint-space limit measured on the real meshes).
 
 A QP with CoM inequalities would buy little: the CoM *target* is chosen inside the support polygon with
 a margin, so an equality is both simpler and exactly as safe.

@@ -18,7 +18,7 @@ def measure_clip(clip: Clip, cfg: GeneratorCfg | None = None) -> ClipMeasures:
 
 def check_set(ms: MotionSet, cfg: GeneratorCfg | None = None) -> list[str]:
     """One line per problem (empty: every clip valid)."""
-    cfg = cfg or GeneratorCfg(**ms.manifest.get("generator", {})) if cfg is None else cfg
+    cfg = cfg if cfg is not None else GeneratorCfg.from_dict(ms.manifest.get("generator", {}))
     problems = []
     for e in ms.entries:
         path = ms.root / e.file

@@ -166,3 +166,70 @@ def test_clear_errors(small_set: pathlib.Path, tmp_path: pathlib.Path) -> None:
         open_motion_set(tmp_path)
     meta = json.loads((small_set / "manifest.json").read_text())
     assert meta["config_hash"]
+
+
+def test_frame_reference_ids_and_frames(small_set: pathlib.Path) -> None:
+    from ddc.motions import MotionSet
+
+    ms = open_motion_set(small_set)
+    test_ids = ms.ids("test")
+    assert test_ids == [e.clip_id for e in ms.split("test")]
+    assert set(ms.ids("train")) | set(ms.ids("val")) | set(test_ids) == set(ms.ids())
+    assert all(ms.by_id[c].side == "left" for c in ms.ids(side="left"))
+    clip = ms.clip(test_ids[0])
+    start, _ = clip.ss_window
+    r = clip.reference(start + 10)
+    np.testing.assert_array_equal(r.joint_pos, clip.joint_pos[start + 10])
+    np.testing.assert_allclose(r.joint_vel, (clip.joint_pos[start + 11] - clip.joint_pos[start + 9]) * 25.0)
+    np.testing.assert_array_equal(r.root_quat, clip.root_quat[start + 10])
+    stance = 0 if clip.side == "left" else 1
+    assert r.support[stance] == 1.0 and r.support[1 - stance] == 0.0  # single support
+    np.testing.assert_array_equal(clip.reference(10_000).joint_pos, clip.joint_pos[-1])  # clamped past the end
+    d = clip.derived
+    assert d.keypoint_quat.shape == (249, 12, 4) and d.body_quat.shape == (249, 14, 4)
+    np.testing.assert_allclose(np.linalg.norm(d.keypoint_quat, axis=-1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(d.keypoint_quat[:, 0], clip.root_quat, atol=1e-12)  # keypoint 0 = pelvis
+    frames = ms.frames("val", fields=("joint_pos", "keypoint_pos"))
+    n = sum(ms.clip(c).num_frames for c in ms.ids("val"))
+    assert frames["joint_pos"].shape == (n, 29) and frames["keypoint_pos"].shape == (n, 12, 3)
+    k = 300
+    np.testing.assert_array_equal(frames["joint_pos"][k],
+                                  ms.clip(ms.ids("val")[frames["clip"][k]]).joint_pos[frames["frame"][k]])
+    assert MotionSet.default is not None
+
+
+def test_ams_stance_as_index_and_missing_file(small_set: pathlib.Path, tmp_path: pathlib.Path) -> None:
+    ms = open_motion_set(small_set)
+    clip = ms.clip(ms.entries[1].clip_id)
+    ams = {"root_trans_offset": clip.root_pos, "root_rot": clip.root_quat[:, [1, 2, 3, 0]], "dof": clip.joint_pos,
+           "fps": 50.0, "stance_leg": 0 if clip.side == "left" else 1}
+    path = tmp_path / "one.pkl"
+    path.write_bytes(pickle.dumps(ams))
+    (loaded,) = load_ams(path)
+    assert loaded.side == clip.side and loaded.num_frames == clip.num_frames
+    np.testing.assert_allclose(loaded.root_quat, clip.root_quat, atol=1e-12)
+    with pytest.raises(MotionError, match="no such AMS file"):
+        load_ams(tmp_path / "nope.pkl")
+    bad = dict(ams, root_rot=np.where(np.arange(len(clip.root_pos))[:, None] == 7, np.nan, ams["root_rot"]))
+    path.write_bytes(pickle.dumps(bad))
+    with pytest.raises(MotionError, match="root_rot contains NaN"):
+        load_ams(path)
+
+
+def test_clip_file_with_a_bad_field_names_it(small_set: pathlib.Path, tmp_path: pathlib.Path) -> None:
+    ms = open_motion_set(small_set)
+    src = ms.root / ms.entries[0].file
+    with np.load(src) as z:
+        arrays = {k: z[k] for k in z.files}
+    from ddc.motions.clip import write_npz
+
+    broken = tmp_path / "broken.npz"
+    write_npz(broken, {k: v for k, v in arrays.items() if k != "joint_pos"})
+    with pytest.raises(MotionError, match="missing field 'joint_pos'"):
+        load_clip(broken)
+    write_npz(broken, {**arrays, "fps": np.array(30.0)})
+    with pytest.raises(MotionError, match="fps is 30"):
+        load_clip(broken)
+    write_npz(broken, {**arrays, "joint_pos": arrays["joint_pos"][:, :27]})
+    with pytest.raises(MotionError, match=r"joint_pos has shape \(249, 27\)"):
+        load_clip(broken)
