@@ -31,6 +31,6 @@ def test_demo_writes_a_recording_with_the_expected_entities(tmp_path: pathlib.Pa
                      "dyncom/rdot_y", "truth/com_z", "control/mode_id"):
         assert expected in entities, sorted(entities)
     com_z = rv.scalar_values(rec.temporal["truth/com_z"])
-    assert len(com_z) > 100  # several seconds at 50 Hz
+    assert len(com_z) > 50  # over a second of truth at 50 Hz (the viewer starts last, after loading meshes)
     assert np.all((com_z > 0.4) & (com_z < 1.0))  # a standing robot in the band: CoM at hip height
     assert "world/robot/pelvis" in rec.static  # the mesh is logged once, statically
