@@ -12,11 +12,7 @@
 from __future__ import annotations
 
 import itertools
-import os
 import pathlib
-import signal
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -26,22 +22,7 @@ import numpy as np
 
 from ddc.bench.model import mj_step_rate
 from ddc.bench.timing import per_call_seconds, table
-
-
-def _start(endpoint: str, *args: str) -> subprocess.Popen[bytes]:
-    env = dict(os.environ, DDC_ZENOH_CONNECT=endpoint, DDC_ZENOH_LISTEN="tcp/127.0.0.1:0", DDC_ZENOH_MODE="peer")
-    return subprocess.Popen([sys.executable, "-m", "ddc", *args], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
-
-
-def _stop(proc: subprocess.Popen[bytes]) -> None:
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+from ddc.runtime.spawn import spawn_role, stop_role
 
 
 def _wait(cond: Any, timeout: float = 60.0) -> bool:
@@ -59,8 +40,8 @@ def realtime_latency(session: Any, endpoint: str, seconds: float) -> np.ndarray:
     from ddc.schemas import crc
     from ddc.sim_worker.env import SimEnv
 
-    proc = _start(endpoint, "control", "--mode", "realtime", "--robot", "bench", "--policy", "hold",
-                  "--autostart", "--ramp-time", "0.2", "--report-every", "0")
+    proc = spawn_role(("control", "--mode", "realtime", "--robot", "bench", "--policy", "hold",
+                       "--autostart", "--ramp-time", "0.2", "--report-every", "0"), endpoint)
     try:
         node = Node(session, robot="bench")
         sent: dict[int, float] = {}
@@ -110,7 +91,7 @@ def realtime_latency(session: Any, endpoint: str, seconds: float) -> np.ndarray:
             lat = [got[k] - sent[k] for k in sent if k >= measuring_from and k in got]
         return np.asarray(lat)
     finally:
-        _stop(proc)
+        stop_role(proc)
 
 
 def lockstep_rate(session: Any, endpoint: str, k: int, ticks: int) -> float:
@@ -120,8 +101,8 @@ def lockstep_rate(session: Any, endpoint: str, k: int, ticks: int) -> float:
     from ddc.schemas.messages import Episode, Operator
 
     robot = f"bench{k}"
-    sim = _start(endpoint, "sim", "--mode", "lockstep", "--robot", robot, "--num-envs", str(k))
-    ctl = _start(endpoint, "control", "--mode", "lockstep", "--robot", robot, "--policy", "hold")
+    sim = spawn_role(("sim", "--mode", "lockstep", "--robot", robot, "--num-envs", str(k)), endpoint)
+    ctl = spawn_role(("control", "--mode", "lockstep", "--robot", robot, "--policy", "hold"), endpoint)
     try:
         node = Node(session, robot=robot)
         count = [0, 0.0, 0.0]
@@ -147,8 +128,8 @@ def lockstep_rate(session: Any, endpoint: str, k: int, ticks: int) -> float:
         node.close()
         return ticks / (count[2] - count[1])
     finally:
-        _stop(sim)
-        _stop(ctl)
+        stop_role(sim)
+        stop_role(ctl)
 
 
 def write_mlp(path: pathlib.Path, hidden: int = 512, *, seed: int = 0, scale: float = 1.0,

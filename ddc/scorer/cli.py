@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import pathlib
 import re
 import subprocess
@@ -71,16 +70,16 @@ def make_jobs(cfg: ScoreCfg, clips: Sequence[Any], cfg_hash: str) -> tuple[list[
 
 
 def start_workers(cfg: ScoreCfg, endpoint: str, log_dir: pathlib.Path) -> list[subprocess.Popen[bytes]]:
-    env = dict(os.environ, DDC_ZENOH_CONNECT=endpoint, DDC_ZENOH_LISTEN="tcp/127.0.0.1:0", DDC_ZENOH_MODE="peer")
+    from ddc.runtime.spawn import spawn_role
+
     kwargs = json.dumps({"num_envs": cfg.envs, "motions_dir": cfg.motions or None})
     procs = []
     log_dir.mkdir(parents=True, exist_ok=True)
     for i in range(cfg.workers):
         log = (log_dir / f"worker{i}.log").open("wb")
-        procs.append(subprocess.Popen(
-            [sys.executable, "-m", "ddc", "score", "worker", "--executor", "ddc.scorer.runner:make_executor",
-             "--executor-kwargs", kwargs, "--batch", "--capacity", str(cfg.envs), "--worker-id", f"local{i}"],
-            env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True))
+        procs.append(spawn_role(
+            ["score", "worker", "--executor", "ddc.scorer.runner:make_executor", "--executor-kwargs", kwargs,
+             "--batch", "--capacity", str(cfg.envs), "--worker-id", f"local{i}"], endpoint, stdout=log))
         log.close()
     return procs
 

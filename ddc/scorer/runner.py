@@ -21,7 +21,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -152,6 +151,7 @@ class TrialRunner:
 
     def start(self) -> None:
         from ddc.runtime.session import ZenohCfg, free_tcp_endpoint, open_session, start_router, wait_for_endpoint
+        from ddc.runtime.spawn import spawn_role
         from ddc.runtime.topics import Node, list_alive
 
         if self._endpoint is None:
@@ -159,8 +159,6 @@ class TrialRunner:
             self._router = start_router(self._endpoint)
             if not wait_for_endpoint(self._endpoint, 30.0):
                 raise RuntimeError("the scorer's Zenoh router did not come up")
-        env = dict(os.environ, DDC_ZENOH_CONNECT=self._endpoint, DDC_ZENOH_LISTEN="tcp/127.0.0.1:0",
-                   DDC_ZENOH_MODE="peer")
         common = ["--mode", "lockstep", "--robot", self.robot]
         argvs = [
             ["sim", *common, "--num-envs", str(self.num_envs)],
@@ -170,8 +168,7 @@ class TrialRunner:
         for argv in argvs:
             log = tempfile.TemporaryFile()  # noqa: SIM115 - a file, not a pipe: a chatty child never blocks
             self._logs.append(log)
-            self._procs.append(subprocess.Popen([sys.executable, "-m", "ddc", *argv], env=env,
-                                                stdout=log, stderr=subprocess.STDOUT, start_new_session=True))
+            self._procs.append(spawn_role(argv, self._endpoint, stdout=log))
         self._session = open_session(ZenohCfg(connect=(self._endpoint,)))
         self._node = Node(self._session, robot=self.robot)
         self._node.subscribe("truth_batch", self._collect)

@@ -4,16 +4,15 @@ typed Zenoh node for the test itself to drive and observe them."""
 from __future__ import annotations
 
 import contextlib
-import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
 from ddc.runtime.session import ZenohCfg, free_tcp_endpoint, open_session, start_router, wait_for_endpoint
+from ddc.runtime.spawn import kill_role, spawn_role, stop_role
 from ddc.runtime.topics import Node
 
 WAIT_S = 60.0
@@ -43,10 +42,7 @@ class Stack:
         return Node(self.session, robot=robot)
 
     def start(self, name: str, *args: str) -> subprocess.Popen[str]:
-        env = dict(os.environ, DDC_ZENOH_CONNECT=self.endpoint, DDC_ZENOH_LISTEN="tcp/127.0.0.1:0",
-                   DDC_ZENOH_MODE="peer", PYTHONUNBUFFERED="1")
-        proc = subprocess.Popen([sys.executable, "-m", "ddc", *args], stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True)
+        proc = spawn_role(args, self.endpoint, stdout=subprocess.PIPE, text=True)
         lines: list[str] = []
         self.outputs[name] = lines
         threading.Thread(target=lambda: lines.extend(proc.stdout or []), daemon=True).start()
@@ -57,21 +53,10 @@ class Stack:
         return "".join(self.outputs.get(name, []))
 
     def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
-        proc = self.procs[name]
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, sig)
-        proc.wait(timeout=30)
+        kill_role(self.procs[name], sig)
 
     def stop(self, name: str, timeout: float = 30.0) -> int:
-        proc = self.procs[name]
-        if proc.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            return proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            return proc.wait(timeout=10)
+        return stop_role(self.procs[name], timeout)
 
     def close(self) -> None:
         for name in list(self.procs):
