@@ -16,7 +16,8 @@ class ControlCfg:
     robot: str = ""
     """Robot name in the topic keys; default ``g1`` (realtime) or ``sim0`` (lockstep)."""
     policy: str = "hold"
-    """Policy: a built-in (hold, playback, balance) or the path of an exported ONNX actor."""
+    """Policy: a built-in (hold, playback, balance), the path of an exported ONNX actor, or another method's
+    adapter ``MODULE:FACTORY`` / ``PATH.py:FACTORY`` (see ddc.controller.adapters)."""
     clip: str = "hold"
     """Realtime: reference clip id to track (``hold`` = the default stand); lockstep takes it from
     each episode message."""

@@ -161,9 +161,15 @@ BUILTIN: dict[str, object] = {"hold": HoldPolicy, "playback": PlaybackPolicy, "b
 
 
 def load_policy(name_or_path: str) -> Policy:
-    """A built-in by name (``hold``, ``playback``, ``balance`` once registered) or an ONNX file."""
+    """A built-in by name (``hold``, ``playback``, ``balance``), an ONNX file with the project's contract, or
+    another method's adapter, ``MODULE:FACTORY`` / ``PATH.py:FACTORY`` (`controller.adapters`)."""
+    from ddc.controller.adapters import is_adapter_spec, load_adapter
+
     if name_or_path in BUILTIN:
         return BUILTIN[name_or_path]()  # type: ignore[operator,no-any-return]
     if name_or_path.endswith(".onnx") or pathlib.Path(name_or_path).is_file():
         return OnnxPolicy(name_or_path)
-    raise ValueError(f"unknown policy {name_or_path!r}: expected one of {sorted(BUILTIN)} or a path to an .onnx file")
+    if is_adapter_spec(name_or_path):
+        return load_adapter(name_or_path)
+    raise ValueError(f"unknown policy {name_or_path!r}: expected one of {sorted(BUILTIN)}, a path to an .onnx "
+                     "file, or an adapter MODULE:FACTORY / PATH.py:FACTORY")

@@ -42,12 +42,18 @@ def code_version() -> str:
 
 def policy_identity(policy: str) -> tuple[str, str, str]:
     """(name shown in reports, policy hash, the policy argument a controller takes)."""
+    from ddc.controller.adapters import adapter_file_hash, is_adapter_spec
     from ddc.controller.policies import load_policy
 
     path = pathlib.Path(policy)
     if path.is_file():
         loaded = load_policy(str(path))  # checks the contract now, before any process starts
         return path.stem, loaded.identity(), str(path.resolve())
+    if is_adapter_spec(policy):  # another method's adapter: identified by what it runs and by its source
+        head, _, attr = policy.rpartition(":")
+        arg = f"{pathlib.Path(head).resolve()}:{attr}" if head.endswith(".py") else policy
+        loaded = load_policy(arg)
+        return loaded.name, f"{loaded.identity()}+{adapter_file_hash(arg)}", arg
     loaded = load_policy(policy)
     return policy, loaded.identity(), policy
 

@@ -13,7 +13,8 @@ class ScoreCfg:
     """Score policies on the benchmark under one protocol."""
 
     policy: tuple[str, ...] = ("playback",)
-    """Policies to score: built-ins (playback, balance, hold) and/or exported .onnx actors."""
+    """Policies to score: built-ins (playback, balance, hold), exported .onnx actors, and/or other methods'
+    adapters ``MODULE:FACTORY`` / ``PATH.py:FACTORY`` (ddc.controller.adapters)."""
     split: Literal["train", "val", "test"] = "test"
     """Motion-set split: val for checkpoint selection, test for reports."""
     protocol: Literal["clean", "noisy"] = "clean"

@@ -95,3 +95,23 @@ def test_checkpoint_sweep_scores_onnx_checkpoints_and_picks_one(motions: pathlib
     assert sweep["best"]["step"] in (1000, 2000)
     assert (ckpts / "sweep" / "sweep.png").stat().st_size > 1000
     assert "best checkpoint" in proc.stdout
+
+
+def test_another_methods_adapter_is_scored_through_the_controller_process(motions: pathlib.Path,
+                                                                          tmp_path: pathlib.Path) -> None:
+    import numpy as np
+
+    from tests.controller.test_adapters import adapter_file, write_linear
+
+    model = write_linear(tmp_path / "legs.onnx", np.zeros((44, 12)), np.zeros(12))  # legs at the default
+    spec = f"{adapter_file(tmp_path, model)}:make"
+    out = tmp_path / "adapter"
+    score(motions, out, "--policy", spec, "--policy", "playback", "--envs", "2", "--limit", "2")
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["policies"]) == {"legs-only:legs", "playback"}
+    trials = [t for t in results["trials"] if t["policy"] == "legs-only:legs"]
+    assert len(trials) == 2 and all(t["policy_hash"].startswith("legs-only:") for t in trials)
+    # a different policy from playback, graded on the same clips: the trajectories differ
+    by_clip = {(t["policy"], t["clip_id"]): t for t in results["trials"]}
+    assert any(by_clip[("legs-only:legs", t["clip_id"])]["e_pos_mm"] != by_clip[("playback", t["clip_id"])]["e_pos_mm"]
+               for t in trials)
