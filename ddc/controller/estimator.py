@@ -66,6 +66,17 @@ class EstimatorCfg:
     """Joint-median residual (rad/s) between reported velocities and the encoder difference that is not
     counted as noise: fast motion within a period (measured with exact velocities: ≤ 0.04 on the stand and
     on clips; the noisy protocol's give ≈ 0.22)."""
+    velocity_lag_limit: float = 0.8
+    """Measured age (control ticks) of the reported joint velocities beyond which they are not used: older
+    than the encoder difference, which is the mean velocity of the last period (half a tick old) and
+    noise-free. The noisy protocol's one-step delay measures 1.1–1.4 on clips; exact velocities 0.2–0.6
+    (the motors' 200 Hz PD makes the motion within a period more than constant acceleration)."""
+    velocity_lag_window: int = 50
+    """Control ticks (the forgetting horizon) over which the lag is estimated (1 s at 50 Hz): lift-off and
+    touchdown transients move a shorter estimate of exact velocities up to ≈ 1 tick."""
+    velocity_lag_prior: float = 0.3
+    """Weight (rad/s, as a root of summed squared velocity change) of the prior "the reported velocities
+    are current" in the lag estimate: a stance with joints barely accelerating keeps the prior."""
     noise_window: int = 25
     """Control ticks over which the sensor-noise statistics take their median (0.5 s at 50 Hz)."""
     noise_warmup: int = 2
@@ -114,8 +125,8 @@ class EstimatorCfg:
     """The same in double support, where the legs' PD, not the commanded wrench, holds much of the load."""
 
     def __post_init__(self) -> None:
-        if self.noise_window < 1 or self.noise_warmup < 0:
-            raise ValueError("EstimatorCfg: noise_window must be ≥ 1 and noise_warmup ≥ 0")
+        if self.noise_window < 1 or self.velocity_lag_window < 1 or self.noise_warmup < 0:
+            raise ValueError("EstimatorCfg: noise_window and velocity_lag_window must be ≥ 1, noise_warmup ≥ 0")
         positive = ("dt", "fd_velocity_std", "velocity_residual_floor", "imu_tilt_std", "imu_tilt_tau",
                     "gyro_bias_tau", "imu_std", "sole_tilt_std", "sole_gate", "sole_trust", "cmp_error_std",
                     "cmp_error_std_double")
@@ -199,12 +210,18 @@ class JointVelocityFilter:
 
     def reset(self) -> None:
         self._q_prev: Array | None = None
+        self._fd_prev: Array | None = None
         self._ticks = 0
         self._residual.reset()
+        self._srd = 0.0
+        self._sdd = 0.0
         self.reported_variance = 0.0
         """Measured variance (rad²/s²) of the reported joint velocities (0: found exact)."""
+        self.lag = 0.0
+        """Measured age (control ticks) of the reported joint velocities (0: current)."""
         self.trust = 1.0
-        """Weight (0–1) of the reported velocity in the estimate, ``σ²_fd / (σ²_fd + σ̂²_obs)``."""
+        """Weight (0–1) of the reported velocity in the estimate: ``σ²_fd / (σ²_fd + σ̂²_obs)``, and 0 when the
+        reported velocity is found older than the encoder difference (`lag` above `velocity_lag_limit`)."""
 
     def update(self, q: Array, dq_obs: Array) -> Array:
         """The joint velocity estimate (29,) at this tick."""
@@ -219,10 +236,29 @@ class JointVelocityFilter:
             # makes the current and the mean velocity disagree honestly
             med = self._residual.push(_median((dq_obs - fd) ** 2))
             self.reported_variance = max(med / _CHI2_MEDIAN_1 - self._var_floor, 0.0)
-            self.trust = self._var_fd / (self._var_fd + self.reported_variance)
+            if self._fd_prev is not None:
+                self.lag = self._update_lag(dq_obs - fd, fd - self._fd_prev)
+            noise_trust = self._var_fd / (self._var_fd + self.reported_variance)
+            self.trust = noise_trust if self.lag <= self.cfg.velocity_lag_limit else 0.0
+        self._fd_prev = fd
         if self.trust >= 1.0:
             return dq_obs.copy()
         return np.asarray(fd + self.trust * (dq_obs - fd))
+
+    def _update_lag(self, residual: Array, change: Array) -> float:
+        """Age (ticks) of the reported velocity, by least squares over joints and a forgetting window.
+
+        The encoder difference ``fd_t`` is the velocity half a tick ago; a velocity ``λ`` ticks old is, to
+        first order, ``fd_t + (½ − λ)(fd_t − fd_{t−1})``. So the residual ``q̇_obs − fd_t`` regressed on the
+        change ``fd_t − fd_{t−1}`` has slope ``½ − λ``; white noise on ``q̇_obs`` is uncorrelated with the
+        encoders and only widens the estimate. A prior of ``λ = 0`` worth `velocity_lag_prior` of squared
+        change keeps a quasi-static stance (no change to regress on) at the current-velocity assumption."""
+        keep = 1.0 - 1.0 / self.cfg.velocity_lag_window
+        self._srd = keep * self._srd + float(residual @ change)
+        self._sdd = keep * self._sdd + float(change @ change)
+        prior = self.cfg.velocity_lag_prior**2
+        slope = (self._srd + 0.5 * prior) / (self._sdd + prior)
+        return max(0.5 - slope, 0.0)
 
 
 class TiltFilter:

@@ -72,6 +72,8 @@ def test_helpers() -> None:
         EstimatorCfg(sole_tilt_std=0.0)
     with pytest.raises(ValueError):
         EstimatorCfg(noise_window=0)
+    with pytest.raises(ValueError):
+        EstimatorCfg(velocity_lag_window=0)
 
 
 def test_exact_sensors_pass_through_unchanged() -> None:
@@ -104,6 +106,25 @@ def test_noisy_joint_velocities_come_from_the_encoders() -> None:
     assert f.trust < 0.1
     assert f.reported_variance == pytest.approx(0.2**2, rel=0.5)
     assert est_rms < 0.3 * raw_rms
+
+
+@pytest.mark.parametrize("delay", [0, 1, 2])
+def test_the_age_of_the_reported_velocities_is_measured(delay: int) -> None:
+    """Exact but late velocities (a filtered derivative, a slow bus): their age is measured from the encoders
+    alone, and velocities older than the encoder difference are not used."""
+    f = JointVelocityFilter(EstimatorCfg())
+    stream = motion(300)
+    errors = []
+    for k, (p, _) in enumerate(stream):
+        late = stream[max(k - delay, 0)][0].dq
+        v = f.update(p.q, late)
+        errors.append(v - p.dq)
+    assert f.lag == pytest.approx(delay, abs=0.25)
+    assert f.trust == (1.0 if delay == 0 else 0.0)
+    if delay:  # the encoder difference (half a tick old) is closer to the current velocity than the late one
+        late_rms = float(np.sqrt(np.mean(np.square([stream[k - delay][0].dq - stream[k][0].dq
+                                                    for k in range(100, 300)]))))
+        assert float(np.sqrt(np.mean(np.square(errors[100:])))) < 0.75 * late_rms
 
 
 @pytest.mark.parametrize(("orientation_std", "level"), [(0.025, 1.0), (0.0125, 0.5), (0.0, 0.0)])
