@@ -26,9 +26,12 @@ def main(*, policy: str = "playback", envs: int = 8, workers: int = 2, limit: in
     with tempfile.TemporaryDirectory() as tmp:
         cfg = ScoreCfg(policy=(policy,), split="test", protocol="clean", out=pathlib.Path(tmp), envs=envs,
                        workers=workers, limit=n, resume=False, motions=motions)
-        t0 = time.perf_counter()
+        t0 = time.time()
         records, _ = run(cfg, quiet=False)
-        wall = time.perf_counter() - t0
+        wall = time.time() - t0
+        stored = sorted(f.stat().st_mtime for f in (pathlib.Path(tmp) / "store").glob("*.json"))
+    first, last = (stored[0] - t0, stored[-1] - t0) if stored else (wall, wall)
+    steady = (len(stored) - 1) / (last - first) if len(stored) > 1 and last > first else 0.0
     ticks = n * 249
     bound_1 = ticks * 4 / raw
     cores = os.cpu_count() or 1
@@ -39,6 +42,9 @@ def main(*, policy: str = "playback", envs: int = 8, workers: int = 2, limit: in
         ("physics-only bound, 1 core", f"{bound_1:.1f} s", f"{n} × 249 ticks × 4 steps; ratio {wall / bound_1:.2f}×"),
         (f"physics-only bound, {cores} cores", f"{bound_1 / cores:.1f} s", f"ratio {wall / (bound_1 / cores):.2f}×"),
         ("throughput", f"{ticks / wall:,.0f} env-ticks/s", f"limit {raw / 4:,.0f} per core"),
+        ("first result stored after", f"{first:.1f} s", "process start-up + the first batch"),
+        ("steady state (first → last result)", f"{steady * 249:,.0f} env-ticks/s",
+         f"{steady * 249 / (raw / 4):.2f}× the one-core limit; last result at {last:.1f} s"),
     ]
     print(table(rows, "ddc bench score — the real path: lockstep sim workers + controllers over Zenoh"))
     return 0
