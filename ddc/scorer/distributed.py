@@ -1579,33 +1579,31 @@ def _on_signals(handler: Callable[[], None]) -> None:
         signal.signal(sig, _handle)
 
 
-def _parser(prog: str, description: str, cfg_cls: type) -> argparse.ArgumentParser:
-    from ddc.cfgcli import add_config_args
+def _parse(prog: str, description: str, cfg_cls: type, argv: Sequence[str] | None) -> tuple[Any, Any]:
+    """Parse ``cfg_cls``, the ``--zenoh-*`` flags and ``--log-level``; set up logging; (args, config).
+    Raises ValueError for a config its dataclass refuses."""
+    from ddc.cfgcli import add_config_args, config_from_args
     from ddc.runtime.session import add_zenoh_args
 
     parser = argparse.ArgumentParser(prog=prog, description=description)
     add_config_args(parser, cfg_cls)
     add_zenoh_args(parser)
     parser.add_argument("--log-level", default="INFO", help="logging level (default: INFO)")
-    return parser
+    args = parser.parse_args(None if argv is None else list(argv))
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    return args, config_from_args(cfg_cls, args)
 
 
 def coordinator_main(argv: Sequence[str] | None = None) -> int:
     """``ddc score coordinator``: run one sweep over a job file; exit 0 when every job is stored, 1 when
     the sweep ended incomplete (failed jobs, timeout, interrupted), 2 on bad arguments."""
-    from ddc.cfgcli import config_from_args
     from ddc.runtime.session import open_session, zenoh_cfg_from_args
 
-    parser = _parser(
-        "ddc score coordinator",
-        "Hand the jobs of a scoring sweep out to scoring workers over Zenoh and store their results; "
-        "jobs already in the store are skipped, so an interrupted sweep resumes.",
-        CoordinatorCfg,
-    )
-    args = parser.parse_args(None if argv is None else list(argv))
-    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
-        cfg = config_from_args(CoordinatorCfg, args)
+        args, cfg = _parse("ddc score coordinator",
+                           "Hand the jobs of a scoring sweep out to scoring workers over Zenoh and store their "
+                           "results; jobs already in the store are skipped, so an interrupted sweep resumes.",
+                           CoordinatorCfg, argv)
         if cfg.jobs is None:
             raise ValueError("--jobs is required")
         jobs = load_jobs(cfg.jobs)
@@ -1628,19 +1626,12 @@ def coordinator_main(argv: Sequence[str] | None = None) -> int:
 def worker_main(argv: Sequence[str] | None = None) -> int:
     """``ddc score worker --executor module:function``: serve scoring coordinators until told to stop or
     none is left; exit 0, or 2 on bad arguments / an executor that cannot be loaded."""
-    from ddc.cfgcli import config_from_args
     from ddc.runtime.session import open_session, zenoh_cfg_from_args
 
-    parser = _parser(
-        "ddc score worker",
-        "Take scoring jobs from coordinators over Zenoh, run the executor on each (module:function, "
-        "job -> JSON-able dict), publish the results.",
-        WorkerCfg,
-    )
-    args = parser.parse_args(None if argv is None else list(argv))
-    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
-        cfg = config_from_args(WorkerCfg, args)
+        args, cfg = _parse("ddc score worker",
+                           "Take scoring jobs from coordinators over Zenoh, run the executor on each "
+                           "(module:function, job -> JSON-able dict), publish the results.", WorkerCfg, argv)
         executor = _cfg_executor(cfg)
     except (ValueError, ImportError, AttributeError) as exc:
         print(f"ddc score worker: {exc}", file=sys.stderr)
