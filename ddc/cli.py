@@ -12,6 +12,7 @@ import sys
 # verb -> (module with a ``main(argv)``, one-line summary)
 VERBS: dict[str, tuple[str, str]] = {
     "launch": ("ddc.runtime.cli", "start every role of a stack file as its own process"),
+    "secure": ("ddc.runtime.secure_cli", "certificates, TLS and access control for a stack's Zenoh network"),
     "sim": ("ddc.sim_worker.cli", "MuJoCo sim worker (realtime or lockstep) over Zenoh"),
     "control": ("ddc.controller.cli", "the G1 LowCmd loop: observation, policy, safety"),
     "view": ("ddc.scorer.view_cli", "live Rerun view of a robot stream"),

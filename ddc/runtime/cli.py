@@ -45,7 +45,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ddc launch: error: {exc}", file=sys.stderr)
         return EXIT_BAD_STACK
     if cfg.router_only:
-        return run_router(cfg.router_endpoint)
+        if cfg.router_config is not None and not cfg.router_config.is_file():
+            print(f"ddc launch: error: router config {cfg.router_config} does not exist", file=sys.stderr)
+            return EXIT_BAD_STACK
+        return run_router(cfg.router_endpoint, config_file=cfg.router_config)
     if args.stack is None:
         parser.print_usage(sys.stderr)
         print("ddc launch: error: a stack file is required (or --router-only)", file=sys.stderr)

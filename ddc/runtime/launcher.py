@@ -59,6 +59,7 @@ from typing import IO, TextIO
 
 from ddc.runtime.session import (
     DEFAULT_ROUTER_ENDPOINT,
+    ENV_CONFIG,
     ENV_CONNECT,
     ENV_LISTEN,
     ENV_MODE,
@@ -102,6 +103,9 @@ class LaunchCfg:
     """Validate the stack file and its wiring, print the plan, start nothing."""
     router_only: bool = False
     """Run just a Zenoh router on --router-endpoint (default tcp/127.0.0.1:7447) until interrupted."""
+    router_config: pathlib.Path | None = None
+    """With --router-only: a Zenoh JSON5 config file for the router (e.g. ``router.json5`` of
+    ``ddc secure init``: TLS with client certificates and access control)."""
     watchdog: bool = True
     """Run the watchdog process that kills every role's process group if the launcher dies."""
 
@@ -142,6 +146,11 @@ def role_env(
     env[ENV_MODE] = stack.zenoh.mode
     env[ENV_CONNECT] = ",".join((endpoint, *stack.zenoh.connect))
     env[ENV_LISTEN] = ",".join(stack.zenoh.listen)
+    secured = stack.zenoh.role_config(role.name)
+    if secured is not None:  # a client of the router, with its own certificate (see runtime.security)
+        env[ENV_MODE] = "client"
+        env[ENV_LISTEN] = ""
+        env[ENV_CONFIG] = str(secured.resolve())
     env[ENV_STACK] = stack.name
     env[ENV_ROLE] = role.name
     env["PYTHONUNBUFFERED"] = "1"  # stream lines as they are printed, not when a buffer fills
@@ -151,6 +160,13 @@ def role_env(
         env["PYTHONPATH"] = os.pathsep.join([root, *paths])
     env.update(role.env)
     return env
+
+
+def _free_port_endpoint(endpoint: str, host: str) -> str:
+    """``endpoint`` (port 0) with a free port: ``tls/localhost:0`` -> ``tls/localhost:40123``."""
+    proto = endpoint.split("/", 1)[0]
+    port = free_tcp_endpoint(host or "127.0.0.1").rpartition(":")[2]
+    return f"{proto}/{host or '127.0.0.1'}:{port}"
 
 
 def exit_text(rc: int | None) -> str:
@@ -468,7 +484,9 @@ class Launcher:
         if router:
             spec = RoleSpec(
                 name=ROUTER_ROLE,
-                argv=("ddc", "launch", "--router-only", "--router-endpoint", endpoint),
+                argv=("ddc", "launch", "--router-only", "--router-endpoint", endpoint)
+                + (("--router-config", str((self.stack.zenoh.security / "router.json5").resolve()))
+                   if self.stack.zenoh.security is not None else ()),
                 restart="on-failure",
                 max_restarts=5,
                 backoff_s=0.5,
@@ -491,7 +509,7 @@ class Launcher:
         except ValueError:
             host, port = "", -1
         if port == 0:
-            endpoint = free_tcp_endpoint(host or "127.0.0.1")
+            endpoint = _free_port_endpoint(endpoint, host)
         self.endpoint = endpoint
         self._make_children(endpoint, use_router)
         old_handlers = self._install_signals()
@@ -655,13 +673,15 @@ def run(cfg: LaunchCfg, stack: Stack, *, out: TextIO | None = None, err: TextIO 
     return Launcher(stack, cfg, out=out, err=err).run()
 
 
-def run_router(endpoint: str | None = None, *, out: TextIO | None = None) -> int:
-    """Run a Zenoh router on ``endpoint`` in this process until SIGINT/SIGTERM/SIGHUP; returns 0."""
+def run_router(endpoint: str | None = None, *, out: TextIO | None = None,
+               config_file: pathlib.Path | None = None) -> int:
+    """Run a Zenoh router on ``endpoint`` (with ``config_file`` loaded first, if given) in this process until
+    SIGINT/SIGTERM/SIGHUP; returns 0."""
     out = out or sys.stdout
     endpoint = endpoint or DEFAULT_ROUTER_ENDPOINT
     host, port = endpoint_host_port(endpoint)
     if port == 0:
-        endpoint = free_tcp_endpoint(host or "127.0.0.1")
+        endpoint = _free_port_endpoint(endpoint, host)
     stop = threading.Event()
 
     def _on_signal(_signum: int, _frame: FrameType | None) -> None:
@@ -672,7 +692,7 @@ def run_router(endpoint: str | None = None, *, out: TextIO | None = None) -> int
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             old[sig] = signal.signal(sig, _on_signal)
     try:
-        session = start_router(router_cfg(endpoint))
+        session = start_router(dataclasses.replace(router_cfg(endpoint), config_file=config_file))
         try:
             print(f"zenoh router {session.info.zid()} listening on {endpoint}", file=out, flush=True)
             while not stop.wait(0.2):

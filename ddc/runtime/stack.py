@@ -126,10 +126,20 @@ class StackZenohCfg:
     """Listen endpoints of the roles (peers learn them by gossip and link directly)."""
     connect: tuple[str, ...] = ()
     """Extra endpoints the roles connect to, after the router endpoint."""
+    security: pathlib.Path | None = None
+    """Folder made by ``ddc secure init`` (relative to the stack file): the router takes its
+    ``router.json5`` (TLS with client certificates, access control), each role its ``<role>.json5`` and
+    runs as a Zenoh client; the endpoint must be ``tls/``."""
 
     def __post_init__(self) -> None:
         # reuse ZenohCfg's endpoint/mode validation
         ZenohCfg(mode=self.mode, connect=(self.endpoint, *self.connect), listen=self.listen)
+        if self.security is not None and not self.endpoint.startswith("tls/"):
+            raise ValueError(f"a secured stack needs a tls/ endpoint (e.g. tls/localhost:7447), got {self.endpoint!r}")
+
+    def role_config(self, role: str) -> pathlib.Path | None:
+        """The Zenoh config file of ``role`` in a secured stack (None if the stack is not secured)."""
+        return None if self.security is None else self.security / f"{role}.json5"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -160,7 +170,7 @@ class Stack:
 # --------------------------------------------------------------------------------------------
 
 _TOP_KEYS = {"name", "description", "grace_s", "zenoh", "role"}
-_ZENOH_KEYS = {"router", "endpoint", "mode", "listen", "connect"}
+_ZENOH_KEYS = {"router", "endpoint", "mode", "listen", "connect", "security"}
 _ROLE_KEYS = {
     "name", "argv", "env", "cwd", "restart", "max_restarts", "backoff_s", "backoff_max_s", "required",
     "stop_signal", "interactive", "publishes", "subscribes", "description",
@@ -188,7 +198,7 @@ def _str_list(value: Any, where: str) -> tuple[str, ...]:
     return tuple(value)
 
 
-def _parse_zenoh(table: Any) -> StackZenohCfg:
+def _parse_zenoh(table: Any, base_dir: pathlib.Path | None = None) -> StackZenohCfg:
     if not isinstance(table, dict):
         raise StackError(f"[zenoh] must be a table, got {table!r}")
     _check_keys(table, _ZENOH_KEYS, "[zenoh]")
@@ -205,6 +215,11 @@ def _parse_zenoh(table: Any) -> StackZenohCfg:
     for k in ("listen", "connect"):
         if k in table:
             kwargs[k] = _str_list(table[k], f"[zenoh] {k}")
+    if "security" in table:
+        folder = pathlib.Path(_typed(table["security"], str, "[zenoh] security")).expanduser()
+        if not folder.is_absolute() and base_dir is not None:
+            folder = base_dir / folder
+        kwargs["security"] = folder
     try:
         return StackZenohCfg(**kwargs)
     except ValueError as exc:
@@ -282,11 +297,11 @@ def parse_stack(data: Mapping[str, Any], *, path: pathlib.Path | None = None) ->
     grace_s = float(_typed(data.get("grace_s", 5.0), int | float, f"{where}: grace_s"))
     if grace_s < 0:
         raise StackError(f"{where}: grace_s must be >= 0")
-    zenoh_cfg = _parse_zenoh(data["zenoh"]) if "zenoh" in data else StackZenohCfg()
+    base_dir = path.parent if path else None
+    zenoh_cfg = _parse_zenoh(data["zenoh"], base_dir) if "zenoh" in data else StackZenohCfg()
     role_tables = data.get("role", [])
     if not isinstance(role_tables, list):
         raise StackError(f"{where}: roles are written [[role]] (an array of tables)")
-    base_dir = path.parent if path else None
     roles = tuple(_parse_role(t, i, base_dir) for i, t in enumerate(role_tables))
     seen: set[str] = set()
     for r in roles:
@@ -295,6 +310,12 @@ def parse_stack(data: Mapping[str, Any], *, path: pathlib.Path | None = None) ->
         seen.add(r.name)
     if sum(r.interactive for r in roles) > 1:
         raise StackError(f"{where}: at most one role may be interactive")
+    if zenoh_cfg.security is not None:
+        needed = [zenoh_cfg.security / "router.json5", *(zenoh_cfg.role_config(r.name) for r in roles)]
+        missing = [str(f.name) for f in needed if f is not None and not f.is_file()]
+        if missing:
+            raise StackError(f"{where}: [zenoh] security folder {zenoh_cfg.security} lacks {missing}; make them "
+                             f"with `ddc secure init {zenoh_cfg.security} --role <name> ...` (one per role)")
     return Stack(name=name, roles=roles, zenoh=zenoh_cfg, grace_s=grace_s, path=path)
 
 
