@@ -19,7 +19,7 @@ def main(argv: list[str] | None = None) -> int:
     lp.add_argument("--envs", type=int, nargs="*", default=[1, 16], help="lockstep batch sizes K")
     sc = sub.add_parser("score", help="wall time to score the test split vs its physics-only lower bound")
     sc.add_argument("--policy", default="playback", help="policy to score (built-in or .onnx)")
-    sc.add_argument("--envs", type=int, default=8, help="envs per lockstep sim worker")
+    sc.add_argument("--envs", type=int, default=24, help="envs per lockstep sim worker")
     sc.add_argument("--workers", type=int, default=2, help="scoring workers (sim + controller pairs)")
     sc.add_argument("--limit", type=int, default=0, help="only the first N test clips (0: all 90)")
     sc.add_argument("--motions", default="", help="motion-set folder (default: the built default set)")

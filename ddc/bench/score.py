@@ -14,7 +14,7 @@ from ddc.bench.model import mj_step_rate
 from ddc.bench.timing import table
 
 
-def main(*, policy: str = "playback", envs: int = 8, workers: int = 2, limit: int = 0, motions: str = "") -> int:
+def main(*, policy: str = "playback", envs: int = 24, workers: int = 2, limit: int = 0, motions: str = "") -> int:
     from ddc.scorer.cli import run
     from ddc.scorer.clips import split_clips
     from ddc.scorer.config import ScoreCfg
@@ -31,7 +31,8 @@ def main(*, policy: str = "playback", envs: int = 8, workers: int = 2, limit: in
         wall = time.time() - t0
         stored = sorted(f.stat().st_mtime for f in (pathlib.Path(tmp) / "store").glob("*.json"))
     first, last = (stored[0] - t0, stored[-1] - t0) if stored else (wall, wall)
-    steady = (len(stored) - 1) / (last - first) if len(stored) > 1 and last > first else 0.0
+    later = len(stored) - workers * envs  # trials of the batches after each worker's first one
+    steady = later * 249 / (last - first) if later > 0 and last > first else None
     ticks = n * 249
     bound_1 = ticks * 4 / raw
     cores = os.cpu_count() or 1
@@ -43,8 +44,9 @@ def main(*, policy: str = "playback", envs: int = 8, workers: int = 2, limit: in
         (f"physics-only bound, {cores} cores", f"{bound_1 / cores:.1f} s", f"ratio {wall / (bound_1 / cores):.2f}×"),
         ("throughput", f"{ticks / wall:,.0f} env-ticks/s", f"limit {raw / 4:,.0f} per core"),
         ("first result stored after", f"{first:.1f} s", "process start-up + the first batch"),
-        ("steady state (first → last result)", f"{steady * 249:,.0f} env-ticks/s",
-         f"{steady * 249 / (raw / 4):.2f}× the one-core limit; last result at {last:.1f} s"),
+        ("steady state (later batches)", "n/a" if steady is None else f"{steady:,.0f} env-ticks/s",
+         "one batch per worker: no steady state" if steady is None
+         else f"{steady / (raw / 4):.2f}× the one-core limit; last result at {last:.1f} s"),
     ]
     print(table(rows, "ddc bench score — the real path: lockstep sim workers + controllers over Zenoh"))
     return 0

@@ -21,10 +21,12 @@ class ScoreCfg:
     """clean: one deterministic run per clip; noisy: seeds 0–9 with observation noise."""
     out: pathlib.Path = pathlib.Path("runs/score")
     """Output folder: results.json, results.csv, report.md, PNGs, and the per-trial result store."""
-    envs: int = 8
-    """Envs per lockstep sim worker (one batched message per tick for all of them)."""
-    workers: int = 1
-    """Local scoring workers (each a sim worker + controller pair); 2 uses both cores of this machine; 0
+    envs: int = 24
+    """Envs per lockstep sim worker (one batched message per tick for all of them). On this 2-core machine
+    `ddc bench score` (90 clips, 2 workers) measured 25.2 / 20.6 / 26.1 s at 8 / 23 / 45 envs."""
+    workers: int = 2
+    """Local scoring workers (each a sim worker + controller pair); 2 uses both cores of this machine (3, 4
+    and 6 workers measured slower: each adds two processes' start-up); 0
     starts none and waits for workers on other machines (`ddc score worker`, see --listen)."""
     listen: str = ""
     """Zenoh endpoint of this run's router (default: a free loopback port); e.g. tcp/0.0.0.0:7447 so that

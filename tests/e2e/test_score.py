@@ -118,11 +118,12 @@ def test_another_methods_adapter_is_scored_through_the_controller_process(motion
 
 
 def test_bench_score_reports_wall_time_against_the_physics_bound(motions: pathlib.Path) -> None:
-    proc = subprocess.run([sys.executable, "-m", "ddc", "bench", "score", "--motions", str(motions), "--limit", "2",
+    proc = subprocess.run([sys.executable, "-m", "ddc", "bench", "score", "--motions", str(motions), "--limit", "3",
                            "--envs", "2", "--workers", "1"], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     out = proc.stdout
-    for row in ("raw mj_step (same run)", "score 2 test clips, playback", "physics-only bound, 1 core",
-                "first result stored after", "steady state (first → last result)"):
+    for row in ("raw mj_step (same run)", "score 3 test clips, playback", "physics-only bound, 1 core",
+                "first result stored after", "steady state (later batches)"):
         assert row in out, row
-    assert "2 trials, 1 worker(s) × 2 envs" in out
+    assert "3 trials, 1 worker(s) × 2 envs" in out
+    assert "one batch per worker" not in out  # two batches: the second gives a steady-state rate
