@@ -127,3 +127,4 @@ def test_bench_score_reports_wall_time_against_the_physics_bound(motions: pathli
         assert row in out, row
     assert "3 trials, 1 worker(s) × 2 envs" in out
     assert "one batch per worker" not in out  # two batches: the second gives a steady-state rate
+    assert "per lockstep tick, 2 envs, playback, in one process" in out and "all stages, one process" in out
