@@ -28,7 +28,7 @@ def tick_stages(policy: str, envs: int, motions: str = "", ticks: int = 60) -> d
     from ddc.scorer.clips import split_clips
     from ddc.scorer.runner import clip_episode
     from ddc.sim_worker.config import SimCfg
-    from ddc.sim_worker.env import SimEnv
+    from ddc.sim_worker.env import SimEnv, truth_rows
     from ddc.sim_worker.node import env_cfg, lowstate_batch
 
     clip = split_clips("test", motions or None)[0].clip_id
@@ -46,7 +46,7 @@ def tick_stages(policy: str, envs: int, motions: str = "", ticks: int = 60) -> d
     for n in range(ticks):
         now = 0.02 * (n + 1)
         t0 = time.perf_counter()
-        truth = codec.encode(SimTruthBatch.from_messages([e.truth() for e in sims]))
+        truth = codec.encode(truth_rows(sims))
         state = codec.encode(lowstate_batch(sims, epochs))
         t1 = time.perf_counter()
         batch = codec.decode(state, LowStateBatch)

@@ -22,7 +22,9 @@ spring-damper, like the harness robots hang in when they boot; it can be switche
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -32,7 +34,7 @@ from ddc.robot import g1, plant
 from ddc.robot.kinematics import quat_wxyz_to_matrix
 from ddc.schemas import crc
 from ddc.schemas.build import lowcmd_from_targets
-from ddc.schemas.messages import NUM_MOTORS, LowCmd, LowState, SimTruth
+from ddc.schemas.messages import LowCmd, LowState, LowStateBatch, SimTruth, SimTruthBatch
 
 __all__ = ["BandCfg", "EnvCfg", "SimEnv", "lowcmd_from_targets"]
 
@@ -216,73 +218,101 @@ class SimEnv:
     def lowstate(self, *, reserve: npt.NDArray[np.uint32] | None = None, with_crc: bool = True) -> LowState:
         """The robot's LowState now, with ``reserve`` words (lockstep stamps) and the CRC set (skip the CRC
         with ``with_crc=False`` when the caller sets it for a whole batch at once)."""
-        d, idx = self.data, self.index
-        q = np.zeros(NUM_MOTORS, np.float32)
-        dq = np.zeros(NUM_MOTORS, np.float32)
-        ddq = np.zeros(NUM_MOTORS, np.float32)
-        tau = np.zeros(NUM_MOTORS, np.float32)
-        q[: g1.NUM_DOF] = d.qpos[idx.qpos_adr]
-        dq[: g1.NUM_DOF] = d.qvel[idx.dof_adr]
-        ddq[: g1.NUM_DOF] = d.qacc[idx.dof_adr]
-        tau[: g1.NUM_DOF] = d.actuator_force[idx.actuator_id]
-        quat = d.sensordata[idx.imu_quat_adr : idx.imu_quat_adr + 4].astype(np.float32)
-        quat /= np.linalg.norm(quat)
-        mode = np.zeros(NUM_MOTORS, np.uint8)
-        mode[: g1.NUM_DOF] = self._enabled
-        temp = np.full((NUM_MOTORS, 2), 40, np.int16)
-        vol = np.full(NUM_MOTORS, 48.0, np.float32)
-        msg = LowState.make_unchecked(
-            version=np.zeros(2, np.uint32),
-            mode_pr=0,
-            mode_machine=self.cfg.mode_machine,
-            tick=int(round(d.time * 1000.0)) & 0xFFFFFFFF,
-            imu_quaternion=quat,
-            imu_gyroscope=d.sensordata[idx.imu_gyro_adr : idx.imu_gyro_adr + 3].astype(np.float32),
-            imu_accelerometer=d.sensordata[idx.imu_acc_adr : idx.imu_acc_adr + 3].astype(np.float32),
-            imu_rpy=_rpy(d.qpos[3:7]).astype(np.float32),
-            imu_temperature=40,
-            motor_mode=mode,
-            q=q,
-            dq=dq,
-            ddq=ddq,
-            tau_est=tau,
-            motor_temperature=temp,
-            vol=vol,
-            sensor=np.zeros((NUM_MOTORS, 2), np.uint32),
-            motorstate=np.zeros(NUM_MOTORS, np.uint32),
-            motor_reserve=np.zeros((NUM_MOTORS, 4), np.uint32),
-            wireless_remote=np.zeros(40, np.uint8),
-            reserve=np.zeros(4, np.uint32) if reserve is None else reserve,
-            crc=0,
-        )
+        rows = _zero_rows(LowStateBatch, 1)
+        self.write_lowstate(rows, 0, reserve)
+        msg = LowState.make_unchecked(**{n: _item(rows[n]) for n, _ in LowState.schema()})
         return crc.with_crc(msg) if with_crc else msg
+
+    def write_lowstate(self, rows: dict[str, Any], i: int, reserve: npt.NDArray[np.uint32] | None = None) -> None:
+        """Write the LowState now into row ``i`` of a `LowStateBatch`'s zeroed field arrays (no CRC): how a
+        lockstep worker builds one batch for K envs without K messages in between."""
+        d, idx, n = self.data, self.index, g1.NUM_DOF
+        rows["q"][i, :n] = d.qpos[idx.qpos_adr]
+        rows["dq"][i, :n] = d.qvel[idx.dof_adr]
+        rows["ddq"][i, :n] = d.qacc[idx.dof_adr]
+        rows["tau_est"][i, :n] = d.actuator_force[idx.actuator_id]
+        quat = d.sensordata[idx.imu_quat_adr : idx.imu_quat_adr + 4].astype(np.float32)
+        rows["imu_quaternion"][i] = quat / np.linalg.norm(quat)
+        rows["imu_gyroscope"][i] = d.sensordata[idx.imu_gyro_adr : idx.imu_gyro_adr + 3]
+        rows["imu_accelerometer"][i] = d.sensordata[idx.imu_acc_adr : idx.imu_acc_adr + 3]
+        rows["imu_rpy"][i] = _rpy(d.qpos[3:7])
+        rows["mode_machine"][i] = self.cfg.mode_machine
+        rows["tick"][i] = int(round(d.time * 1000.0)) & 0xFFFFFFFF
+        rows["imu_temperature"][i] = 40
+        rows["motor_mode"][i, :n] = self._enabled
+        rows["motor_temperature"][i] = 40
+        rows["vol"][i] = 48.0
+        if reserve is not None:
+            rows["reserve"][i] = reserve
 
     def truth(self) -> SimTruth:
         """The simulator's ground truth now."""
+        rows = _zero_rows(SimTruthBatch, 1)
+        self.write_truth(rows, 0)
+        return SimTruth.make_unchecked(**{n: _item(rows[n]) for n, _ in SimTruth.schema()})
+
+    def write_truth(self, rows: dict[str, Any], i: int) -> None:
+        """Write the ground truth now into row ``i`` of a `SimTruthBatch`'s field arrays (`_zero_rows`:
+        ``episode_id`` is a list until the batch is made)."""
         m, d = self.model, self.data
         mujoco.mj_subtreeVel(m, d)
         R = quat_wxyz_to_matrix(d.qpos[3:7])
         touch = self.index.foot_touch_adr
-        feet = self._names["feet"]
-        return SimTruth.make_unchecked(
-            sim_time=float(d.time),
-            tick=int(self.tick),
-            com_pos=d.subtree_com[self.index.root_body].copy(),
-            com_vel=d.subtree_linvel[self.index.root_body].copy(),
-            base_pos=d.qpos[0:3].copy(),
-            base_quat=d.qpos[3:7] / np.linalg.norm(d.qpos[3:7]),
-            base_lin_vel=d.qvel[0:3].copy(),
-            base_ang_vel=R @ d.qvel[3:6],
-            body_pos=d.xpos[self._names["critic"]].copy(),
-            body_quat=d.xquat[self._names["critic"]].copy(),
-            keypoint_pos=d.xpos[self._names["keypoint"]].copy(),
-            foot_force_z=np.array([d.sensordata[touch[0]], d.sensordata[touch[1]]]),
-            foot_pos=d.xpos[feet].copy(),
-            foot_quat=d.xquat[feet].copy(),
-            qpos=d.qpos.copy(),
-            qvel=d.qvel.copy(),
-            episode_id=self.episode_id,
-        )
+        names = self._names
+        rows["sim_time"][i] = d.time
+        rows["tick"][i] = self.tick
+        rows["com_pos"][i] = d.subtree_com[self.index.root_body]
+        rows["com_vel"][i] = d.subtree_linvel[self.index.root_body]
+        rows["base_pos"][i] = d.qpos[0:3]
+        rows["base_quat"][i] = d.qpos[3:7] / np.linalg.norm(d.qpos[3:7])
+        rows["base_lin_vel"][i] = d.qvel[0:3]
+        rows["base_ang_vel"][i] = R @ d.qvel[3:6]
+        rows["body_pos"][i] = d.xpos[names["critic"]]
+        rows["body_quat"][i] = d.xquat[names["critic"]]
+        rows["keypoint_pos"][i] = d.xpos[names["keypoint"]]
+        rows["foot_force_z"][i] = (d.sensordata[touch[0]], d.sensordata[touch[1]])
+        rows["foot_pos"][i] = d.xpos[names["feet"]]
+        rows["foot_quat"][i] = d.xquat[names["feet"]]
+        rows["qpos"][i] = d.qpos
+        rows["qvel"][i] = d.qvel
+        rows["episode_id"][i] = self.episode_id
+
+
+def lowstate_rows(envs: Sequence[SimEnv], reserves: Sequence[npt.NDArray[np.uint32] | None]) -> LowStateBatch:
+    """The K envs' LowStates as one batch (CRCs not set: the caller sets them for the batch at once)."""
+    rows = _zero_rows(LowStateBatch, len(envs))
+    for i, (env, reserve) in enumerate(zip(envs, reserves)):
+        env.write_lowstate(rows, i, reserve)
+    return LowStateBatch.make_unchecked(**rows)
+
+
+def truth_rows(envs: Sequence[SimEnv]) -> SimTruthBatch:
+    """The K envs' ground truth as one batch."""
+    rows = _zero_rows(SimTruthBatch, len(envs))
+    for i, env in enumerate(envs):
+        env.write_truth(rows, i)
+    rows["episode_id"] = tuple(rows["episode_id"])
+    return SimTruthBatch.make_unchecked(**rows)
+
+
+def _zero_rows(batch: type[LowStateBatch] | type[SimTruthBatch], k: int) -> dict[str, Any]:
+    """Fresh, writable all-zero field arrays of a K-env batch (string fields: a list to fill)."""
+    rows = dict(batch.raw_zeros(k).__dict__)
+    for name, value in rows.items():
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = True  # fresh arrays this function owns
+        elif isinstance(value, tuple):
+            rows[name] = list(value)
+    return rows
+
+
+def _item(value: Any) -> Any:
+    """Row 0 of a K = 1 batch field: an array row (a view), a Python scalar, or a string."""
+    if isinstance(value, (tuple, list)):
+        return value[0]
+    if value.ndim == 1:
+        return value[0].item()
+    return value[0]
 
 
 def _rpy(quat: npt.ArrayLike) -> npt.NDArray[np.float64]:

@@ -38,10 +38,9 @@ from ddc.schemas.messages import (
     LowStateBatch,
     Operator,
     SimStatus,
-    SimTruthBatch,
 )
 from ddc.sim_worker.config import SimCfg
-from ddc.sim_worker.env import BandCfg, EnvCfg, SimEnv
+from ddc.sim_worker.env import BandCfg, EnvCfg, SimEnv, lowstate_rows, truth_rows
 
 log = logging.getLogger("ddc.sim")
 
@@ -194,9 +193,7 @@ def _run_realtime(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
 
 def lowstate_batch(envs: list[SimEnv], epochs: list[int]) -> LowStateBatch:
     """The K envs' stamped LowStates as one batch, CRCs computed for the whole batch at once."""
-    states = [env.lowstate(reserve=lockstep_stamp(env.tick, epoch), with_crc=False)
-              for env, epoch in zip(envs, epochs)]
-    return crc.with_crc(LowStateBatch.from_messages(states))
+    return crc.with_crc(lowstate_rows(envs, [lockstep_stamp(env.tick, epoch) for env, epoch in zip(envs, epochs)]))
 
 
 def _run_lockstep(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
@@ -213,7 +210,7 @@ def _run_lockstep(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
 
     def publish_state() -> None:
         # truth first: a scorer holds tick n's truth before the controller can answer tick n
-        node.publish("truth_batch", SimTruthBatch.from_messages([e.truth() for e in envs]))
+        node.publish("truth_batch", truth_rows(envs))
         node.publish("lowstate_batch", lowstate_batch(envs, epochs))
         stats.states_published += 1
 
