@@ -26,6 +26,9 @@ class ControlCfg:
     protocol: Literal["clean", "noisy"] = "clean"
     """Observation protocol: clean, or noisy (OU IMU-orientation error on gyro and projected gravity,
     one-step-delayed joint-velocity noise; seeded by each episode's seed)."""
+    noise: tuple[str, ...] = ()
+    """Noisy protocol: overrides of its magnitudes, NAME=VALUE (names of ddc.controller.noise.NoiseCfg, e.g.
+    orientation_std=0 to switch the IMU attitude error off for an ablation)."""
     autostart: bool = False
     """Start the policy as soon as the ramp to the default pose ends (otherwise wait for an
     operator `start`)."""
@@ -43,6 +46,12 @@ class ControlCfg:
     def __post_init__(self) -> None:
         if self.ramp_time < 0 or self.stale_periods < 1 or self.duration < 0:
             raise ValueError("ramp_time ≥ 0, stale_periods ≥ 1 and duration ≥ 0 are required")
+        if self.noise:
+            from ddc.controller.noise import noise_cfg
+
+            if self.protocol != "noisy":
+                raise ValueError("--noise overrides need --protocol noisy")
+            noise_cfg(self.noise)  # a bad override is refused before anything starts
 
     @property
     def robot_name(self) -> str:

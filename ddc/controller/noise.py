@@ -17,6 +17,7 @@ differentiated 14-bit encoders at 50 Hz (0.2 rad/s). Each episode's noise is see
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +47,23 @@ class NoiseCfg:
             raise ValueError("NoiseCfg: dt and correlation times must be positive")
         if min(self.orientation_std, self.gyro_bias_std, self.dof_vel_std) < 0:
             raise ValueError("NoiseCfg: standard deviations must be ≥ 0")
+
+
+def noise_cfg(overrides: Sequence[str] = ()) -> NoiseCfg:
+    """The noisy protocol's `NoiseCfg` with ``NAME=VALUE`` overrides, e.g. ``("orientation_std=0",)`` for an
+    ablation without the IMU attitude error; raises ValueError naming a bad override."""
+    fields = {f.name for f in dataclasses.fields(NoiseCfg)}
+    changes: dict[str, float] = {}
+    for item in overrides:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or name not in fields:
+            raise ValueError(f"noise override {item!r}: expected NAME=VALUE with NAME one of {sorted(fields)}")
+        try:
+            changes[name] = float(value)
+        except ValueError:
+            raise ValueError(f"noise override {item!r}: {value!r} is not a number") from None
+    return NoiseCfg(**changes)
 
 
 def _ou_step(x: np.ndarray, rng: np.random.Generator, std: float, tau: float, dt: float) -> np.ndarray:

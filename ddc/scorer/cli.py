@@ -71,7 +71,8 @@ def make_jobs(cfg: ScoreCfg, clips: Sequence[Any], cfg_hash: str) -> tuple[list[
             for seed in PROTOCOL_SEEDS[cfg.protocol]:
                 jobs.append(ScoreJob.create(policy_hash=phash, clip_id=clip.clip_id, seed=seed, config_hash=cfg_hash,
                                             policy=arg, protocol=cfg.protocol,
-                                            payload={"split": cfg.split, "class": clip.clip_class}))
+                                            payload={"split": cfg.split, "class": clip.clip_class,
+                                                     **({"noise": list(cfg.noise)} if cfg.noise else {})}))
     return jobs, names
 
 
@@ -126,7 +127,7 @@ def run(cfg: ScoreCfg, *, quiet: bool = False) -> tuple[list[Any], Any]:
     clips = split_clips(cfg.split, cfg.motions or None)
     if cfg.limit:
         clips = clips[: cfg.limit]
-    cfg_hash = config_hash(cfg.protocol, cfg.envs)
+    cfg_hash = config_hash(cfg.protocol, cfg.envs, noise=cfg.noise)
     jobs, names = make_jobs(cfg, clips, cfg_hash)
     store_dir = cfg.out / "store"
     if not cfg.resume and store_dir.exists():
@@ -178,7 +179,8 @@ def run(cfg: ScoreCfg, *, quiet: bool = False) -> tuple[list[Any], Any]:
               file=sys.stderr)
     records = records_from_store(store, jobs, names, cfg, version)
     meta = {"command": " ".join(["ddc", "score", *sys.argv[2:]]) if sys.argv[1:2] == ["score"] else "",
-            "wall_time_s": round(time.monotonic() - t0, 1), "envs_per_worker": cfg.envs, "workers": cfg.workers}
+            "wall_time_s": round(time.monotonic() - t0, 1), "envs_per_worker": cfg.envs, "workers": cfg.workers,
+            **({"noise_overrides": " ".join(cfg.noise)} if cfg.noise else {})}
     files = write_report(records, cfg.out, title=f"Single-leg balance benchmark — {cfg.split}, {cfg.protocol}",
                          meta=meta)
     return records, files

@@ -19,6 +19,10 @@ class ScoreCfg:
     """Motion-set split: val for checkpoint selection, test for reports."""
     protocol: Literal["clean", "noisy"] = "clean"
     """clean: one deterministic run per clip; noisy: seeds 0–9 with observation noise."""
+    noise: tuple[str, ...] = ()
+    """Noisy protocol: overrides of its magnitudes, NAME=VALUE (ddc.controller.noise.NoiseCfg), e.g.
+    ``--noise orientation_std=0 --noise gyro_bias_std=0`` to see which sensor error a policy is sensitive to;
+    covered by the config hash, so such results never mix with the standard protocol's."""
     out: pathlib.Path = pathlib.Path("runs/score")
     """Output folder: results.json, results.csv, report.md, PNGs, and the per-trial result store."""
     envs: int = 24
@@ -47,6 +51,12 @@ class ScoreCfg:
             raise ValueError("give at least one --policy")
         if self.envs < 1 or self.workers < 0 or self.limit < 0:
             raise ValueError("--envs must be ≥ 1, --workers and --limit ≥ 0")
+        if self.noise:
+            from ddc.controller.noise import noise_cfg
+
+            if self.protocol != "noisy":
+                raise ValueError("--noise overrides need --protocol noisy")
+            noise_cfg(self.noise)
 
 
 def score_cfg(**changes: object) -> ScoreCfg:

@@ -74,12 +74,14 @@ def nominal_base_height() -> float:
     return float(stand_qpos()[2])
 
 
-def config_hash(protocol: str, num_envs: int, extra: dict[str, Any] | None = None) -> str:
-    """Hash of everything that changes a trial's outcome besides policy, clip and seed."""
-    from ddc.controller.noise import NoiseCfg
+def config_hash(protocol: str, num_envs: int, extra: dict[str, Any] | None = None,
+                noise: Sequence[str] = ()) -> str:
+    """Hash of everything that changes a trial's outcome besides policy, clip and seed (``noise``: the
+    noisy protocol's overrides, `controller.noise.noise_cfg`)."""
+    from ddc.controller.noise import noise_cfg
     from ddc.scorer.metrics import DEFAULT_CFG
 
-    payload = {"protocol": protocol, "noise": vars(NoiseCfg()) if protocol == "noisy" else None,
+    payload = {"protocol": protocol, "noise": vars(noise_cfg(noise)) if protocol == "noisy" else None,
                "metrics": vars(DEFAULT_CFG), "dt": 0.02, "physics_dt": 0.005, **(extra or {})}
     del num_envs  # batch size does not change results (see module docstring)
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -122,11 +124,12 @@ class TrialRunner:
     """One lockstep sim worker + one controller process for a (policy, protocol), K envs."""
 
     def __init__(self, policy: str, protocol: str = "clean", *, num_envs: int = 8, endpoint: str | None = None,
-                 motions_dir: str | None = None, timeout_s: float = 600.0) -> None:
+                 motions_dir: str | None = None, timeout_s: float = 600.0, noise: Sequence[str] = ()) -> None:
         if protocol not in PROTOCOL_SEEDS:
             raise ValueError(f"unknown protocol {protocol!r}: expected one of {sorted(PROTOCOL_SEEDS)}")
         self.policy = policy
         self.protocol = protocol
+        self.noise = tuple(noise)
         self.num_envs = num_envs
         self.motions_dir = motions_dir
         self.timeout_s = timeout_s
@@ -149,6 +152,16 @@ class TrialRunner:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def role_argvs(self) -> list[list[str]]:
+        """The ``ddc`` arguments of the sim worker and the controller this runner starts."""
+        common = ["--mode", "lockstep", "--robot", self.robot]
+        return [
+            ["sim", *common, "--num-envs", str(self.num_envs)],
+            ["control", *common, "--policy", self.policy, "--protocol", self.protocol, "--report-every", "0"]
+            + [f"--noise={item}" for item in self.noise]
+            + (["--motions", self.motions_dir] if self.motions_dir else []),
+        ]
+
     def start(self) -> None:
         from ddc.runtime.session import ZenohCfg, free_tcp_endpoint, open_session, start_router, wait_for_endpoint
         from ddc.runtime.spawn import spawn_role
@@ -159,12 +172,7 @@ class TrialRunner:
             self._router = start_router(self._endpoint)
             if not wait_for_endpoint(self._endpoint, 30.0):
                 raise RuntimeError("the scorer's Zenoh router did not come up")
-        common = ["--mode", "lockstep", "--robot", self.robot]
-        argvs = [
-            ["sim", *common, "--num-envs", str(self.num_envs)],
-            ["control", *common, "--policy", self.policy, "--protocol", self.protocol, "--report-every", "0"]
-            + (["--motions", self.motions_dir] if self.motions_dir else []),
-        ]
+        argvs = self.role_argvs()
         for argv in argvs:
             log = tempfile.TemporaryFile()  # noqa: SIM115 - a file, not a pipe: a chatty child never blocks
             self._logs.append(log)
@@ -280,12 +288,12 @@ class TrialExecutor:
     def __init__(self, num_envs: int = 8, motions_dir: str | None = None) -> None:
         self.num_envs = num_envs
         self.motions_dir = motions_dir or None
-        self.runners: dict[tuple[str, str], TrialRunner] = {}
+        self.runners: dict[tuple[str, str, tuple[str, ...]], TrialRunner] = {}
 
-    def runner(self, policy: str, protocol: str) -> TrialRunner:
-        key = (policy, protocol)
+    def runner(self, policy: str, protocol: str, noise: tuple[str, ...] = ()) -> TrialRunner:
+        key = (policy, protocol, noise)
         if key not in self.runners:
-            r = TrialRunner(policy, protocol, num_envs=self.num_envs, motions_dir=self.motions_dir)
+            r = TrialRunner(policy, protocol, num_envs=self.num_envs, motions_dir=self.motions_dir, noise=noise)
             r.start()
             self.runners[key] = r
         return self.runners[key]
@@ -295,11 +303,12 @@ class TrialExecutor:
         from ddc.scorer.report import json_safe
 
         out: dict[int, dict[str, Any]] = {}
-        groups: dict[tuple[str, str], list[int]] = {}
+        groups: dict[tuple[str, str, tuple[str, ...]], list[int]] = {}
         for i, job in enumerate(jobs):
-            groups.setdefault((job.policy, job.protocol), []).append(i)
-        for (policy, protocol), idx in groups.items():
-            runner = self.runner(policy, protocol)
+            noise = tuple(json.loads(job.payload_json or "{}").get("noise", ()))
+            groups.setdefault((job.policy, job.protocol, noise), []).append(i)
+        for (policy, protocol, noise), idx in groups.items():
+            runner = self.runner(policy, protocol, noise)
             trials = runner.run([(jobs[i].clip_id, int(jobs[i].seed)) for i in idx])
             for i, trial in zip(idx, trials):
                 ep = runner.episode(trial.clip_id)

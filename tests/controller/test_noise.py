@@ -53,3 +53,27 @@ def test_measured_state_is_not_modified() -> None:
     p = proprio(0.5)
     n(p)
     assert np.all(p.dq == 0.5) and np.all(p.quat == [1.0, 0, 0, 0])
+
+
+def test_overrides_make_the_ablation_configs_and_bad_ones_are_named() -> None:
+    from ddc.controller.config import ControlCfg
+    from ddc.controller.node import make_core
+    from ddc.controller.noise import noise_cfg
+
+    assert noise_cfg(()) == NoiseCfg()
+    cfg = noise_cfg(("orientation_std=0", "gyro_bias_std = 0.01"))
+    assert cfg.orientation_std == 0.0 and cfg.gyro_bias_std == 0.01 and cfg.dof_vel_std == NoiseCfg().dof_vel_std
+    with pytest.raises(ValueError, match="NAME one of"):
+        noise_cfg(("orientation=0",))
+    with pytest.raises(ValueError, match="not a number"):
+        noise_cfg(("orientation_std=big",))
+    with pytest.raises(ValueError, match="≥ 0"):
+        noise_cfg(("dof_vel_std=-1",))
+    with pytest.raises(ValueError, match="need --protocol noisy"):
+        ControlCfg(noise=("orientation_std=0",))
+    core = make_core(ControlCfg(mode="lockstep", protocol="noisy", noise=("orientation_std=0",)), 2)
+    assert all(slot.noise is not None and slot.noise.cfg.orientation_std == 0.0 for slot in core.slots)
+    # without the IMU attitude error the attitude passes untouched; the joint velocities are still late
+    noise = ObservationNoise(cfg, seed=1)
+    p = Proprio(q=g1.DEFAULT_POSE.copy(), dq=np.ones(g1.NUM_DOF), gyro=np.zeros(3), quat=np.array([1.0, 0, 0, 0]))
+    np.testing.assert_array_equal(noise(p).quat, p.quat)

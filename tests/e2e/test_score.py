@@ -128,3 +128,18 @@ def test_bench_score_reports_wall_time_against_the_physics_bound(motions: pathli
     assert "3 trials, 1 worker(s) × 2 envs" in out
     assert "one batch per worker" not in out  # two batches: the second gives a steady-state rate
     assert "per lockstep tick, 2 envs, playback, in one process" in out and "all stages, one process" in out
+
+
+def test_a_noise_ablation_runs_through_the_controller_and_is_keyed_apart(motions: pathlib.Path,
+                                                                         tmp_path: pathlib.Path) -> None:
+    from ddc.scorer.runner import config_hash
+
+    out = tmp_path / "ablation"
+    score(motions, out, "--policy", "playback", "--protocol", "noisy", "--noise", "orientation_std=0",
+          "--noise", "gyro_bias_std=0", "--limit", "1", "--envs", "10", "--workers", "1")
+    results = json.loads((out / "results.json").read_text())
+    assert results["meta"]["noise_overrides"] == "orientation_std=0 gyro_bias_std=0"
+    trials = results["trials"]
+    assert sorted(t["seed"] for t in trials) == list(range(10))
+    want = config_hash("noisy", 10, noise=("orientation_std=0", "gyro_bias_std=0"))
+    assert {t["config_hash"] for t in trials} == {want} and want != config_hash("noisy", 10)
