@@ -64,7 +64,7 @@ from ddc.runtime.session import (
     ENV_LISTEN,
     ENV_MODE,
     endpoint_host_port,
-    free_tcp_endpoint,
+    free_tcp_port,
     probe_endpoint,
     router_cfg,
     start_router,
@@ -164,9 +164,8 @@ def role_env(
 
 def _free_port_endpoint(endpoint: str, host: str) -> str:
     """``endpoint`` (port 0) with a free port: ``tls/localhost:0`` -> ``tls/localhost:40123``."""
-    proto = endpoint.split("/", 1)[0]
-    port = free_tcp_endpoint(host or "127.0.0.1").rpartition(":")[2]
-    return f"{proto}/{host or '127.0.0.1'}:{port}"
+    host = host or "127.0.0.1"
+    return f"{endpoint.split('/', 1)[0]}/{host}:{free_tcp_port(host)}"
 
 
 def exit_text(rc: int | None) -> str:

@@ -50,21 +50,6 @@ def _role_name_ok(name: str) -> bool:
     return bool(name) and all(c.isalnum() or c in "-_" for c in name)
 
 
-def _key_pattern(template: str) -> str:
-    """``ddc/{robot}/lowcmd`` -> ``ddc/*/lowcmd``: one chunk per template field."""
-    out, depth = [], 0
-    for ch in template:
-        if ch == "{":
-            depth += 1
-            if depth == 1:
-                out.append("*")
-        elif ch == "}":
-            depth -= 1
-        elif depth == 0:
-            out.append(ch)
-    return "".join(out)
-
-
 def topic_key_patterns() -> tuple[list[str], list[str]]:
     """(data topics anyone may publish, command topics) as key expressions, from the topic registry."""
     from ddc.runtime.topics import TOPICS
@@ -74,7 +59,8 @@ def topic_key_patterns() -> tuple[list[str], list[str]]:
     for name, topic in TOPICS.items():
         if topic.kind != "pubsub":
             continue
-        (commands if name in COMMAND_TOPICS else data).append(_key_pattern(topic.key))
+        pattern = topic.render_fields(dict.fromkeys(topic.fields, "*"), wildcards=True)
+        (commands if name in COMMAND_TOPICS else data).append(pattern)
     return sorted(set(data)), sorted(set(commands))
 
 

@@ -15,7 +15,6 @@ from ddc.runtime.launcher import role_env
 from ddc.runtime.security import (
     COMMAND_TOPICS,
     SecurityError,
-    _key_pattern,
     access_control,
     role_config,
     topic_key_patterns,
@@ -29,14 +28,14 @@ needs_openssl = pytest.mark.skipif(shutil.which("openssl") is None, reason="need
 
 
 def test_key_patterns_cover_every_topic_and_commands_are_apart() -> None:
-    assert _key_pattern("ddc/{robot}/lowcmd") == "ddc/*/lowcmd"
-    assert _key_pattern("ddc/alive/{role}/{id}") == "ddc/alive/*/*"
     data, commands = topic_key_patterns()
     assert commands == ["ddc/*/lowcmd", "ddc/*/lowcmd_batch"]
+    assert "ddc/train/rollout/*" in data and "ddc/*/lowstate" in data
     assert not set(data) & set(commands)
     for name, topic in TOPICS.items():
         if topic.kind == "pubsub":
-            assert _key_pattern(topic.key) in (commands if name in COMMAND_TOPICS else data), name
+            pattern = topic.key.format(**dict.fromkeys(topic.fields, "*"))
+            assert pattern in (commands if name in COMMAND_TOPICS else data), name
 
 
 def test_acl_denies_by_default_and_gives_commands_to_the_writers_only() -> None:
