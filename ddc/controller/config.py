@@ -46,12 +46,10 @@ class ControlCfg:
     def __post_init__(self) -> None:
         if self.ramp_time < 0 or self.stale_periods < 1 or self.duration < 0:
             raise ValueError("ramp_time ≥ 0, stale_periods ≥ 1 and duration ≥ 0 are required")
-        if self.noise:
-            from ddc.controller.noise import noise_cfg
+        if self.noise:  # imported only when needed: a config stays cheap to build
+            from ddc.controller.noise import check_overrides
 
-            if self.protocol != "noisy":
-                raise ValueError("--noise overrides need --protocol noisy")
-            noise_cfg(self.noise)  # a bad override is refused before anything starts
+            check_overrides(self.protocol, self.noise)
 
     @property
     def robot_name(self) -> str:

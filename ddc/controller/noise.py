@@ -66,6 +66,14 @@ def noise_cfg(overrides: Sequence[str] = ()) -> NoiseCfg:
     return NoiseCfg(**changes)
 
 
+def check_overrides(protocol: str, overrides: Sequence[str]) -> None:
+    """Refuse noise overrides outside the noisy protocol, or ones `noise_cfg` cannot apply (ValueError)."""
+    if overrides:
+        if protocol != "noisy":
+            raise ValueError("--noise overrides need --protocol noisy")
+        noise_cfg(overrides)
+
+
 def _ou_step(x: np.ndarray, rng: np.random.Generator, std: float, tau: float, dt: float) -> np.ndarray:
     """Exact discretisation of dx = −x/τ dt + σ√(2/τ) dW (stationary std σ)."""
     a = np.exp(-dt / tau)

@@ -51,12 +51,10 @@ class ScoreCfg:
             raise ValueError("give at least one --policy")
         if self.envs < 1 or self.workers < 0 or self.limit < 0:
             raise ValueError("--envs must be ≥ 1, --workers and --limit ≥ 0")
-        if self.noise:
-            from ddc.controller.noise import noise_cfg
+        if self.noise:  # imported only when needed: a config stays cheap to build
+            from ddc.controller.noise import check_overrides
 
-            if self.protocol != "noisy":
-                raise ValueError("--noise overrides need --protocol noisy")
-            noise_cfg(self.noise)
+            check_overrides(self.protocol, self.noise)
 
 
 def score_cfg(**changes: object) -> ScoreCfg:
