@@ -75,7 +75,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ddc.controller.dyncom import DOUBLE_SUPPORT_BAND, SOLE_FRAMES
-from ddc.controller.estimator import EstimatorCfg, ProprioEstimator
+from ddc.controller.estimator import EstimatorCfg, ProprioEstimator, cross3
 from ddc.controller.policies import StepInput
 from ddc.controller.reference import FPS, Reference
 from ddc.controller.safety import MotorTargets
@@ -324,11 +324,6 @@ def _quat_matrix(quat_wxyz: Array) -> Array:
     return kinematics.quat_wxyz_to_matrix(quat_wxyz / math.sqrt(float(quat_wxyz @ quat_wxyz)))
 
 
-def _cross(a: Array, b: Array) -> Array:
-    """3-d cross product (``np.cross`` costs ~10 µs of argument handling per call)."""
-    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]))
-
-
 @functools.cache
 def _next_vertex(n: int) -> npt.NDArray[np.int64]:
     return np.r_[1:n, 0]
@@ -343,7 +338,7 @@ def _net_wrench(base_rows: Array, R: Array, point: Array) -> Array:
     ``(Rᵀ f, Rᵀ (p × f + n))``. Inverting: ``f = R F``, ``n = R N − p × f``.
     """
     f = R @ base_rows[:3]
-    n = R @ base_rows[3:] - _cross(point, f)
+    n = R @ base_rows[3:] - cross3(point, f)
     return np.concatenate([f, n])
 
 
@@ -357,7 +352,7 @@ def _split_wrench(net: Array, s: Array, soles: Array, w: Array) -> Array:
         if w[i] <= 0.0:
             continue
         lam[i, :3] = w[i] * f
-        resid -= _cross(soles[i] - s, w[i] * f)
+        resid -= cross3(soles[i] - s, w[i] * f)
     for i in range(2):
         if w[i] > 0.0:
             lam[i, 3:] = w[i] * resid

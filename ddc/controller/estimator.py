@@ -143,7 +143,7 @@ def _skew(a: Array) -> Array:
     return np.array(((0.0, -a[2], a[1]), (a[2], 0.0, -a[0]), (-a[1], a[0], 0.0)))
 
 
-def _cross(a: Array, b: Array) -> Array:
+def cross3(a: Array, b: Array) -> Array:
     """3-d cross product (``np.cross`` costs ~10 µs of argument handling per call)."""
     return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]))
 
@@ -153,7 +153,7 @@ def align_rotation(a: Array, b: Array) -> Array:
     c = float(a @ b)
     if c < -1.0 + 1e-9:
         raise ValueError("align_rotation: opposite vectors have no unique smallest rotation")
-    K = _skew(_cross(a, b))
+    K = _skew(cross3(a, b))
     return np.asarray(np.eye(3) + K + (K @ K) / (1.0 + c))
 
 
@@ -343,7 +343,7 @@ class TiltFilter:
         F[:3, 3:6] = -dt * _skew(u)
         F[3:6, 3:6] = self._ab * np.eye(3)
         F[6:9, 6:9] = self._ae * np.eye(3)
-        u = u + dt * _cross(u, w)
+        u = u + dt * cross3(u, w)
         b = self._ab * b
         e = self._ae * e
         P = F @ self.P @ F.T
@@ -368,7 +368,7 @@ class TiltFilter:
         x = np.concatenate([u, b, e])
         H = self._H_imu
         H[:, 6:9] = _skew(u)
-        x, P = _correct(x, P, H, up_imu - (u + _cross(u, e)), cfg.imu_std**2, gate=None)
+        x, P = _correct(x, P, H, up_imu - (u + cross3(u, e)), cfg.imu_std**2, gate=None)
         if up_soles is not None and float(up_soles @ x[:3]) >= self._cos_trust * float(np.linalg.norm(x[:3])):
             x, P = _correct(x, P, self._H_sole, up_soles - x[:3], cfg.sole_tilt_std**2, gate=cfg.sole_gate)
         x[:3] /= np.linalg.norm(x[:3])
@@ -486,7 +486,7 @@ class ProprioEstimator:
         x = self.tilt.x
         if x is None or self.tilt.imu_tilt_std == 0.0:
             return np.asarray(R_imu[2])
-        u = x[:3] + self.cfg.dt * _cross(x[:3], gyro - x[3:6])
+        u = x[:3] + self.cfg.dt * cross3(x[:3], gyro - x[3:6])
         return np.asarray(u / np.linalg.norm(u))
 
     def attitude(self, R_imu: Array, gyro: Array, stance: tuple[bool, bool],
