@@ -22,6 +22,7 @@ spring-damper, like the harness robots hang in when they boot; it can be switche
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -295,15 +296,16 @@ def truth_rows(envs: Sequence[SimEnv]) -> SimTruthBatch:
     return SimTruthBatch.make_unchecked(**rows)
 
 
+@functools.cache
+def _zero_template(batch: type[LowStateBatch] | type[SimTruthBatch], k: int) -> dict[str, Any]:
+    return dict(batch.raw_zeros(k).__dict__)
+
+
 def _zero_rows(batch: type[LowStateBatch] | type[SimTruthBatch], k: int) -> dict[str, Any]:
-    """Fresh, writable all-zero field arrays of a K-env batch (string fields: a list to fill)."""
-    rows = dict(batch.raw_zeros(k).__dict__)
-    for name, value in rows.items():
-        if isinstance(value, np.ndarray):
-            value.flags.writeable = True  # fresh arrays this function owns
-        elif isinstance(value, tuple):
-            rows[name] = list(value)
-    return rows
+    """Fresh, writable all-zero field arrays of a K-env batch (string fields: a list to fill); copies of a
+    cached template, which is cheaper than building the zeros from the schema each call."""
+    return {name: value.copy() if isinstance(value, np.ndarray) else list(value)
+            for name, value in _zero_template(batch, k).items()}
 
 
 def _item(value: Any) -> Any:
