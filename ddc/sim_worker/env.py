@@ -22,7 +22,6 @@ spring-damper, like the harness robots hang in when they boot; it can be switche
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -296,9 +295,14 @@ def truth_rows(envs: Sequence[SimEnv]) -> SimTruthBatch:
     return SimTruthBatch.make_unchecked(**rows)
 
 
-@functools.cache
+_TEMPLATES: dict[tuple[type, int], dict[str, Any]] = {}
+
+
 def _zero_template(batch: type[LowStateBatch] | type[SimTruthBatch], k: int) -> dict[str, Any]:
-    return dict(batch.raw_zeros(k).__dict__)
+    key = (batch, k)
+    if key not in _TEMPLATES:
+        _TEMPLATES[key] = dict(batch.raw_zeros(k).__dict__)
+    return _TEMPLATES[key]
 
 
 def _zero_rows(batch: type[LowStateBatch] | type[SimTruthBatch], k: int) -> dict[str, Any]:
