@@ -191,6 +191,19 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
     attempts = 0
     draws = 0
     T = cfg.num_frames
+
+    def solve_window(design: Design, lam: float, q: np.ndarray, out_of_reach: str) -> tuple[float, float] | None:
+        """Solve single support and what follows for lift ``lam`` into ``q``; the clip's class axes, or None
+        with the rejection counted (``out_of_reach``: λ outside [0, 1])."""
+        if not 0.0 <= lam <= 1.0:
+            rejections[out_of_reach] += 1
+            return None
+        solved = solve_frames(design.plan(lam), q, design.ss_start, T, cfg=cfg)
+        if not solved.ok:
+            rejections[solved.reason] += 1
+            return None
+        return class_axes(q, support)
+
     while attempts < cfg.max_attempts and draws < MAX_DRAWS_PER_ATTEMPT * cfg.max_attempts:
         draws += 1
         design = sample_design(rng, cls, support, cfg)
@@ -224,14 +237,10 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
             continue
         design = found.with_pelvis_motion(rot)
         lam = design.lift_for(design.swing_target)
-        if not 0.0 <= lam <= 1.0:
-            rejections["unreachable-after-balance"] += 1
+        axes = solve_window(design, lam, q, "unreachable-after-balance")
+        if axes is None:
             continue
-        solved = solve_frames(design.plan(lam), q, design.ss_start, T, cfg=cfg)
-        if not solved.ok:
-            rejections[solved.reason] += 1
-            continue
-        pelvis_mean, swing_mean = class_axes(q, support)
+        pelvis_mean, swing_mean = axes
         if not (f_lo <= swing_mean < f_hi and p_lo <= pelvis_mean < p_hi):
             # the IK tracked the design imperfectly: shift the pelvis height and the lift by the observed
             # biases, once, and re-solve the window and what follows
@@ -239,14 +248,10 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
             pelvis_bias = pelvis_mean - float(design.pelvis_z.mean())
             design = design.with_pelvis_shift(-pelvis_bias)
             lam = design.lift_for(design.swing_target - swing_bias)
-            if not 0.0 <= lam <= 1.0:
-                rejections["swing-bin"] += 1
+            axes = solve_window(design, lam, q, "swing-bin")
+            if axes is None:
                 continue
-            solved = solve_frames(design.plan(lam), q, design.ss_start, T, cfg=cfg)
-            if not solved.ok:
-                rejections[solved.reason] += 1
-                continue
-            pelvis_mean, swing_mean = class_axes(q, support)
+            pelvis_mean, swing_mean = axes
         if not (p_lo <= pelvis_mean < p_hi):
             rejections["pelvis-bin"] += 1
             continue
