@@ -108,3 +108,12 @@ def test_a_secured_stack_runs_its_roles_as_clients_with_their_certificates(tmp_p
 def test_router_only_with_a_missing_config_exits_2(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
     rc = launch_cli.main(["--router-only", "--router-config", str(tmp_path / "nope.json5")])
     assert rc == 2 and "does not exist" in capsys.readouterr().err
+
+
+def test_a_port_0_endpoint_keeps_its_protocol_when_given_a_free_port() -> None:
+    from ddc.runtime.launcher import _free_port_endpoint
+
+    ep = _free_port_endpoint("tls/localhost:0", "localhost")
+    proto_host, _, port = ep.rpartition(":")
+    assert proto_host == "tls/localhost" and int(port) > 0
+    assert _free_port_endpoint("tcp/:0", "").startswith("tcp/127.0.0.1:")
