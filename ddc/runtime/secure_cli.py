@@ -6,7 +6,8 @@ import argparse
 import pathlib
 import sys
 
-from ddc.runtime.security import COMMAND_WRITERS, DEFAULT_ROLES, SecurityError, access_control, write_security_dir
+from ddc.runtime.security import DEFAULT_ROLES, SecurityError, access_control, topic_permissions, write_security_dir
+from ddc.runtime.topics import ROLES
 
 _EPILOG = """\
 then, by hand (the router listens only on TLS and asks every client for its certificate):
@@ -15,9 +16,10 @@ then, by hand (the router listens only on TLS and asks every client for its cert
   DDC_ZENOH_MODE=client DDC_ZENOH_CONNECT=tls/localhost:7447 DDC_ZENOH_CONFIG=DIR/control.json5 ddc control
 or in a stack file:  [zenoh] endpoint = "tls/localhost:7447"  security = "DIR"  (role names = certificate names)
 
-Only the command writers may publish lowcmd / lowcmd_batch; every other role may read everything and
-publish the other topics; a certificate from this CA with an unknown name may do nothing. Keep
-DIR/ca.key.pem off the robot: it signs new certificates.
+Least privilege per key, from the topic registry: each topic has the roles that may publish it and the
+roles that may read it (`ddc secure acl` prints the table); e.g. only control/bridge may publish lowcmd,
+only sim/bridge lowstate, only the operator the operator commands. A certificate from this CA with an
+unknown name may do nothing. Keep DIR/ca.key.pem off the robot: it signs new certificates.
 """
 
 
@@ -34,12 +36,21 @@ def main(argv: list[str] | None = None) -> int:
                       help="DNS name the certificates are valid for (repeat; default: localhost)")
     init.add_argument("--ip", action="append", default=None,
                       help="IP address the certificates are valid for (repeat; default: 127.0.0.1)")
-    sub.add_parser("acl", help="print the router's access-control block derived from the topic registry")
+    acl = sub.add_parser("acl", help="print who may publish / read each key, derived from the topic registry")
+    acl.add_argument("--json", action="store_true", help="print the router's access-control block (JSON) instead")
     args = parser.parse_args(argv)
     if args.what == "acl":
         import json
 
-        print(json.dumps(access_control(DEFAULT_ROLES), indent=2))
+        if args.json:
+            print(json.dumps(access_control(DEFAULT_ROLES), indent=2))
+            return 0
+        perms = topic_permissions()
+        width = max(map(len, perms))
+        print(f"{'key':<{width}}  {'may publish':<28}  may read")
+        for pattern, (writers, readers) in sorted(perms.items()):
+            shown = "every role" if set(readers) == set(ROLES) else ", ".join(readers)
+            print(f"{pattern:<{width}}  {', '.join(writers):<28}  {shown}")
         return 0
     roles = tuple(args.role or DEFAULT_ROLES)
     try:
@@ -48,8 +59,9 @@ def main(argv: list[str] | None = None) -> int:
     except SecurityError as exc:
         print(f"ddc secure: {exc}", file=sys.stderr)
         return 2
+    commanders = [r for r in topic_permissions()["ddc/*/lowcmd"][0] if r in roles]
     print(f"CA and certificates in {args.dir} (roles: {', '.join(roles)}; may command: "
-          f"{', '.join(w for w in COMMAND_WRITERS if w in roles) or 'none'})")
+          f"{', '.join(commanders) or 'none'})")
     for name, path in paths.items():
         print(f"  {name:<10} {path}")
     return 0

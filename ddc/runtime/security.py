@@ -8,10 +8,13 @@ the topic registry (`runtime.topics`):
 
 - everything is denied unless a rule allows it (``default_permission: deny``): a certificate from the CA
   whose name is not a known role can connect but can do nothing;
-- every known role may declare subscribers/queryables/liveliness and receive data on ``ddc/**``, and may
-  publish on every registry topic except the command topics;
-- only the command writers (``control`` and the real-robot ``bridge``) may publish ``lowcmd`` /
-  ``lowcmd_batch``: a sim, a viewer or a scorer cannot move the robot, even by mistake.
+- least privilege per key, from each registry topic's ``writers`` and ``readers``: only its writers may
+  put on a topic's keys (and answer queries on them), only its readers receive its data (and may query
+  it). So only ``sim``/``bridge`` publish ``lowstate``, only ``control``/``bridge`` ``lowcmd``, only the
+  ``operator`` (and the ``launcher``) ``operator``, only ``scorer``/``trainer`` ``episode``, only the
+  ``scorer`` (coordinator) jobs, only the ``trainer`` policy weights — a viewer can look, not touch;
+- declaring interest (subscribers, queryables, liveliness tokens and their subscribers) carries no data
+  and is open to every known role on ``ddc/**``.
 
 `issue_certificates` makes the CA and the role certificates with the ``openssl`` command-line tool (EC
 P-256; the CA key never needs to leave the machine that runs it); `write_security_dir` writes them plus
@@ -30,16 +33,14 @@ import tempfile
 from collections.abc import Iterable, Sequence
 from typing import Any
 
-DEFAULT_ROLES: tuple[str, ...] = ("control", "bridge", "sim", "scorer", "viewer", "trainer", "operator")
+from ddc.runtime import topics as _topics
+
+DEFAULT_ROLES: tuple[str, ...] = tuple(r for r in _topics.ROLES if r != "launcher")
 """Roles that get a certificate by default (``router`` always gets one)."""
-COMMAND_WRITERS: tuple[str, ...] = ("control", "bridge")
-"""The roles that may publish joint commands."""
-COMMAND_TOPICS: tuple[str, ...] = ("lowcmd", "lowcmd_batch")
-"""Registry topics that carry joint commands."""
 ROUTER = "router"
 
-_MESSAGES_NOT_DATA = ("declare_subscriber", "declare_queryable", "query", "reply", "liveliness_token",
-                      "declare_liveliness_subscriber", "liveliness_query")
+_DECLARATIONS = ("declare_subscriber", "declare_queryable", "liveliness_token", "declare_liveliness_subscriber",
+                 "liveliness_query")
 
 
 class SecurityError(RuntimeError):
@@ -50,45 +51,64 @@ def _role_name_ok(name: str) -> bool:
     return bool(name) and all(c.isalnum() or c in "-_" for c in name)
 
 
-def topic_key_patterns() -> tuple[list[str], list[str]]:
-    """(data topics anyone may publish, command topics) as key expressions, from the topic registry."""
-    from ddc.runtime.topics import TOPICS
+def topic_pattern(topic: _topics.Topic) -> str:
+    """The key expression matching every key of ``topic`` (each ``{field}`` a ``*``)."""
+    return topic.render_fields(dict.fromkeys(topic.fields, "*"), wildcards=True)
 
-    data: list[str] = []
-    commands: list[str] = []
-    for name, topic in TOPICS.items():
-        if topic.kind != "pubsub":
+
+def topic_permissions() -> dict[str, tuple[tuple[str, ...], tuple[str, ...]]]:
+    """``{key pattern: (writers, readers)}`` for every pub/sub topic of the registry."""
+    return {topic_pattern(t): (t.writers, t.readers) for t in _topics.TOPICS.values() if t.kind == "pubsub"}
+
+
+def access_control(roles: Iterable[str]) -> dict[str, Any]:
+    """The router's ``access_control`` block (Zenoh 1.x ACL) for these role certificates.
+
+    Per topic, five rules: ``publish`` (its writers' puts into the router), ``serve`` / ``answer`` (its
+    writers receive queries on it and reply), ``deliver`` (its readers receive its puts and replies) and
+    ``ask`` (its readers may query it). Subjects are one per role; a role not in ``roles`` is left out.
+    """
+    roles = sorted(set(roles))
+    unknown = sorted(set(roles) - set(_topics.ROLES))
+    if unknown:
+        raise SecurityError(f"unknown role(s) {unknown}; the known roles are {', '.join(_topics.ROLES)}")
+    subject = {r: f"role_{r}" for r in roles}
+    rules: list[dict[str, Any]] = [
+        {"id": "declare", "permission": "allow", "flows": ["ingress", "egress"], "messages": list(_DECLARATIONS),
+         "key_exprs": ["ddc/**"]},
+    ]
+    policies: list[dict[str, Any]] = [{"id": "declare", "rules": ["declare"], "subjects": sorted(subject.values())}]
+    alive = _topics.TOPICS["alive"]
+    for t in _topics.TOPICS.values():
+        if t.kind != "pubsub":
             continue
-        pattern = topic.render_fields(dict.fromkeys(topic.fields, "*"), wildcards=True)
-        (commands if name in COMMAND_TOPICS else data).append(pattern)
-    return sorted(set(data)), sorted(set(commands))
-
-
-def access_control(roles: Iterable[str], command_writers: Sequence[str] = COMMAND_WRITERS) -> dict[str, Any]:
-    """The router's ``access_control`` block (Zenoh 1.x ACL) for these role certificates."""
-    roles = sorted(set(roles) | set(command_writers))
-    data, commands = topic_key_patterns()
+        pattern = topic_pattern(t)
+        grants = {
+            "publish": (t.writers, ["ingress"], ["put", "delete"]),
+            "serve": (t.writers, ["egress"], ["query"]),
+            "answer": (t.writers, ["ingress"], ["reply"]),
+            "deliver": (t.readers, ["egress"], ["put", "delete", "reply"]),
+            "ask": (t.readers, ["ingress"], ["query"]),
+        }
+        for verb, (who, flows, messages) in grants.items():
+            subjects = sorted(subject[r] for r in who if r in subject)
+            if not subjects:
+                continue
+            rule_id = f"{verb}_{t.name}"
+            rules.append({"id": rule_id, "permission": "allow", "flows": flows, "messages": messages,
+                          "key_exprs": [pattern]})
+            policies.append({"id": rule_id, "rules": [rule_id], "subjects": subjects})
+    alive_subjects = sorted(subject[r] for r in alive.writers if r in subject)
+    if alive_subjects:  # liveliness replies travel as replies on the token keys
+        rules.append({"id": "alive", "permission": "allow", "flows": ["ingress", "egress"], "messages": ["reply"],
+                      "key_exprs": [topic_pattern(alive)]})
+        policies.append({"id": "alive", "rules": ["alive"], "subjects": alive_subjects})
     return {
         "enabled": True,
         "default_permission": "deny",
-        "rules": [
-            {"id": "declare", "permission": "allow", "flows": ["ingress", "egress"],
-             "messages": list(_MESSAGES_NOT_DATA), "key_exprs": ["ddc/**"]},
-            {"id": "receive", "permission": "allow", "flows": ["egress"], "messages": ["put", "delete"],
-             "key_exprs": ["ddc/**"]},
-            {"id": "publish", "permission": "allow", "flows": ["ingress"], "messages": ["put", "delete"],
-             "key_exprs": data},
-            {"id": "command", "permission": "allow", "flows": ["ingress"], "messages": ["put", "delete"],
-             "key_exprs": commands},
-        ],
-        "subjects": [
-            {"id": "roles", "cert_common_names": roles},
-            {"id": "command_writers", "cert_common_names": sorted(set(command_writers))},
-        ],
-        "policies": [
-            {"id": "every_role", "rules": ["declare", "receive", "publish"], "subjects": ["roles"]},
-            {"id": "commands", "rules": ["command"], "subjects": ["command_writers"]},
-        ],
+        "rules": rules,
+        "subjects": [{"id": subject[r], "cert_common_names": [r]} for r in roles],
+        "policies": policies,
     }
 
 
@@ -103,12 +123,11 @@ def _tls(folder: pathlib.Path, name: str, *, listen: bool) -> dict[str, Any]:
     }
 
 
-def router_config(folder: pathlib.Path, roles: Iterable[str],
-                  command_writers: Sequence[str] = COMMAND_WRITERS) -> dict[str, Any]:
+def router_config(folder: pathlib.Path, roles: Iterable[str]) -> dict[str, Any]:
     """The router's Zenoh config (TLS listener with mTLS, access control); endpoints come from the caller."""
     folder = folder.resolve()
     return {"mode": "router", "transport": {"link": {"tls": _tls(folder, ROUTER, listen=True)}},
-            "access_control": access_control(roles, command_writers)}
+            "access_control": access_control(roles)}
 
 
 def role_config(folder: pathlib.Path, role: str) -> dict[str, Any]:
@@ -164,15 +183,17 @@ def issue_certificates(folder: pathlib.Path, names: Iterable[str], *, hosts: Seq
 
 
 def write_security_dir(folder: pathlib.Path, roles: Sequence[str] = DEFAULT_ROLES, *,
-                       command_writers: Sequence[str] = COMMAND_WRITERS, hosts: Sequence[str] = ("localhost",),
-                       ips: Sequence[str] = ("127.0.0.1",)) -> dict[str, pathlib.Path]:
+                       hosts: Sequence[str] = ("localhost",), ips: Sequence[str] = ("127.0.0.1",)) -> dict[str, pathlib.Path]:
     """Certificates plus ``router.json5`` and ``<role>.json5`` for each role; the paths by name."""
     roles = list(dict.fromkeys(roles))
     if ROUTER in roles:
         raise SecurityError("'router' is the router's own certificate, not a role")
+    unknown = [r for r in roles if _role_name_ok(r) and r not in _topics.ROLES]
+    if unknown:
+        raise SecurityError(f"unknown role(s) {unknown}: the access-control list knows {', '.join(_topics.ROLES)}")
     issue_certificates(folder, [ROUTER, *roles], hosts=hosts, ips=ips)
     paths = {ROUTER: folder / "router.json5"}
-    paths[ROUTER].write_text(json.dumps(router_config(folder, roles, command_writers), indent=2) + "\n")
+    paths[ROUTER].write_text(json.dumps(router_config(folder, roles), indent=2) + "\n")
     for role in roles:
         paths[role] = folder / f"{role}.json5"
         paths[role].write_text(json.dumps(role_config(folder, role), indent=2) + "\n")

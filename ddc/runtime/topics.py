@@ -76,6 +76,16 @@ TopicKind = Literal["pubsub", "liveliness"]
 
 DEFAULT_ROBOT = "g1"
 
+ROLES: tuple[str, ...] = (
+    "control", "bridge", "sim", "scorer", "score_worker", "viewer", "trainer", "rollout", "operator", "launcher",
+)
+"""Every role a secured stack knows, i.e. the certificate names the access-control list speaks of:
+``control`` the LowCmd loop, ``bridge`` the real-robot DDS bridge, ``sim`` a sim worker, ``scorer`` a
+scoring coordinator / trial runner, ``score_worker`` a scoring worker, ``viewer`` a Rerun viewer,
+``trainer`` the learner, ``rollout`` a rollout worker, ``operator`` a person's console, ``launcher`` the
+stack supervisor."""
+_TELEMETRY_READERS = ROLES  # what the robot does is readable by every admitted role
+
 _CHUNK_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
 _NAME_RE = re.compile(r"^(?:[a-z][a-z0-9_]*\.)*[A-Z][A-Za-z0-9]*$")
 
@@ -110,6 +120,12 @@ class Topic:
     """`pubsub` (publishers/subscribers) or `liveliness` (tokens only)."""
     doc: str = ""
     """Who writes, who reads, at what rate."""
+    writers: tuple[str, ...] = ()
+    """Roles (certificate names) that may publish on this topic in a secured stack: least privilege, the
+    router drops a put from any other role (`runtime.security`). Liveliness topics: roles that may hold
+    a token."""
+    readers: tuple[str, ...] = ()
+    """Roles that may subscribe to (and query) this topic in a secured stack."""
 
     @functools.cached_property
     def fields(self) -> tuple[str, ...]:
@@ -182,72 +198,89 @@ _RELIABILITY: dict[str, Callable[[], zenoh.Reliability]] = {
 }
 
 
-def _realtime(name: str, key: str, message: str, doc: str) -> Topic:
+def _realtime(name: str, key: str, message: str, doc: str, *, writers: tuple[str, ...],
+              readers: tuple[str, ...] = _TELEMETRY_READERS) -> Topic:
     return Topic(
-        name=name, key=key, message=message, priority="real_time", congestion="drop", express=True, doc=doc
+        name=name, key=key, message=message, priority="real_time", congestion="drop", express=True, doc=doc,
+        writers=writers, readers=readers,
     )
 
 
-def _bulk(name: str, key: str, message: str, doc: str, priority: Priority = "data_low") -> Topic:
-    return Topic(name=name, key=key, message=message, priority=priority, congestion="block", doc=doc)
+def _bulk(name: str, key: str, message: str, doc: str, *, writers: tuple[str, ...], readers: tuple[str, ...],
+          priority: Priority = "data_low") -> Topic:
+    return Topic(name=name, key=key, message=message, priority=priority, congestion="block", doc=doc,
+                 writers=writers, readers=readers)
 
 
 _REGISTRY: tuple[Topic, ...] = (
     _realtime(
         "lowstate", "ddc/{robot}/lowstate", "LowState",
         "sim worker or bridge -> controller; 500 Hz realtime, once per tick lockstep",
+        writers=("sim", "bridge"),
     ),
     _realtime(
         "lowcmd", "ddc/{robot}/lowcmd", "LowCmd",
         "controller -> sim worker or bridge; 50 Hz policy, held/repeated at 500 Hz",
+        writers=("control", "bridge"),
     ),
     _realtime(
         "lowstate_batch", "ddc/{robot}/lowstate_batch", "LowStateBatch",
         "batched sim worker (robot = worker name, e.g. sim0) -> batched controller/rollout; per tick",
+        writers=("sim",),
     ),
     _realtime(
         "lowcmd_batch", "ddc/{robot}/lowcmd_batch", "LowCmdBatch",
         "batched controller/rollout -> batched sim worker; per tick",
+        writers=("control",),
     ),
     Topic(
         name="truth", key="ddc/{robot}/truth", message="SimTruth", priority="data_high", congestion="drop",
         doc="sim worker -> scorer, trainer; privileged ground truth once per control tick",
+        writers=("sim",), readers=_TELEMETRY_READERS,
     ),
     Topic(
         name="truth_batch", key="ddc/{robot}/truth_batch", message="SimTruthBatch", priority="data_high",
         congestion="drop", doc="batched sim worker -> scorer, trainer; once per control tick",
+        writers=("sim",), readers=_TELEMETRY_READERS,
     ),
     Topic(
         name="episode", key="ddc/{robot}/episode", message="Episode", priority="interactive_high",
         congestion="block", doc="scorer/trainer -> sim worker + controller; episode start/reset",
+        writers=("scorer", "trainer"), readers=_TELEMETRY_READERS,
     ),
     Topic(
         name="operator", key="ddc/{robot}/operator", message="Operator", priority="interactive_high",
         congestion="block", doc="operator -> sim worker + controller; start/stop, band, reset, shutdown",
+        writers=("operator", "launcher"), readers=_TELEMETRY_READERS,
     ),
     Topic(
         name="control_status", key="ddc/{robot}/control_status", message="ControlStatus", priority="data",
         congestion="drop", doc="controller -> viewers, tests, operators; mode, faults, drops at 50 Hz",
+        writers=("control",), readers=_TELEMETRY_READERS,
     ),
     Topic(
         name="sim_status", key="ddc/{robot}/sim_status", message="SimStatus", priority="data",
         congestion="drop", doc="sim worker -> viewers, tests, operators; real-time factor, drops, every second",
+        writers=("sim",), readers=_TELEMETRY_READERS,
     ),
     _bulk(
         "rollout", "ddc/train/rollout/{worker}", "RolloutChunk",
         "rollout worker -> trainer; obs, critic obs, action, reward, done, policy version per chunk",
+        writers=("rollout",), readers=("trainer",),
     ),
-    _bulk("policy", "ddc/train/policy", "PolicyWeights", "trainer -> rollout workers; every N updates"),
+    _bulk("policy", "ddc/train/policy", "PolicyWeights", "trainer -> rollout workers; every N updates",
+          writers=("trainer",), readers=("trainer", "rollout")),
     _bulk("score_job", "ddc/score/job", "ScoreJob", "coordinator -> scoring workers; per clip",
-          priority="background"),
-    _bulk("score_lease", "ddc/score/lease", "ScoreLease", "coordinator <-> scoring workers; job leases"),
+          writers=("scorer",), readers=("scorer", "score_worker"), priority="background"),
+    _bulk("score_lease", "ddc/score/lease", "ScoreLease", "coordinator <-> scoring workers; job leases",
+          writers=("scorer", "score_worker"), readers=("scorer", "score_worker")),
     _bulk("score_result", "ddc/score/result", "ScoreResult", "scoring workers -> coordinator; per clip",
-          priority="background"),
+          writers=("score_worker",), readers=("scorer",), priority="background"),
     _bulk("score_heartbeat", "ddc/score/heartbeat", "ScoreHeartbeat",
-          "scoring workers -> coordinator; lease keep-alive"),
+          "scoring workers -> coordinator; lease keep-alive", writers=("score_worker",), readers=("scorer",)),
     Topic(
         name="alive", key="ddc/alive/{role}/{id}", message=None, kind="liveliness",
-        doc="liveliness token of every process: role and instance id",
+        doc="liveliness token of every process: role and instance id", writers=ROLES, readers=ROLES,
     ),
 )  # fmt: skip
 

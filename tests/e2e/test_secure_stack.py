@@ -1,7 +1,8 @@
 """A secured stack end to end: ``ddc secure init`` certificates, ``ddc launch`` with ``[zenoh] security`` — a
 TLS-only router with client certificates and access control, a real sim and controller as clients — and
 sessions of this test with other roles' certificates: the controller's commands reach a viewer; a scorer's
-forged commands reach no one, though the scorer may publish other topics; a stranger cannot join."""
+forged commands and statuses reach no one, though the scorer may publish episodes; a stranger cannot join.
+(Every topic from every role: tests/e2e/test_acl.py.)"""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from ddc.runtime.security import issue_certificates, write_security_dir
 from ddc.runtime.session import ZenohCfg, free_tcp_port, open_session, wait_for_endpoint
 from ddc.runtime.topics import Node
 from ddc.schemas.build import lowcmd_from_targets
-from ddc.schemas.messages import ControlStatus, LowCmd, LowState
+from ddc.schemas.messages import ControlStatus, Episode, LowCmd, LowState
 
 pytestmark = [pytest.mark.e2e,
               pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command")]
@@ -79,14 +80,16 @@ argv = ["ddc", "control", "--mode", "realtime", "--policy", "hold", "--autostart
         with open_session(client(endpoint, sec / "viewer.json5")) as viewer_s, \
                 open_session(client(endpoint, sec / "scorer.json5")) as scorer_s:
             viewer, scorer = Node(viewer_s, robot="g1"), Node(scorer_s, robot="g1")
-            cmds, states, statuses = Counter(), Counter(), Counter()
+            cmds, states, statuses, episodes = Counter(), Counter(), Counter(), Counter()
             viewer.subscribe("lowcmd", cmds)
             viewer.subscribe("lowstate", states)
             viewer.subscribe("control_status", statuses)
+            Node(viewer_s, robot="elsewhere").subscribe("episode", episodes)
             # the real sim and controller, both TLS clients with their certificates, close the loop
             assert wait(lambda: len(cmds.snapshot()) > 50 and len(states.snapshot()) > 50, 90.0), \
                 f"no loop through the secured router: {len(cmds.snapshot())} commands, {len(states.snapshot())} states"
-            # the scorer forges commands (valid CRC, a marked reserve word) and publishes a status
+            # the scorer forges commands (valid CRC, a marked reserve word) and a controller status, and
+            # publishes an episode for a robot nobody runs (which it may)
             z = np.zeros(g1.NUM_DOF)
             forged = lowcmd_from_targets(z, z, np.full(g1.NUM_DOF, 500.0), z, z, mode_machine=0,
                                          reserve=np.array([0, 0, MARK, 0], np.uint32))
@@ -96,13 +99,17 @@ argv = ["ddc", "control", "--mode", "realtime", "--policy", "hold", "--autostart
                     time=0.0, mode="damping", fault="forged-by-scorer", fault_time=0.0, last_state_time=0.0,
                     fault_counts=np.zeros(3, np.int64), state_drops=np.zeros(4, np.int64), states_received=0,
                     commands_sent=0, policy_steps=0, frame=0, episode_id=""))
+                Node(scorer_s, robot="elsewhere").publish("episode", Episode(
+                    episode_id="from-scorer", clip_id="hold", seed=0, support_side="left", start_frame=0))
                 time.sleep(0.02)
             time.sleep(1.0)
             seen = [c for c in cmds.snapshot() if isinstance(c, LowCmd)]
             assert len(seen) > 50
             assert not any(int(c.reserve[2]) == MARK for c in seen), "a forged command got through"
-            # the scorer is connected and may publish what it is allowed to: its statuses arrive
-            assert any(getattr(s, "fault", "") == "forged-by-scorer" for s in statuses.snapshot())
+            assert not any(getattr(s, "fault", "") == "forged-by-scorer" for s in statuses.snapshot())
+            assert statuses.snapshot(), "the controller's own statuses arrive"
+            # the scorer is connected and may publish what it is allowed to: its episodes arrive
+            assert any(getattr(e, "episode_id", "") == "from-scorer" for e in episodes.snapshot())
             assert all(isinstance(s, LowState) for s in states.snapshot())
 
         # a stranger — a certificate from another CA — never gets a byte

@@ -13,42 +13,55 @@ import pytest
 from ddc.runtime import cli as launch_cli
 from ddc.runtime.launcher import role_env
 from ddc.runtime.security import (
-    COMMAND_TOPICS,
     SecurityError,
     access_control,
     role_config,
-    topic_key_patterns,
+    topic_permissions,
     write_security_dir,
 )
 from ddc.runtime.session import ENV_CONFIG, ENV_MODE, zenoh_config
 from ddc.runtime.stack import StackError, parse_stack
-from ddc.runtime.topics import TOPICS
+from ddc.runtime.topics import ROLES, TOPICS
 
 needs_openssl = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command")
 
 
-def test_key_patterns_cover_every_topic_and_commands_are_apart() -> None:
-    data, commands = topic_key_patterns()
-    assert commands == ["ddc/*/lowcmd", "ddc/*/lowcmd_batch"]
-    assert "ddc/train/rollout/*" in data and "ddc/*/lowstate" in data
-    assert not set(data) & set(commands)
+def test_every_topic_names_known_writers_and_readers() -> None:
     for name, topic in TOPICS.items():
-        if topic.kind == "pubsub":
-            pattern = topic.key.format(**dict.fromkeys(topic.fields, "*"))
-            assert pattern in (commands if name in COMMAND_TOPICS else data), name
+        assert topic.writers, f"{name} has no writer"
+        assert topic.readers, f"{name} has no reader"
+        assert set(topic.writers) <= set(ROLES) and set(topic.readers) <= set(ROLES), name
+    perms = topic_permissions()
+    assert len(perms) == sum(t.kind == "pubsub" for t in TOPICS.values())  # one key pattern per topic
+    # DESIGN §10, spelled out
+    assert perms["ddc/*/lowcmd"][0] == ("control", "bridge")
+    assert perms["ddc/*/lowstate"][0] == ("sim", "bridge")
+    assert perms["ddc/*/operator"][0] == ("operator", "launcher")
+    assert perms["ddc/*/episode"][0] == ("scorer", "trainer")
+    assert perms["ddc/train/policy"][0] == ("trainer",)
+    assert perms["ddc/score/job"][0] == ("scorer",)
+    assert perms["ddc/train/rollout/*"][1] == ("trainer",)
 
 
-def test_acl_denies_by_default_and_gives_commands_to_the_writers_only() -> None:
-    acl = access_control(["sim", "viewer"], command_writers=["control"])
+def _granted(acl: dict, verb: str, topic: str) -> set[str]:
+    subjects = {s["id"]: s["cert_common_names"] for s in acl["subjects"]}
+    return {n for p in acl["policies"] if p["rules"] == [f"{verb}_{topic}"] for s in p["subjects"] for n in subjects[s]}
+
+
+def test_acl_denies_by_default_and_grants_each_topic_to_its_roles_only() -> None:
+    acl = access_control(["control", "sim", "viewer"])
     assert acl["enabled"] and acl["default_permission"] == "deny"
     rules = {r["id"]: r for r in acl["rules"]}
-    subjects = {s["id"]: s["cert_common_names"] for s in acl["subjects"]}
-    by_rule = {rule: [subjects[s] for s in p["subjects"]] for p in acl["policies"] for rule in p["rules"]}
-    assert rules["command"]["key_exprs"] == ["ddc/*/lowcmd", "ddc/*/lowcmd_batch"]
-    assert rules["command"]["flows"] == ["ingress"] and "put" in rules["command"]["messages"]
-    assert by_rule["command"] == [["control"]]
-    assert by_rule["publish"] == [["control", "sim", "viewer"]]
-    assert all("lowcmd" not in k for k in rules["publish"]["key_exprs"])
+    assert rules["publish_lowcmd"]["key_exprs"] == ["ddc/*/lowcmd"]
+    assert rules["publish_lowcmd"]["flows"] == ["ingress"] and "put" in rules["publish_lowcmd"]["messages"]
+    assert _granted(acl, "publish", "lowcmd") == {"control"}  # bridge has no certificate here
+    assert _granted(acl, "publish", "lowstate") == {"sim"}
+    assert _granted(acl, "deliver", "lowstate") == {"control", "sim", "viewer"}
+    assert _granted(acl, "publish", "operator") == set()  # no operator: nobody may send operator commands
+    assert "publish_operator" not in rules
+    assert all(r["permission"] == "allow" for r in acl["rules"])
+    with pytest.raises(SecurityError, match="unknown role"):
+        access_control(["sim", "hacker"])
 
 
 @needs_openssl
