@@ -183,7 +183,8 @@ def issue_certificates(folder: pathlib.Path, names: Iterable[str], *, hosts: Seq
 
 
 def write_security_dir(folder: pathlib.Path, roles: Sequence[str] = DEFAULT_ROLES, *,
-                       hosts: Sequence[str] = ("localhost",), ips: Sequence[str] = ("127.0.0.1",)) -> dict[str, pathlib.Path]:
+                       hosts: Sequence[str] = ("localhost",),
+                       ips: Sequence[str] = ("127.0.0.1",)) -> dict[str, pathlib.Path]:
     """Certificates plus ``router.json5`` and ``<role>.json5`` for each role; the paths by name."""
     roles = list(dict.fromkeys(roles))
     if ROUTER in roles:
