@@ -38,6 +38,9 @@ def main(argv: list[str] | None = None) -> int:
     if not args or args[0] in ("-h", "--help", "help"):
         print(_usage())
         return 0
+    from ddc.runtime.spawn import watch_parent
+
+    watch_parent()  # a role spawned by another ddc process dies with it
     verb, rest = args[0], args[1:]
     if verb not in VERBS:
         print(f"ddc: unknown verb {verb!r}\n\n{_usage()}", file=sys.stderr)

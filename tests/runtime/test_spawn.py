@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -41,3 +42,14 @@ def test_stop_of_a_polite_process_is_sigterm_and_stopping_twice_is_harmless() ->
     assert stop_role(proc, timeout_s=20) == -signal.SIGTERM
     assert stop_role(proc) == -signal.SIGTERM
     assert kill_role(_stubborn(), signal.SIGKILL) == -signal.SIGKILL
+
+
+def test_watch_parent_takes_the_pid_out_of_the_environment() -> None:
+    from ddc.runtime.spawn import ENV_PARENT_PID, watch_parent
+
+    assert peer_env("tcp/127.0.0.1:7001", base={})[ENV_PARENT_PID] == str(os.getpid())
+    assert watch_parent({}) is None  # not spawned: nothing to watch
+    env = {ENV_PARENT_PID: str(os.getppid()), "OTHER": "1"}
+    thread = watch_parent(env)  # our real parent is alive: the watcher runs and does nothing
+    assert thread is not None and thread.is_alive() and thread.daemon
+    assert ENV_PARENT_PID not in env and env["OTHER"] == "1"  # our children must not watch our parent
