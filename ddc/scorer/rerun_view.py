@@ -359,6 +359,7 @@ def open_recording(
     rrd: str | pathlib.Path | None = None,
     serve: bool = False,
     grpc_port: int = 9876,
+    grpc_host: str = "127.0.0.1",
     connect: str | None = None,
     recording_id: str | None = None,
     blueprint: rrb.Blueprint | None = None,
@@ -370,6 +371,8 @@ def open_recording(
         rrd: write the recording to this ``.rrd`` file.
         serve: host a gRPC server remote viewers connect to (``rerun --connect <uri>``).
         grpc_port: port of that server.
+        grpc_host: address the server binds: loopback by default; ``0.0.0.0`` exposes it on every
+            interface (only when asked: a viewer elsewhere on the network).
         connect: stream to a running viewer at this URL (e.g. ``rerun+http://127.0.0.1:9876/proxy``).
         recording_id: the recording id (a fresh one if None); streams with one id merge in a viewer.
         blueprint: the default layout; `default_blueprint` if None.
@@ -385,7 +388,7 @@ def open_recording(
     if rrd is not None:
         sinks.append(rr.FileSink(pathlib.Path(rrd)))
     if serve:
-        server = rr.GrpcServerSink(port=grpc_port)
+        server = rr.GrpcServerSink(bind_ip=grpc_host, port=grpc_port)
         uri = server.uri
         sinks.append(server)
     if connect:

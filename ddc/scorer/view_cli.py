@@ -42,6 +42,8 @@ class ViewCfg:
     """Host a Rerun gRPC server that a remote viewer connects to (rerun --connect <uri>)."""
     grpc_port: int = 9876
     """Port of that gRPC server."""
+    grpc_host: str = "127.0.0.1"
+    """Address the gRPC server binds: loopback unless asked (0.0.0.0 serves every interface)."""
     connect: str | None = None
     """Stream to a running Rerun viewer at this URL, e.g. rerun+http://127.0.0.1:9876/proxy."""
     duration: float = 0.0
@@ -192,13 +194,14 @@ def run(
     """
     node_cls = _runtime()  # fail before opening anything if the runtime is missing
     del node_cls
-    rec, uri = open_recording(rrd=cfg.rrd, serve=cfg.serve, grpc_port=cfg.grpc_port, connect=cfg.connect,
-                              recording_id=cfg.recording_id,
+    rec, uri = open_recording(rrd=cfg.rrd, serve=cfg.serve, grpc_port=cfg.grpc_port, grpc_host=cfg.grpc_host,
+                              connect=cfg.connect, recording_id=cfg.recording_id,
                               blueprint=default_blueprint(resolve_joints(cfg.joints)))
     if uri is not None:
         local = uri.replace("0.0.0.0", "127.0.0.1")
-        print(f"ddc view: Rerun gRPC server at {uri}; view it with `rerun --connect {local}` "
-              "(from another machine, put this machine's address in the URL)", flush=True)
+        hint = ("from another machine, put this machine's address in the URL" if cfg.grpc_host != "127.0.0.1"
+                else "this machine only; --grpc-host 0.0.0.0 serves other machines")
+        print(f"ddc view: Rerun gRPC server at {uri}; view it with `rerun --connect {local}` ({hint})", flush=True)
     logger = RobotLogger(rec, cfg.logger_cfg())
     own_session = session is None
     if session is None:

@@ -314,3 +314,31 @@ def test_node_logs_what_is_published(sim_run: Run, tmp_path: pathlib.Path) -> No
     assert rrd.temporal["joints/left_knee/q_target"].num_rows == n
     np.testing.assert_allclose(rv.vec3_values(rrd.temporal["world/com"], "Points3D:positions"),
                                [t.com_pos for t in sim_run.truths[:n]], atol=1e-6)
+
+
+def _listen_addresses(port: int) -> set[str]:
+    """Local addresses of the TCP sockets listening on ``port`` (IPv4 and IPv6), from /proc/net."""
+    found = set()
+    for table, size in (("/proc/net/tcp", 8), ("/proc/net/tcp6", 32)):
+        with open(table) as f:
+            for line in f.readlines()[1:]:
+                local, state = line.split()[1], line.split()[3]
+                addr, hexport = local.split(":")
+                if state == "0A" and int(hexport, 16) == port:  # 0A: LISTEN
+                    found.add("loopback" if addr in ("0100007F", "00000000000000000000000001000000")
+                              else "any" if set(addr) == {"0"} else addr)
+    return found
+
+
+def test_the_grpc_server_listens_on_loopback_unless_asked() -> None:
+    from ddc.runtime.session import free_tcp_port
+
+    assert view_cli.ViewCfg().grpc_host == "127.0.0.1"
+    for host, expect in (("127.0.0.1", {"loopback"}), ("0.0.0.0", {"any"})):
+        port = free_tcp_port()
+        rec, uri = rv.open_recording(serve=True, grpc_port=port, grpc_host=host)
+        try:
+            assert uri is not None and str(port) in uri
+            assert _listen_addresses(port) == expect, host
+        finally:
+            rec.disconnect()
