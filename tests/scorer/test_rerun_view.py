@@ -319,7 +319,7 @@ def test_node_logs_what_is_published(sim_run: Run, tmp_path: pathlib.Path) -> No
 def _listen_addresses(port: int) -> set[str]:
     """Local addresses of the TCP sockets listening on ``port`` (IPv4 and IPv6), from /proc/net."""
     found = set()
-    for table, size in (("/proc/net/tcp", 8), ("/proc/net/tcp6", 32)):
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
         with open(table) as f:
             for line in f.readlines()[1:]:
                 local, state = line.split()[1], line.split()[3]
