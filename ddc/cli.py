@@ -1,7 +1,9 @@
 """The one console command: ``ddc <verb> ...``.
 
-Each verb lives in its role's ``cli.py``; this module only dispatches, importing the verb's module
-lazily so that ``ddc --help`` stays fast and importing one role never drags in another.
+Each verb lives in its role's ``cli.py`` (tools in ``ddc/tools/``); this module only dispatches, importing
+the verb's module lazily so that ``ddc --help`` stays fast and importing one role never drags in another.
+Every verb's ``main(argv)`` parses a config dataclass with `ddc.verbs.parse` and runs under
+`ddc.verbs.guard` (same exit codes everywhere: 2 usage, 130 Ctrl-C, 141 closed pipe).
 """
 
 from __future__ import annotations
@@ -18,9 +20,9 @@ VERBS: dict[str, tuple[str, str]] = {
     "view": ("ddc.scorer.view_cli", "live Rerun view of a robot stream"),
     "motions": ("ddc.motions.cli", "build, inspect and load the stratified single-leg motion set"),
     "score": ("ddc.scorer.cli", "score policies on the benchmark; checkpoint sweeps; distributed scoring"),
-    "check": ("ddc.check", "numerical self-checks (e.g. `ddc check com`)"),
-    "bench": ("ddc.bench.cli", "speed figures as ratios against a baseline measured in the same run"),
-    "demo": ("ddc.demo", "sim + controller + Rerun logger, headless, writes an .rrd and a summary"),
+    "check": ("ddc.tools.check", "numerical self-checks (e.g. `ddc check com`)"),
+    "bench": ("ddc.tools.bench.cli", "speed figures as ratios against a baseline measured in the same run"),
+    "demo": ("ddc.tools.demo", "sim + controller + Rerun logger, headless, writes an .rrd and a summary"),
 }
 
 
@@ -35,15 +37,19 @@ def _usage() -> str:
 def main(argv: list[str] | None = None) -> int:
     """Dispatch ``ddc <verb> args...`` to the verb's ``main``; returns the process exit code."""
     args = list(sys.argv[1:] if argv is None else argv)
-    if not args or args[0] in ("-h", "--help", "help"):
+    if not args:
+        print(_usage(), file=sys.stderr)
+        return 2
+    if args[0] in ("-h", "--help", "help"):
         print(_usage())
         return 0
     verb, rest = args[0], args[1:]
     if verb not in VERBS:
         print(f"ddc: unknown verb {verb!r}\n\n{_usage()}", file=sys.stderr)
         return 2
-    module = importlib.import_module(VERBS[verb][0])
-    return int(module.main(rest) or 0)
+    from ddc.verbs import guard
+
+    return guard(f"ddc {verb}", lambda: importlib.import_module(VERBS[verb][0]).main(rest))
 
 
 if __name__ == "__main__":

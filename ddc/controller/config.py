@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, Literal
+
+from ddc import verbs
+from ddc.controller.balance import BalanceCfg
+from ddc.controller.noise import NoiseCfg
+from ddc.controller.safety import SafetyCfg
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -13,43 +19,39 @@ class ControlCfg:
     mode: Literal["realtime", "lockstep"] = "realtime"
     """realtime: answer every LowState (500 Hz) with a LowCmd, policy at 50 Hz, like on the robot.
     lockstep: answer each LowStateBatch of a lockstep sim worker with one LowCmdBatch."""
-    robot: str = ""
+    robot: Annotated[str, verbs.DOC_DEFAULT] = ""
     """Robot name in the topic keys; default ``g1`` (realtime) or ``sim0`` (lockstep)."""
     policy: str = "hold"
     """Policy: a built-in (hold, playback, balance), the path of an exported ONNX actor, or another method's
     adapter ``MODULE:FACTORY`` / ``PATH.py:FACTORY`` (see ddc.controller.adapters)."""
+    balance: BalanceCfg = dataclasses.field(default_factory=BalanceCfg)
+    """Gains and options of the model-based ``balance`` policy (and its estimator)."""
     clip: str = "hold"
     """Realtime: reference clip id to track (``hold`` = the default stand); lockstep takes it from
     each episode message."""
-    motions: str = ""
+    motions: Annotated[str, verbs.DOC_DEFAULT] = ""
     """Motion-set folder to resolve clip ids in (default: the built default set)."""
     protocol: Literal["clean", "noisy"] = "clean"
     """Observation protocol: clean, or noisy (OU IMU-orientation error on gyro and projected gravity,
     one-step-delayed joint-velocity noise; seeded by each episode's seed)."""
-    noise: tuple[str, ...] = ()
-    """Noisy protocol: overrides of its magnitudes, NAME=VALUE (names of ddc.controller.noise.NoiseCfg, e.g.
-    orientation_std=0 to switch the IMU attitude error off for an ablation)."""
+    noise: NoiseCfg = dataclasses.field(default_factory=NoiseCfg)
+    """Noisy protocol: its magnitudes, e.g. --noise.orientation-std 0 to switch the IMU attitude error off
+    for an ablation (the old spelling --noise orientation_std=0 is accepted too)."""
+    safety: SafetyCfg = dataclasses.field(default_factory=SafetyCfg)
+    """The safety state machine: ramp to the default pose, stale-state and tilt faults, damping."""
     autostart: bool = False
     """Start the policy as soon as the ramp to the default pose ends (otherwise wait for an
     operator `start`)."""
-    ramp_time: float = 2.0
-    """Seconds of the ramp from the measured pose to the default pose (≥ 2 s on the robot)."""
-    stale_periods: int = 3
-    """Damping after this many control periods (20 ms) without a valid LowState."""
-    max_tilt: float = 1.0
-    """Base tilt (rad) that sends the loop to damping."""
     duration: float = 0.0
     """Stop after this many wall-clock seconds (0: until SIGINT/SIGTERM or an operator shutdown)."""
     report_every: float = 5.0
     """Seconds between status lines; 0 for none."""
 
     def __post_init__(self) -> None:
-        if self.ramp_time < 0 or self.stale_periods < 1 or self.duration < 0:
-            raise ValueError("ramp_time ≥ 0, stale_periods ≥ 1 and duration ≥ 0 are required")
-        if self.noise:  # imported only when needed: a config stays cheap to build
-            from ddc.controller.noise import check_overrides
-
-            check_overrides(self.protocol, self.noise)
+        if self.duration < 0:
+            raise ValueError("--duration must be ≥ 0")
+        if self.protocol != "noisy" and self.noise != NoiseCfg():
+            raise ValueError("--noise.* magnitudes need --protocol noisy")
 
     @property
     def robot_name(self) -> str:

@@ -25,10 +25,9 @@ import numpy as np
 
 from ddc.controller.config import ControlCfg
 from ddc.controller.core import ControllerCore
-from ddc.controller.noise import noise_cfg
 from ddc.controller.policies import load_policy
 from ddc.controller.reference import Reference, resolve_reference
-from ddc.controller.safety import Mode, SafetyCfg
+from ddc.controller.safety import Mode
 from ddc.runtime.role import stop_event
 from ddc.runtime.topics import Node
 from ddc.schemas import crc
@@ -68,9 +67,9 @@ class ControlStats:
 
 
 def make_core(cfg: ControlCfg, num_envs: int, reference: Reference | None = None) -> ControllerCore:
-    safety = SafetyCfg(ramp_time=cfg.ramp_time, stale_periods=cfg.stale_periods, max_tilt=cfg.max_tilt)
-    return ControllerCore(policy=load_policy(cfg.policy), num_envs=num_envs, safety_cfg=safety,
-                          reference=reference, noise=noise_cfg(cfg.noise) if cfg.protocol == "noisy" else None)
+    return ControllerCore(policy=load_policy(cfg.policy, balance=cfg.balance), num_envs=num_envs,
+                          safety_cfg=cfg.safety, reference=reference,
+                          noise=cfg.noise if cfg.protocol == "noisy" else None)
 
 
 def run(cfg: ControlCfg, session: Any, *, stop: threading.Event | None = None) -> ControlStats:

@@ -66,6 +66,42 @@ def noise_cfg(overrides: Sequence[str] = ()) -> NoiseCfg:
     return NoiseCfg(**changes)
 
 
+def noise_overrides(cfg: NoiseCfg) -> tuple[str, ...]:
+    """The ``NAME=VALUE`` overrides that turn the default `NoiseCfg` into ``cfg`` (inverse of `noise_cfg`):
+    what scoring jobs carry and the config hash covers."""
+    base = NoiseCfg()
+    return tuple(f"{f.name}={getattr(cfg, f.name)!r}" for f in dataclasses.fields(NoiseCfg)
+                 if getattr(cfg, f.name) != getattr(base, f.name))
+
+
+def expand_noise_flags(argv: Sequence[str]) -> list[str]:
+    """Rewrite the old ``--noise NAME=VALUE`` / ``--noise=NAME=VALUE`` spelling into the nested flags
+    ``--noise.name VALUE`` (``NAME`` a `NoiseCfg` field); other arguments pass unchanged. A bad
+    ``NAME=VALUE`` raises ValueError naming it."""
+    fields = {f.name for f in dataclasses.fields(NoiseCfg)}
+    out: list[str] = []
+    args = list(argv)
+    i = 0
+    while i < len(args):
+        arg = args[i]
+        if arg == "--noise" or arg.startswith("--noise="):
+            if arg == "--noise":
+                if i + 1 >= len(args):
+                    raise ValueError("--noise needs NAME=VALUE (or use --noise.NAME VALUE)")
+                item, i = args[i + 1], i + 2
+            else:
+                item, i = arg.partition("=")[2], i + 1
+            name, sep, value = item.partition("=")
+            name = name.strip()
+            if not sep or name not in fields:
+                raise ValueError(f"noise override {item!r}: expected NAME=VALUE with NAME one of {sorted(fields)}")
+            out += [f"--noise.{name.replace('_', '-')}", value.strip()]
+            continue
+        out.append(arg)
+        i += 1
+    return out
+
+
 def check_overrides(protocol: str, overrides: Sequence[str]) -> None:
     """Refuse noise overrides outside the noisy protocol, or ones `noise_cfg` cannot apply (ValueError)."""
     if overrides:

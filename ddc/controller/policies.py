@@ -13,7 +13,7 @@ import hashlib
 import json
 import pathlib
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -23,6 +23,9 @@ from ddc.controller.obs import Proprio
 from ddc.controller.reference import Reference
 from ddc.controller.safety import MotorTargets
 from ddc.robot import g1
+
+if TYPE_CHECKING:
+    from ddc.controller.balance import BalanceCfg
 
 
 @dataclass(frozen=True)
@@ -150,21 +153,24 @@ class OnnxPolicy:
         return f"onnx:{self._hash}"
 
 
-def _balance() -> Policy:
+def _balance(cfg: BalanceCfg | None = None) -> Policy:
     from ddc.controller.balance import BalanceController
 
-    return BalanceController()  # type: ignore[return-value]
+    return BalanceController(cfg)  # type: ignore[return-value]
 
 
 BUILTIN: dict[str, object] = {"hold": HoldPolicy, "playback": PlaybackPolicy, "balance": _balance}
 """Built-in runners by name: each a zero-argument factory."""
 
 
-def load_policy(name_or_path: str) -> Policy:
+def load_policy(name_or_path: str, *, balance: BalanceCfg | None = None) -> Policy:
     """A built-in by name (``hold``, ``playback``, ``balance``), an ONNX file with the project's contract, or
-    another method's adapter, ``MODULE:FACTORY`` / ``PATH.py:FACTORY`` (`controller.adapters`)."""
+    another method's adapter, ``MODULE:FACTORY`` / ``PATH.py:FACTORY`` (`controller.adapters`).
+    ``balance`` configures the built-in ``balance`` controller (default gains when None)."""
     from ddc.controller.adapters import is_adapter_spec, load_adapter
 
+    if name_or_path == "balance":
+        return _balance(balance)
     if name_or_path in BUILTIN:
         return BUILTIN[name_or_path]()  # type: ignore[operator,no-any-return]
     if name_or_path.endswith(".onnx") or pathlib.Path(name_or_path).is_file():

@@ -20,7 +20,6 @@ from ddc.runtime.session import (
     ENV_LISTEN,
     ENV_MODE,
     ZenohCfg,
-    add_zenoh_args,
     free_tcp_endpoint,
     open_session,
     peer_cfg,
@@ -28,7 +27,6 @@ from ddc.runtime.session import (
     router_cfg,
     start_router,
     wait_for_endpoint,
-    zenoh_cfg_from_args,
     zenoh_cfg_from_env,
     zenoh_config,
 )
@@ -74,7 +72,6 @@ __all__ = [
     "TopicTypeError",
     "TopicUse",
     "ZenohCfg",
-    "add_zenoh_args",
     "alive_key",
     "check_wiring",
     "declare_alive",
@@ -96,7 +93,6 @@ __all__ = [
     "topic",
     "wait_for_endpoint",
     "watch_alive",
-    "zenoh_cfg_from_args",
     "zenoh_cfg_from_env",
     "zenoh_config",
 ]

@@ -1,15 +1,23 @@
 """What every role process shares: a stop event tied to SIGINT/SIGTERM, and the thin CLI that parses a
-role's config dataclass plus the Zenoh flags, opens the session and calls the role's ``run``."""
+role's config dataclass plus the ``--zenoh.*`` flags, opens the session and calls the role's ``run``."""
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import logging
 import signal
 import sys
 import threading
 from collections.abc import Callable
-from typing import Any
+from dataclasses import dataclass
+from typing import Annotated, Any, Generic, Literal, TypeVar
+
+from ddc import verbs
+from ddc.runtime.session import ZenohCfg
+
+CfgT = TypeVar("CfgT")
+
+LogLevel = Literal["DEBUG", "INFO", "WARNING", "ERROR"]
 
 
 def stop_event(stop: threading.Event | None = None) -> threading.Event:
@@ -23,6 +31,34 @@ def stop_event(stop: threading.Event | None = None) -> threading.Event:
     return event
 
 
+@dataclass(frozen=True, kw_only=True)
+class RoleArgs(Generic[CfgT]):
+    """A role's command line: its own config (flags at the top level) and how it joins the network."""
+
+    cfg: Annotated[CfgT, verbs.FLATTEN]
+    """The role's config."""
+    zenoh: ZenohCfg = dataclasses.field(default_factory=ZenohCfg)
+    """How this process joins the Zenoh network. Defaults come from DDC_ZENOH_MODE / _CONNECT / _LISTEN /
+    _CONFIG when set (``ddc launch`` sets them for every role), the flags override them."""
+    log_level: LogLevel = "INFO"
+    """Logging level of this process."""
+
+
+def parse_role(cfg_cls: type[CfgT], argv: list[str] | None, *, prog: str, description: str,
+               default: CfgT | None = None) -> RoleArgs[CfgT]:
+    """Parse a role's command line (``cfg_cls`` flags, ``--zenoh.*``, ``--log-level``); zenoh defaults
+    from the environment (`session.zenoh_cfg_from_env`). Raises `verbs.UsageError` on bad input."""
+    from ddc.runtime.session import zenoh_cfg_from_env
+
+    try:
+        zenoh = zenoh_cfg_from_env()
+    except ValueError as exc:
+        raise verbs.UsageError(f"bad DDC_ZENOH_* environment: {exc}", prog=prog) from None
+    base = RoleArgs(cfg=default if default is not None else cfg_cls(), zenoh=zenoh)
+    return verbs.parse(RoleArgs[cfg_cls], argv, prog=prog, description=description,  # type: ignore[valid-type]
+                       default=base)
+
+
 def role_main(
     argv: list[str] | None,
     *,
@@ -31,26 +67,28 @@ def role_main(
     cfg_cls: type,
     run: Callable[[Any, Any], Any],
     check: Callable[[Any], None] | None = None,
+    default: Any = None,
 ) -> int:
-    """Parse ``cfg_cls`` and the ``--zenoh-*`` flags, check the config (``check`` may raise ValueError or
+    """Parse the role's command line (`parse_role`), check the config (``check`` may raise ValueError or
     FileNotFoundError: exit 2 with the message), open the session, ``run(cfg, session)`` and print the
     returned stats' ``summary()``."""
-    from ddc.cfgcli import add_config_args, config_from_args
-    from ddc.runtime.session import add_zenoh_args, open_session, zenoh_cfg_from_args
+    from ddc.runtime.session import open_session
 
-    parser = argparse.ArgumentParser(prog=prog, description=description)
-    add_config_args(parser, cfg_cls)
-    add_zenoh_args(parser)
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    try:
-        cfg: Any = config_from_args(cfg_cls, args)
-        if check is not None:
-            check(cfg)
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"{prog}: {exc}", file=sys.stderr)
-        return 2
-    with open_session(zenoh_cfg_from_args(args)) as session:
-        stats = run(cfg, session)
-    print(stats.summary(), flush=True)
-    return 0
+    def body() -> int:
+        args = parse_role(cfg_cls, argv, prog=prog, description=description, default=default)
+        try:
+            if check is not None:
+                check(args.cfg)
+        except (ValueError, FileNotFoundError) as exc:
+            raise verbs.UsageError(str(exc), prog=prog) from None
+        logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+        with open_session(args.zenoh) as session:
+            stats = run(args.cfg, session)
+        if stats is not None and hasattr(stats, "summary"):
+            print(stats.summary(), flush=True)
+        return 0
+
+    return verbs.guard(prog, body)
+
+
+__all__ = ["RoleArgs", "parse_role", "role_main", "stop_event", "sys"]

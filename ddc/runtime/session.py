@@ -1,6 +1,6 @@
 """Zenoh sessions: one config dataclass, one way to open a session, one way to run a router.
 
-Discovery scheme (multicast scouting is off everywhere, DESIGN.md §10)
+Discovery scheme (multicast scouting is off everywhere)
 -----------------------------------------------------------------------
 Every stack has **one Zenoh router on a well-known endpoint** (``tcp/127.0.0.1:7447`` by default);
 ``ddc launch`` starts it as its first process (``ddc launch --router-only`` runs just a router, e.g.
@@ -25,22 +25,19 @@ address and ``DDC_ZENOH_LISTEN`` to an address the other machines can reach (e.g
 Configuration precedence, lowest first: :class:`ZenohCfg` defaults, an optional Zenoh JSON5 file
 (``--zenoh-config``: TLS, access control, ...), environment variables (``DDC_ZENOH_MODE``,
 ``DDC_ZENOH_CONNECT``, ``DDC_ZENOH_LISTEN``, ``DDC_ZENOH_CONFIG``; endpoint lists are comma or space
-separated, an empty value means none), then command-line flags (``--zenoh-mode`` ...). ``ddc launch``
+separated, an empty value means none), then command-line flags (``--zenoh.mode`` ...). ``ddc launch``
 sets the environment variables for every role it starts, so a role needs no flags at all.
 
-A role opens its session like this::
+A role opens its session like this (`ddc.runtime.role.parse_role` puts the environment's values into
+the defaults of the ``--zenoh.*`` flags)::
 
-    parser = argparse.ArgumentParser()
-    add_config_args(parser, SimCfg)
-    add_zenoh_args(parser)
-    args = parser.parse_args(argv)
-    with open_session(zenoh_cfg_from_args(args)) as session:
-        run(config_from_args(SimCfg, args), session)
+    args = parse_role(SimCfg, argv, prog="ddc sim", description="...")
+    with open_session(args.zenoh) as session:
+        run(args.cfg, session)
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
 import json
@@ -52,11 +49,12 @@ import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import zenoh
 
-from ddc.cfgcli import field_docs
+from ddc import verbs
+
 
 DEFAULT_ROUTER_PORT = 7447
 DEFAULT_ROUTER_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_ROUTER_PORT}"
@@ -86,15 +84,15 @@ class ZenohCfg:
     listen: tuple[str, ...] = (DEFAULT_PEER_LISTEN,)
     """Endpoints to listen on; port 0 picks a free port, which gossip tells the other peers."""
     multicast_scouting: bool = False
-    """UDP multicast discovery; off by default so stacks are isolated and explicit (DESIGN §10)."""
+    """UDP multicast discovery; off by default so stacks are isolated and explicit."""
     gossip: bool = True
     """Gossip scouting over existing links: how peers learn each other's locators from the router."""
     shared_memory: bool = False
     """Zenoh shared-memory transport between processes on one machine."""
     connect_retry_ms: int = 250
     """First retry period for connect endpoints that do not answer yet (doubles up to 2 s)."""
-    config_file: pathlib.Path | None = None
-    """Zenoh JSON5 config file loaded first (TLS, access control, ...); the fields above override it."""
+    config_file: Annotated[pathlib.Path | None, verbs.DOC_DEFAULT] = None
+    """Zenoh JSON5 config file loaded first (none by default) (TLS, access control, ...); the fields above override it."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -192,68 +190,6 @@ def zenoh_cfg_from_env(base: ZenohCfg | None = None, env: Mapping[str, str] | No
         changes["listen"] = split_endpoints(env[ENV_LISTEN])
     if env.get(ENV_CONFIG):
         changes["config_file"] = pathlib.Path(env[ENV_CONFIG])
-    return dataclasses.replace(cfg, **changes) if changes else cfg
-
-
-def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
-    """Add the ``--zenoh-*`` options (help from :class:`ZenohCfg`'s field docstrings).
-
-    Options left unset fall back to the environment, then to the defaults: see
-    :func:`zenoh_cfg_from_args`.
-    """
-    docs = field_docs(ZenohCfg)
-    group = parser.add_argument_group("zenoh", "how this process joins the Zenoh network")
-    group.add_argument("--zenoh-mode", choices=MODES, default=None, help=f"{docs['mode']} [env {ENV_MODE}]")
-    group.add_argument(
-        "--zenoh-connect",
-        nargs="*",
-        default=None,
-        metavar="ENDPOINT",
-        help=f"{docs['connect']} [env {ENV_CONNECT}; default {DEFAULT_ROUTER_ENDPOINT}]",
-    )
-    group.add_argument(
-        "--zenoh-listen",
-        nargs="*",
-        default=None,
-        metavar="ENDPOINT",
-        help=f"{docs['listen']} [env {ENV_LISTEN}; default {DEFAULT_PEER_LISTEN}]",
-    )
-    group.add_argument(
-        "--zenoh-multicast-scouting",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help=f"{docs['multicast_scouting']} (default: False)",
-    )
-    group.add_argument(
-        "--zenoh-shared-memory",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help=f"{docs['shared_memory']} (default: False)",
-    )
-    group.add_argument(
-        "--zenoh-config", type=pathlib.Path, default=None, help=f"{docs['config_file']} [env {ENV_CONFIG}]"
-    )
-
-
-def zenoh_cfg_from_args(
-    args: argparse.Namespace, *, base: ZenohCfg | None = None, env: Mapping[str, str] | None = None
-) -> ZenohCfg:
-    """The session config for a role: defaults < ``DDC_ZENOH_*`` env < ``--zenoh-*`` flags."""
-    cfg = zenoh_cfg_from_env(base, env)
-    changes: dict[str, Any] = {}
-    if getattr(args, "zenoh_mode", None) is not None:
-        changes["mode"] = args.zenoh_mode
-    for name in ("connect", "listen"):
-        value = getattr(args, f"zenoh_{name}", None)
-        if value is not None:
-            # each value may itself be a comma-separated list
-            changes[name] = tuple(ep for item in value for ep in split_endpoints(item))
-    for name in ("multicast_scouting", "shared_memory"):
-        value = getattr(args, f"zenoh_{name}", None)
-        if value is not None:
-            changes[name] = value
-    if getattr(args, "zenoh_config", None) is not None:
-        changes["config_file"] = args.zenoh_config
     return dataclasses.replace(cfg, **changes) if changes else cfg
 
 

@@ -6,6 +6,11 @@ from typing import Any
 
 from ddc.sim_worker.config import SimCfg
 
+PROG = "ddc sim"
+DESCRIPTION = ("MuJoCo sim worker playing the G1 behind LowCmd/LowState over Zenoh. realtime: like the robot "
+               "(500 Hz LowState, CRC and mode_machine checks, damping when the controller is silent); lockstep: "
+               "K envs, one control tick per command batch, deterministic.")
+
 
 def _run(cfg: SimCfg, session: Any) -> Any:
     from ddc.sim_worker.node import run
@@ -13,15 +18,14 @@ def _run(cfg: SimCfg, session: Any) -> Any:
     return run(cfg, session)
 
 
+def parse(argv: list[str]) -> Any:
+    """The parsed command line (`runtime.role.RoleArgs` of `SimCfg`); raises `verbs.UsageError`."""
+    from ddc.runtime.role import parse_role
+
+    return parse_role(SimCfg, argv, prog=PROG, description=DESCRIPTION)
+
+
 def main(argv: list[str] | None = None) -> int:
     from ddc.runtime.role import role_main
 
-    return role_main(
-        argv,
-        prog="ddc sim",
-        description="MuJoCo sim worker playing the G1 behind LowCmd/LowState over Zenoh. realtime: like the "
-        "robot (500 Hz LowState, CRC and mode_machine checks, damping when the controller is silent); "
-        "lockstep: K envs, one control tick per command batch, deterministic.",
-        cfg_cls=SimCfg,
-        run=_run,
-    )
+    return role_main(argv, prog=PROG, description=DESCRIPTION, cfg_cls=SimCfg, run=_run)

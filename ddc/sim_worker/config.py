@@ -2,8 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, Literal
+
+from ddc import verbs
+from ddc.robot.plant import PlantCfg
+from ddc.sim_worker.env import BandCfg
+
+CONTROL_PERIOD = 0.02
+"""The control tick (s) a sim worker's physics steps add up to."""
+
+
+def _sim_plant() -> PlantCfg:
+    return PlantCfg(visual_meshes=False)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -11,26 +23,23 @@ class SimCfg:
     """A MuJoCo sim worker playing one robot (realtime) or K robots (lockstep)."""
 
     mode: Literal["realtime", "lockstep"] = "realtime"
-    """realtime: physics at wall-clock rate, LowState at 500 Hz, like the robot. lockstep: one control
-    tick (4 × 5 ms) per received command batch, deterministic, as fast as the CPU allows."""
-    robot: str = ""
+    """realtime: physics at wall-clock rate, LowState at --state-hz, like the robot. lockstep: one control
+    tick (20 ms of physics) per received command batch, deterministic, as fast as the CPU allows."""
+    robot: Annotated[str, verbs.DOC_DEFAULT] = ""
     """Robot name in the topic keys (``ddc/<robot>/...``); default ``g1`` (realtime) or ``sim0`` (lockstep)."""
     num_envs: int = 1
     """Lockstep: environments in this worker (one batched message per tick for all of them)."""
+    plant: PlantCfg = dataclasses.field(default_factory=_sim_plant)
+    """How the MuJoCo plant is built. Lockstep steps the physics at ``plant.timestep`` (it must divide the
+    20 ms control tick); realtime replaces the timestep by 1 / --physics-hz."""
     physics_hz: float = 1000.0
     """Realtime: physics rate (Hz); the plant's timestep becomes 1 / physics_hz."""
     state_hz: float = 500.0
     """Realtime: LowState rate (Hz), the robot's 500 Hz loop."""
-    band: bool = False
-    """Start with the elastic band (gantry) holding the torso."""
-    band_stiffness: float = 2000.0
-    """Band spring stiffness (N/m)."""
-    band_damping: float = 300.0
-    """Band damping (N·s/m)."""
+    band: BandCfg = dataclasses.field(default_factory=BandCfg)
+    """The elastic band (gantry) holding the torso: --band.enabled starts with it on."""
     command_timeout: float = 0.1
     """Realtime: seconds without a valid LowCmd before the motors go to damping, as the drivers do."""
-    self_collision: bool = False
-    """Let link meshes collide with each other (slower)."""
     duration: float = 0.0
     """Stop after this many wall-clock seconds (0: run until SIGINT/SIGTERM or an operator shutdown)."""
     report_every: float = 5.0
@@ -45,9 +54,22 @@ class SimCfg:
             raise ValueError(f"--physics-hz must be ≥ 200, got {self.physics_hz}")
         if not 0 < self.state_hz <= self.physics_hz:
             raise ValueError("--state-hz must be in (0, physics_hz]")
+        steps = CONTROL_PERIOD / self.timestep
+        if abs(steps - round(steps)) > 1e-6:
+            raise ValueError(f"the physics step ({self.timestep} s) must divide the 20 ms control tick")
         if self.duration < 0:
             raise ValueError("--duration must be ≥ 0")
 
     @property
     def robot_name(self) -> str:
         return self.robot or ("g1" if self.mode == "realtime" else "sim0")
+
+    @property
+    def timestep(self) -> float:
+        """The physics step (s): 1 / physics_hz in realtime, ``plant.timestep`` in lockstep."""
+        return 1.0 / self.physics_hz if self.mode == "realtime" else self.plant.timestep
+
+    @property
+    def decimation(self) -> int:
+        """Physics steps per control tick."""
+        return max(1, round(CONTROL_PERIOD / self.timestep))

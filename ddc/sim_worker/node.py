@@ -26,7 +26,6 @@ from typing import Any
 
 import numpy as np
 
-from ddc.robot.plant import PlantCfg
 from ddc.runtime.role import stop_event
 from ddc.runtime.topics import Node
 from ddc.schemas import crc
@@ -40,19 +39,17 @@ from ddc.schemas.messages import (
     SimStatus,
 )
 from ddc.sim_worker.config import SimCfg
-from ddc.sim_worker.env import BandCfg, EnvCfg, SimEnv, lowstate_rows, truth_rows
+from ddc.sim_worker.env import EnvCfg, SimEnv, lowstate_rows, truth_rows
 
 log = logging.getLogger("ddc.sim")
 
 
 def env_cfg(cfg: SimCfg) -> EnvCfg:
-    timestep = 1.0 / cfg.physics_hz if cfg.mode == "realtime" else 0.005
-    decimation = max(1, round(0.02 / timestep))
     return EnvCfg(
-        plant=PlantCfg(timestep=timestep, self_collision=cfg.self_collision, visual_meshes=False),
-        decimation=decimation,
+        plant=dataclasses.replace(cfg.plant, timestep=cfg.timestep),
+        decimation=cfg.decimation,
         command_timeout=cfg.command_timeout,
-        band=BandCfg(enabled=cfg.band, stiffness=cfg.band_stiffness, damping=cfg.band_damping),
+        band=cfg.band,
     )
 
 
