@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import sys
+from collections.abc import Sequence
 
 # verb -> (module with a ``main(argv)``, one-line summary)
 VERBS: dict[str, tuple[str, str]] = {
@@ -32,6 +33,30 @@ def _usage() -> str:
     lines += [f"  {verb:<{width}}  {summary}" for verb, (_, summary) in VERBS.items()]
     lines += ["", "`ddc <verb> --help` explains each verb."]
     return "\n".join(lines)
+
+
+def check_argv(argv: Sequence[str]) -> str | None:
+    """Parse ``ddc <verb> args...`` (``argv`` without the leading ``ddc``) with the verb's own parser, running
+    nothing; returns what is wrong in one line, or None when it parses."""
+    import contextlib
+    import io
+
+    from ddc.verbs import UsageError
+
+    if not argv:
+        return "no verb"
+    verb, rest = argv[0], list(argv[1:])
+    if verb not in VERBS:
+        return f"unknown verb {verb!r} (verbs: {', '.join(VERBS)})"
+    module = importlib.import_module(VERBS[verb][0])
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            module.parse(rest)
+    except UsageError as exc:
+        return str(exc)
+    except SystemExit as exc:  # --help in a role's argv: it prints help and does nothing
+        return None if exc.code in (0, None) else f"exit {exc.code}"
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -44,7 +44,10 @@ class UsageError(Exception):
 
 def __getattr__(name: str) -> Any:
     """tyro markers, imported lazily: ``DOC_DEFAULT`` hides the ``(default: ...)`` hint (the docstring
-    says what the default means); ``FLATTEN`` puts a nested config's flags at the top level (no prefix)."""
+    says what the default means); ``FLATTEN`` puts a nested config's flags at the top level (no prefix);
+    ``FLAG`` makes a bool a single switch; ``POSITIONAL`` makes a field a positional argument;
+    ``OPT_<METAVAR>`` (``OPT_FLOAT``, ``OPT_PATH``, ...) is ``DOC_DEFAULT`` for an ``X | None`` field with
+    that metavar instead of ``{None}|X``."""
     if name == "DOC_DEFAULT":
         import tyro
 
@@ -53,6 +56,18 @@ def __getattr__(name: str) -> Any:
         import tyro
 
         return tyro.conf.arg(name="")
+    if name == "FLAG":  # a bool that is only ever switched on: --no-router, not --no-router/--no-no-router
+        import tyro
+
+        return tyro.conf.FlagCreatePairsOff
+    if name == "POSITIONAL":
+        import tyro
+
+        return tyro.conf.Positional
+    if name.startswith("OPT_"):  # an optional value: OPT_FLOAT shows "--x FLOAT", the docstring says the default
+        import tyro
+
+        return tyro.conf.arg(help_behavior_hint="", metavar=name[4:])
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
@@ -101,21 +116,20 @@ _patched = False
 def _join_docstring_lines() -> None:
     """Make tyro join a field docstring's wrapped lines into one paragraph.
 
-    tyro 1.0 un-wraps docstrings before dedenting them, so every indented continuation line of a field
-    docstring written under the field (the house style) starts a new line in ``--help``. Dedenting the
-    continuation lines first gives the intended paragraphs (blank lines still separate them).
+    tyro 1.0 un-wraps docstrings before dedenting them and keeps a line break before every line that
+    does not start with a letter, so the indented continuation lines of a field docstring written under
+    the field (the house style) each start a new line in ``--help``. Here a docstring's lines are joined
+    into paragraphs (blank lines still separate them), as they were written to be read.
     """
     global _patched
     import tyro._strings as strings
 
     if _patched:
         return
-    original = strings.remove_single_line_breaks
 
     def remove_single_line_breaks(helptext: str) -> str:
-        first, sep, rest = helptext.partition("\n")
-        lines = [line.strip() for line in rest.split("\n")] if sep else []
-        return original("\n".join([first, *lines]) if sep else first)
+        paragraphs = re.split(r"\n\s*\n", helptext)
+        return "\n\n".join(" ".join(line.strip() for line in p.splitlines() if line.strip()) for p in paragraphs)
 
     strings.remove_single_line_breaks = remove_single_line_breaks
     _patched = True
@@ -140,6 +154,60 @@ def _tyro_cli(spec: Any, argv: Sequence[str], prog: str, description: str | None
         raise UsageError(str(exc), prog=prog) from None
 
 
+def _tuple_flags(cls: Any, prefix: str = "") -> set[str]:
+    """The ``--flag`` spellings of every tuple-valued field of config class ``cls`` (nested ones too)."""
+    import dataclasses
+    import typing
+
+    cls = typing.get_origin(cls) or cls
+    if not dataclasses.is_dataclass(cls):
+        return set()
+    hints = typing.get_type_hints(cls, include_extras=True)
+    flags: set[str] = set()
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        flatten = False
+        if typing.get_origin(hint) is typing.Annotated:
+            hint, *meta = typing.get_args(hint)
+            flatten = any(getattr(m, "name", None) == "" for m in meta)
+        name = "" if flatten else f"{prefix}{f.name.replace('_', '-')}"
+        if typing.get_origin(hint) is tuple:
+            flags.add(f"--{name}")
+        elif dataclasses.is_dataclass(hint):
+            flags |= _tuple_flags(hint, f"{name}." if name else "")
+    return flags
+
+
+def merge_repeated(argv: Sequence[str], flags: set[str]) -> list[str]:
+    """``--policy a --policy b`` -> ``--policy a b`` for the tuple-valued ``flags`` (tyro would keep only the
+    last occurrence; the house spelling repeats the flag)."""
+    out: list[str] = []
+    seen: dict[str, int] = {}
+    i = 0
+    while i < len(argv):
+        arg = argv[i]
+        name, eq, inline = arg.partition("=")
+        if name in flags:
+            values = [inline] if eq else []
+            i += 1
+            while not eq and i < len(argv) and not argv[i].startswith("--"):
+                values.append(argv[i])
+                i += 1
+            if name in seen:  # append after the values already given, shift the later flags' ends
+                end = seen[name]
+                out[end:end] = values
+                for key, pos in seen.items():
+                    if pos > end or key == name:
+                        seen[key] = pos + len(values)
+            else:
+                out += [name, *values]
+                seen[name] = len(out)
+            continue
+        out.append(arg)
+        i += 1
+    return out
+
+
 def parse(cfg_type: type[T], argv: Sequence[str] | None, *, prog: str, description: str | None = None,
           default: T | None = None) -> T:
     """Parse ``argv`` into ``cfg_type`` (a frozen config dataclass) with tyro.
@@ -158,7 +226,10 @@ def parse(cfg_type: type[T], argv: Sequence[str] | None, *, prog: str, descripti
         UsageError: an unknown flag, a bad value, or a value the config's ``__post_init__`` refuses.
     """
     args = list(sys.argv[1:] if argv is None else argv)
-    return _tyro_cli(cfg_type, args, prog, description, default)  # type: ignore[no-any-return]
+    flags = _tuple_flags(type(default) if default is not None else cfg_type)
+    if default is not None and hasattr(default, "cfg"):  # a role's command line: its config is flattened
+        flags |= _tuple_flags(type(default.cfg))
+    return _tyro_cli(cfg_type, merge_repeated(args, flags), prog, description, default)  # type: ignore[no-any-return]
 
 
 def parse_subcommand(subcommands: Mapping[str, tuple[type, str]], argv: Sequence[str] | None, *, prog: str,

@@ -2,42 +2,66 @@
 
 from __future__ import annotations
 
-import argparse
 import pathlib
-import sys
 import time
+from dataclasses import dataclass
+from typing import Annotated, Any
 
-from ddc.cfgcli import add_config_args, config_from_args
+from ddc import verbs
 from ddc.motions.config import MotionsCfg
 
+PROG = "ddc motions"
+DESCRIPTION = "Build, inspect and re-validate the stratified single-leg motion set."
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="ddc motions", description=__doc__)
-    sub = parser.add_subparsers(dest="what", required=True)
-    b = sub.add_parser("build", help="generate (or reuse) the 900-clip set; --per-class N for a reduced one")
-    add_config_args(b, MotionsCfg)
-    c = sub.add_parser("card", help="print the dataset card and write its PNG")
-    c.add_argument("--dir", type=pathlib.Path, default=None, help="motion set folder (default: the default build)")
-    c.add_argument("--png", type=pathlib.Path, default=None, help="PNG path (default: <dir>/card.png)")
-    k = sub.add_parser("check", help="re-validate every clip file (hash and every validity rule)")
-    k.add_argument("--dir", type=pathlib.Path, default=None, help="motion set folder")
-    args = parser.parse_args(argv)
+
+@dataclass(frozen=True, kw_only=True)
+class CardCfg:
+    """Print the dataset card and write its PNG."""
+
+    dir: Annotated[pathlib.Path | None, verbs.OPT_PATH] = None
+    """Motion-set folder (default: the default build)."""
+    png: Annotated[pathlib.Path | None, verbs.OPT_PATH] = None
+    """PNG path (default: <dir>/card.png)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class CheckCfg:
+    """Re-validate every clip file (hash and every validity rule)."""
+
+    dir: Annotated[pathlib.Path | None, verbs.OPT_PATH] = None
+    """Motion-set folder (default: the default build)."""
+
+
+SUBCOMMANDS: dict[str, tuple[type, str]] = {
+    "build": (MotionsCfg, "generate (or reuse) the 900-clip set; --per-class N for a reduced one"),
+    "card": (CardCfg, "print the dataset card and write its PNG"),
+    "check": (CheckCfg, "re-validate every clip file (hash and every validity rule)"),
+}
+
+
+def parse(argv: list[str]) -> tuple[str, Any]:
+    """(subcommand, its config); raises `verbs.UsageError`."""
+    return verbs.parse_subcommand(SUBCOMMANDS, argv, prog=PROG, description=DESCRIPTION)
+
+
+@verbs.entry(PROG)
+def main(argv: list[str]) -> int:
+    what, cfg = parse(argv)
     from ddc.motions.clip import MotionError
     from ddc.motions.dataset import build, open_motion_set
 
     try:
-        if args.what == "build":
-            cfg = config_from_args(MotionsCfg, args)
+        if what == "build":
             t0 = time.perf_counter()
             out = build(cfg)
             print(f"motion set: {out} ({time.perf_counter() - t0:.1f} s)")
             return 0
-        ms = open_motion_set(args.dir, build_missing=False)
-        if args.what == "card":
+        ms = open_motion_set(cfg.dir, build_missing=False)
+        if what == "card":
             from ddc.motions.card import card_text, write_card_png
 
             print(card_text(ms))
-            png = write_card_png(ms, args.png or ms.root / "card.png")
+            png = write_card_png(ms, cfg.png or ms.root / "card.png")
             print(f"\ncard figure: {png}")
             return 0
         from ddc.motions.validate import check_set
@@ -48,5 +72,4 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{len(ms) - len(bad)}/{len(ms)} clips valid")
         return 1 if bad else 0
     except MotionError as exc:
-        print(f"ddc motions: {exc}", file=sys.stderr)
-        return 2
+        raise verbs.UsageError(str(exc), prog=PROG) from None

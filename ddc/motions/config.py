@@ -10,7 +10,9 @@ import os
 import pathlib
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
+
+from ddc import verbs
 
 GENERATOR_VERSION = 2
 """Bumped whenever the generator's output for a given seed changes; part of the cache path."""
@@ -100,9 +102,9 @@ class MotionsCfg:
     """Clips per class (even: half left, half right support); 100 gives the 900-clip set."""
     split_seed: int = 42
     """Seed of the train / validation / test split."""
-    classes: tuple[str, ...] = ()
+    classes: Annotated[tuple[str, ...], verbs.DOC_DEFAULT] = ()
     """Build only these classes (e.g. P2F0 P2F1 for a quick pipeline check); empty: all nine."""
-    out: pathlib.Path | None = None
+    out: Annotated[pathlib.Path | None, verbs.OPT_PATH] = None
     """Output directory; default ``<cache>/motions/v{VERSION}-seed{SEED}[-n{PER_CLASS}]`` where <cache> is
     $DDC_CACHE or <project>/cache."""
     workers: int = 2

@@ -55,8 +55,9 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import FrameType
-from typing import IO, TextIO
+from typing import IO, Annotated, TextIO
 
+from ddc import verbs
 from ddc.runtime.session import (
     DEFAULT_ROUTER_ENDPOINT,
     ENV_CONFIG,
@@ -89,21 +90,22 @@ _PR_SET_PDEATHSIG = 1
 class LaunchCfg:
     """Options of ``ddc launch`` (the stack file itself is the positional argument)."""
 
-    duration: float | None = None
+    duration: Annotated[float | None, verbs.OPT_FLOAT] = None
     """Run this many seconds, then stop every role (default: until Ctrl-C or a required role ends)."""
-    grace: float | None = None
+    grace: Annotated[float | None, verbs.OPT_FLOAT] = None
     """Seconds a role gets to exit after its stop signal before SIGKILL (default: the stack's grace_s)."""
-    router_endpoint: str | None = None
+    router_endpoint: Annotated[str | None, verbs.OPT_ENDPOINT] = None
     """Override the stack's [zenoh] endpoint (where the router listens, roles connect); port 0 = free port."""
-    router: bool | None = None
-    """Start the stack's router; --no-router: roles use one already running (default: the stack's)."""
-    roles: tuple[str, ...] = ()
+    no_router: Annotated[bool, verbs.FLAG] = False
+    """Do not start the stack's router: the roles use one already running."""
+    roles: Annotated[tuple[str, ...], verbs.DOC_DEFAULT] = ()
     """Start only these roles (default: all), e.g. this machine's share of a multi-machine stack."""
     check: bool = False
-    """Validate the stack file and its wiring, print the plan, start nothing."""
+    """Validate the stack file, its wiring and every ``ddc`` role's verb and flags; print the plan, start
+    nothing."""
     router_only: bool = False
     """Run just a Zenoh router on --router-endpoint (default tcp/127.0.0.1:7447) until interrupted."""
-    router_config: pathlib.Path | None = None
+    router_config: Annotated[pathlib.Path | None, verbs.OPT_PATH] = None
     """With --router-only: a Zenoh JSON5 config file for the router (e.g. ``router.json5`` of
     ``ddc secure init``: TLS with client certificates and access control)."""
     watchdog: bool = True
@@ -501,7 +503,7 @@ class Launcher:
     def run(self) -> int:
         """Start the stack, supervise it until it stops, print the summary; returns the exit code."""
         t0 = time.monotonic()
-        use_router = self.cfg.router if self.cfg.router is not None else self.stack.zenoh.router
+        use_router = self.stack.zenoh.router and not self.cfg.no_router
         endpoint = self.endpoint
         try:
             host, port = endpoint_host_port(endpoint)
@@ -623,7 +625,7 @@ def select_roles(stack: Stack, names: tuple[str, ...]) -> None:
 def plan(stack: Stack, cfg: LaunchCfg) -> list[str]:
     """Human-readable lines describing what ``run`` would start."""
     endpoint = cfg.router_endpoint or stack.zenoh.endpoint
-    use_router = cfg.router if cfg.router is not None else stack.zenoh.router
+    use_router = stack.zenoh.router and not cfg.no_router
     lines = [
         f"stack {stack.name!r}" + (f" from {stack.path}" if stack.path else ""),
         f"  zenoh: {'router on' if use_router else 'existing router at'} {endpoint}; roles "
@@ -646,6 +648,20 @@ def plan(stack: Stack, cfg: LaunchCfg) -> list[str]:
     return lines
 
 
+def check_role_argvs(stack: Stack) -> list[str]:
+    """Parse the command line of every ``ddc <verb> ...`` role with that verb's own parser (nothing
+    runs); one message per role whose verb is unknown or whose flags do not parse."""
+    from ddc.cli import check_argv
+
+    errors = []
+    for role in stack.roles:
+        if role.argv and role.argv[0] == "ddc":
+            problem = check_argv(role.argv[1:])
+            if problem is not None:
+                errors.append(f"role {role.name!r} argv {' '.join(role.argv)!r}: {problem}")
+    return errors
+
+
 def run(cfg: LaunchCfg, stack: Stack, *, out: TextIO | None = None, err: TextIO | None = None) -> int:
     """Validate ``stack`` (wiring errors -> exit 2) and run it under ``cfg``; returns the exit code."""
     err = err or sys.stderr
@@ -666,6 +682,12 @@ def run(cfg: LaunchCfg, stack: Stack, *, out: TextIO | None = None, err: TextIO 
         print(f"[launch] error: {exc}", file=err, flush=True)
         return EXIT_BAD_STACK
     if cfg.check:
+        bad = check_role_argvs(stack)
+        for e in bad:
+            print(f"[launch] error: {e}", file=err, flush=True)
+        if bad:
+            print(f"[launch] stack {stack.name!r}: {len(bad)} role command line(s) do not parse", file=err)
+            return EXIT_BAD_STACK
         for line in plan(stack, cfg):
             print(line, file=out or sys.stdout)
         return EXIT_OK

@@ -2,54 +2,71 @@
 
 from __future__ import annotations
 
-import argparse
+import json
 import pathlib
 import sys
+from dataclasses import dataclass
+from typing import Annotated, Any
 
+from ddc import verbs
 from ddc.runtime.security import COMMAND_WRITERS, DEFAULT_ROLES, SecurityError, access_control, write_security_dir
 
-_EPILOG = """\
-then, by hand (the router listens only on TLS and asks every client for its certificate):
-  ddc launch --router-only --router-endpoint tls/localhost:7447 --router-config DIR/router.json5
-  DDC_ZENOH_MODE=client DDC_ZENOH_CONNECT=tls/localhost:7447 DDC_ZENOH_CONFIG=DIR/sim.json5 ddc sim
-  DDC_ZENOH_MODE=client DDC_ZENOH_CONNECT=tls/localhost:7447 DDC_ZENOH_CONFIG=DIR/control.json5 ddc control
-or in a stack file:  [zenoh] endpoint = "tls/localhost:7447"  security = "DIR"  (role names = certificate names)
+PROG = "ddc secure"
+DESCRIPTION = """\
+Certificates, TLS and access control for a stack's Zenoh network.
 
-Only the command writers may publish lowcmd / lowcmd_batch; every other role may read everything and
-publish the other topics; a certificate from this CA with an unknown name may do nothing. Keep
-DIR/ca.key.pem off the robot: it signs new certificates.
-"""
+Then, by hand (the router listens only on TLS and asks every client for its certificate): \
+`ddc launch --router-only --router-endpoint tls/localhost:7447 --router-config DIR/router.json5`, and each role \
+with DDC_ZENOH_MODE=client DDC_ZENOH_CONNECT=tls/localhost:7447 DDC_ZENOH_CONFIG=DIR/<role>.json5; or in a \
+stack file: [zenoh] endpoint = "tls/localhost:7447", security = "DIR" (role names = certificate names).
+
+Only the command writers may publish lowcmd / lowcmd_batch; every other role may read everything and publish \
+the other topics; a certificate from this CA with an unknown name may do nothing. Keep DIR/ca.key.pem off the \
+robot: it signs new certificates."""
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="ddc secure", description=__doc__, epilog=_EPILOG,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="what", required=True)
-    init = sub.add_parser("init", help="issue a CA and role certificates; write router.json5 and <role>.json5",
-                          epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    init.add_argument("dir", type=pathlib.Path, help="folder for the certificates and configs (created)")
-    init.add_argument("--role", action="append", default=None,
-                      help=f"a role to issue a certificate for (repeat; default: {' '.join(DEFAULT_ROLES)})")
-    init.add_argument("--host", action="append", default=None,
-                      help="DNS name the certificates are valid for (repeat; default: localhost)")
-    init.add_argument("--ip", action="append", default=None,
-                      help="IP address the certificates are valid for (repeat; default: 127.0.0.1)")
-    sub.add_parser("acl", help="print the router's access-control block derived from the topic registry")
-    args = parser.parse_args(argv)
-    if args.what == "acl":
-        import json
+@dataclass(frozen=True, kw_only=True)
+class InitCfg:
+    """Issue a CA and role certificates; write router.json5 and <role>.json5."""
 
+    dir: Annotated[pathlib.Path, verbs.POSITIONAL]
+    """Folder for the certificates and configs (created)."""
+    role: tuple[str, ...] = DEFAULT_ROLES
+    """Roles to issue a certificate for."""
+    host: tuple[str, ...] = ("localhost",)
+    """DNS names the certificates are valid for."""
+    ip: tuple[str, ...] = ("127.0.0.1",)
+    """IP addresses the certificates are valid for."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class AclCfg:
+    """Print the router's access-control block derived from the topic registry."""
+
+
+SUBCOMMANDS: dict[str, tuple[type, str]] = {
+    "init": (InitCfg, "issue a CA and role certificates; write router.json5 and <role>.json5"),
+    "acl": (AclCfg, "print the router's access-control block derived from the topic registry"),
+}
+
+
+def parse(argv: list[str]) -> tuple[str, Any]:
+    """(subcommand, its config); raises `verbs.UsageError`."""
+    return verbs.parse_subcommand(SUBCOMMANDS, argv, prog=PROG, description=DESCRIPTION)
+
+
+@verbs.entry(PROG)
+def main(argv: list[str]) -> int:
+    what, cfg = parse(argv)
+    if what == "acl":
         print(json.dumps(access_control(DEFAULT_ROLES), indent=2))
         return 0
-    roles = tuple(args.role or DEFAULT_ROLES)
     try:
-        paths = write_security_dir(args.dir, roles, hosts=tuple(args.host or ("localhost",)),
-                                   ips=tuple(args.ip or ("127.0.0.1",)))
+        paths = write_security_dir(cfg.dir, cfg.role, hosts=cfg.host, ips=cfg.ip)
     except SecurityError as exc:
-        print(f"ddc secure: {exc}", file=sys.stderr)
-        return 2
-    print(f"CA and certificates in {args.dir} (roles: {', '.join(roles)}; may command: "
-          f"{', '.join(w for w in COMMAND_WRITERS if w in roles) or 'none'})")
+        raise verbs.UsageError(str(exc), prog=PROG) from None
+    print(f"CA and certificates in {cfg.dir} (roles: {', '.join(cfg.role)}; may command: "
+          f"{', '.join(w for w in COMMAND_WRITERS if w in cfg.role) or 'none'})")
     for name, path in paths.items():
         print(f"  {name:<10} {path}")
     return 0

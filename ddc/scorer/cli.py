@@ -13,7 +13,6 @@ an interrupted run resumes where it stopped.
 
 from __future__ import annotations
 
-import argparse
 import json
 import pathlib
 import re
@@ -23,8 +22,11 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from ddc.cfgcli import add_config_args, config_from_args
+from ddc import verbs
 from ddc.scorer.config import ScoreCfg
+from ddc.scorer.distributed.coordinator import CoordinatorCfg
+from ddc.scorer.distributed.worker import WorkerCfg
+from ddc.scorer.sweep import SweepCfg
 
 
 def code_version() -> str:
@@ -72,7 +74,7 @@ def make_jobs(cfg: ScoreCfg, clips: Sequence[Any], cfg_hash: str) -> tuple[list[
                 jobs.append(ScoreJob.create(policy_hash=phash, clip_id=clip.clip_id, seed=seed, config_hash=cfg_hash,
                                             policy=arg, protocol=cfg.protocol,
                                             payload={"split": cfg.split, "class": clip.clip_class,
-                                                     **({"noise": list(cfg.noise)} if cfg.noise else {})}))
+                                                     **({"noise": list(cfg.noise_overrides)} if cfg.noise_overrides else {})}))
     return jobs, names
 
 
@@ -118,7 +120,7 @@ def run(cfg: ScoreCfg, *, quiet: bool = False) -> tuple[list[Any], Any]:
 
     from ddc.runtime.session import ZenohCfg, free_tcp_endpoint, open_session, start_router, wait_for_endpoint
     from ddc.scorer.clips import split_clips
-    from ddc.scorer.distributed import CoordinatorCfg, run_coordinator
+    from ddc.scorer.distributed.coordinator import run_coordinator
     from ddc.scorer.live import LiveScoreView
     from ddc.scorer.report import write_report
     from ddc.scorer.runner import config_hash
@@ -127,7 +129,7 @@ def run(cfg: ScoreCfg, *, quiet: bool = False) -> tuple[list[Any], Any]:
     clips = split_clips(cfg.split, cfg.motions or None)
     if cfg.limit:
         clips = clips[: cfg.limit]
-    cfg_hash = config_hash(cfg.protocol, cfg.envs, noise=cfg.noise)
+    cfg_hash = config_hash(cfg.protocol, cfg.envs, noise=cfg.noise_overrides)
     jobs, names = make_jobs(cfg, clips, cfg_hash)
     store_dir = cfg.out / "store"
     if not cfg.resume and store_dir.exists():
@@ -140,7 +142,7 @@ def run(cfg: ScoreCfg, *, quiet: bool = False) -> tuple[list[Any], Any]:
     router = start_router(endpoint)
     if cfg.workers == 0:
         print(f"waiting for scoring workers: ddc score worker --executor ddc.scorer.runner:make_executor "
-              f"--batch --capacity {cfg.envs} --zenoh-connect {endpoint}", flush=True)
+              f"--batch --capacity {cfg.envs} --zenoh.connect {endpoint}", flush=True)
     procs: list[subprocess.Popen[bytes]] = []
     t0 = time.monotonic()
     try:
@@ -180,51 +182,64 @@ def run(cfg: ScoreCfg, *, quiet: bool = False) -> tuple[list[Any], Any]:
     records = records_from_store(store, jobs, names, cfg, version)
     meta = {"command": " ".join(["ddc", "score", *sys.argv[2:]]) if sys.argv[1:2] == ["score"] else "",
             "wall_time_s": round(time.monotonic() - t0, 1), "envs_per_worker": cfg.envs, "workers": cfg.workers,
-            **({"noise_overrides": " ".join(cfg.noise)} if cfg.noise else {})}
+            **({"noise_overrides": " ".join(cfg.noise_overrides)} if cfg.noise_overrides else {})}
     files = write_report(records, cfg.out, title=f"Single-leg balance benchmark — {cfg.split}, {cfg.protocol}",
                          meta=meta)
     return records, files
 
 
-def _sweep_main(argv: Sequence[str]) -> int:
-    from ddc.scorer.sweep import SweepCfg, run_sweep
-
-    parser = argparse.ArgumentParser(prog="ddc score sweep",
-                                     description="Score every checkpoint (.onnx) in a folder on the validation "
-                                     "split and pick the one to deploy: best Perfect rate, ties by MoS.")
-    parser.add_argument("checkpoints", type=pathlib.Path, help="folder of exported .onnx checkpoints")
-    add_config_args(parser, SweepCfg, skip=("checkpoints",))
-    args = parser.parse_args(list(argv))
-    cfg = config_from_args(SweepCfg, args, checkpoints=args.checkpoints)
-    best = run_sweep(cfg)
-    print(f"best checkpoint: {best.path} (step {best.step}, Perfect {best.perfect:.1f} %, MoS_ml {best.mos_ml:+.3f})")
-    return 0
+PROG = "ddc score"
+SUBCOMMANDS: dict[str, tuple[type, str]] = {
+    "run": (ScoreCfg, "score policies on one split under one protocol (the default subcommand)"),
+    "sweep": (SweepCfg, "score every checkpoint (.onnx) of a folder on the validation split, pick the one to deploy"),
+    "coordinator": (CoordinatorCfg, "distributed scoring: hand the jobs of a job file out to scoring workers"),
+    "worker": (WorkerCfg, "distributed scoring: take jobs from coordinators, run them, publish the results"),
+}
 
 
-def main(argv: list[str] | None = None) -> int:
-    args_in = list(sys.argv[1:] if argv is None else argv)
-    if args_in[:1] == ["coordinator"]:
-        from ddc.scorer.distributed import coordinator_main
+def parse(argv: list[str]) -> tuple[str, Any]:
+    """(subcommand, its config); ``run`` when the first argument is a flag. Raises `verbs.UsageError`."""
+    from ddc.controller.noise import expand_noise_flags
+    from ddc.scorer.distributed.cli import parse_coordinator, parse_worker
 
-        return coordinator_main(args_in[1:])
-    if args_in[:1] == ["worker"]:
-        from ddc.scorer.distributed import worker_main
-
-        return worker_main(args_in[1:])
-    if args_in[:1] == ["sweep"]:
-        return _sweep_main(args_in[1:])
-    if args_in[:1] == ["run"]:
-        args_in = args_in[1:]
-    parser = argparse.ArgumentParser(prog="ddc score", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_config_args(parser, ScoreCfg)
-    args = parser.parse_args(args_in)
+    if argv[:1] == ["coordinator"]:
+        return "coordinator", parse_coordinator(argv[1:])
+    if argv[:1] == ["worker"]:
+        return "worker", parse_worker(argv[1:])
     try:
-        cfg = config_from_args(ScoreCfg, args)
+        argv = expand_noise_flags(argv)
+    except ValueError as exc:
+        raise verbs.UsageError(str(exc), prog=PROG) from None
+    return verbs.parse_subcommand(SUBCOMMANDS, argv, prog=PROG, description=_DESCRIPTION, default="run")
+
+
+_DESCRIPTION = ("Score policies on the single-leg balance benchmark: a coordinator in this process and --workers "
+                "scoring workers (each a lockstep sim worker + controller pair) over a Zenoh router on loopback; "
+                "results are stored per (policy hash, clip, seed, config hash) in OUT/store, so an interrupted "
+                "run resumes where it stopped.")
+
+
+@verbs.entry(PROG)
+def main(argv: list[str]) -> int:
+    if argv[:1] in (["coordinator"], ["worker"]) and not {"-h", "--help"} & set(argv):
+        from ddc.scorer.distributed.cli import coordinator_main, worker_main
+
+        return (coordinator_main if argv[0] == "coordinator" else worker_main)(argv[1:])
+    what, cfg = parse(argv)
+    if what == "sweep":
+        from ddc.scorer.sweep import run_sweep
+
+        try:
+            best = run_sweep(cfg)
+        except (ValueError, FileNotFoundError) as exc:
+            raise verbs.UsageError(str(exc), prog=f"{PROG} sweep") from None
+        print(f"best checkpoint: {best.path} (step {best.step}, Perfect {best.perfect:.1f} %, "
+              f"MoS_ml {best.mos_ml:+.3f})")
+        return 0
+    try:
         _records, files = run(cfg)
     except (ValueError, FileNotFoundError) as exc:
-        print(f"ddc score: {exc}", file=sys.stderr)
-        return 2
+        raise verbs.UsageError(str(exc), prog=PROG) from None
     text = files.report_md.read_text()
     main_table = re.split(r"\n(?=## )", text)
     print("\n".join(part for part in main_table if part.startswith("## Main")) or text[:3000])

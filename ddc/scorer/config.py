@@ -5,7 +5,17 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, Literal
+
+from ddc import verbs
+from ddc.controller.noise import NoiseCfg, noise_overrides
+
+DEFAULT_ENVS = 24
+"""Envs per lockstep sim worker, the same for ``ddc score``, ``ddc score sweep`` and ``ddc bench score``."""
+DEFAULT_WORKERS = 2
+"""Local scoring workers, the same for ``ddc score``, ``ddc score sweep`` and ``ddc bench score``."""
+DEFAULT_OUT = pathlib.Path("runs/score")
+"""Output folder of ``ddc score``; its store, ``runs/score/store``, is ``ddc score coordinator``'s default."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -19,27 +29,26 @@ class ScoreCfg:
     """Motion-set split: val for checkpoint selection, test for reports."""
     protocol: Literal["clean", "noisy"] = "clean"
     """clean: one deterministic run per clip; noisy: seeds 0–9 with observation noise."""
-    noise: tuple[str, ...] = ()
-    """Noisy protocol: overrides of its magnitudes, NAME=VALUE (ddc.controller.noise.NoiseCfg), e.g.
-    ``--noise orientation_std=0 --noise gyro_bias_std=0`` to see which sensor error a policy is sensitive to;
-    covered by the config hash, so such results never mix with the standard protocol's."""
-    out: pathlib.Path = pathlib.Path("runs/score")
+    noise: NoiseCfg = dataclasses.field(default_factory=NoiseCfg)
+    """Noisy protocol: its magnitudes, e.g. ``--noise.orientation-std 0 --noise.gyro-bias-std 0`` to see which
+    sensor error a policy is sensitive to (the old ``--noise orientation_std=0`` spelling works too); covered
+    by the config hash, so such results never mix with the standard protocol's."""
+    out: pathlib.Path = DEFAULT_OUT
     """Output folder: results.json, results.csv, report.md, PNGs, and the per-trial result store."""
-    envs: int = 24
-    """Envs per lockstep sim worker (one batched message per tick for all of them). On this 2-core machine
-    `ddc bench score` (90 clips, 2 workers) measured 25.2 / 20.6 / 26.1 s at 8 / 23 / 45 envs."""
-    workers: int = 2
-    """Local scoring workers (each a sim worker + controller pair); 2 uses both cores of this machine (3, 4
-    and 6 workers measured slower: each adds two processes' start-up); 0
-    starts none and waits for workers on other machines (`ddc score worker`, see --listen)."""
-    listen: str = ""
+    envs: int = DEFAULT_ENVS
+    """Envs per lockstep sim worker (one batched message per tick for all of them); `ddc bench score`
+    measures what suits a machine."""
+    workers: int = DEFAULT_WORKERS
+    """Local scoring workers (each a sim worker + controller pair, about one CPU core each); 0 starts none
+    and waits for workers on other machines (`ddc score worker`, see --listen)."""
+    listen: Annotated[str, verbs.DOC_DEFAULT] = ""
     """Zenoh endpoint of this run's router (default: a free loopback port); e.g. tcp/0.0.0.0:7447 so that
-    workers on other machines can join with --zenoh-connect tcp/<this-host>:7447."""
-    motions: str = ""
+    workers on other machines can join with --zenoh.connect tcp/<this-host>:7447."""
+    motions: Annotated[str, verbs.DOC_DEFAULT] = ""
     """Motion-set folder (default: the built default set, built on first use)."""
     limit: int = 0
     """Score only the first N clips of the split (0: all) — for quick looks, never for reports."""
-    rrd: pathlib.Path | None = None
+    rrd: Annotated[pathlib.Path | None, verbs.OPT_PATH] = None
     """Stream per-trial metrics and env 0's robot to this .rrd file while scoring."""
     serve: bool = False
     """Also host a Rerun gRPC server for a live viewer while scoring."""
@@ -51,10 +60,13 @@ class ScoreCfg:
             raise ValueError("give at least one --policy")
         if self.envs < 1 or self.workers < 0 or self.limit < 0:
             raise ValueError("--envs must be ≥ 1, --workers and --limit ≥ 0")
-        if self.noise:  # imported only when needed: a config stays cheap to build
-            from ddc.controller.noise import check_overrides
+        if self.protocol != "noisy" and self.noise != NoiseCfg():
+            raise ValueError("--noise.* magnitudes need --protocol noisy")
 
-            check_overrides(self.protocol, self.noise)
+    @property
+    def noise_overrides(self) -> tuple[str, ...]:
+        """The noise magnitudes that differ from the protocol's, as ``NAME=VALUE`` (what jobs carry)."""
+        return noise_overrides(self.noise) if self.protocol == "noisy" else ()
 
 
 def score_cfg(**changes: object) -> ScoreCfg:

@@ -12,26 +12,29 @@ import json
 import pathlib
 import re
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, Literal
+
+from ddc import verbs
+from ddc.scorer.config import DEFAULT_ENVS, DEFAULT_WORKERS
 
 
 @dataclass(frozen=True, kw_only=True)
 class SweepCfg:
     """A checkpoint sweep."""
 
-    checkpoints: pathlib.Path = pathlib.Path("runs/train/checkpoints")
+    checkpoints: Annotated[pathlib.Path, verbs.POSITIONAL] = pathlib.Path("runs/train/checkpoints")
     """Folder of exported .onnx checkpoints."""
     split: Literal["train", "val", "test"] = "val"
     """Split to select on; selection must never touch test."""
     protocol: Literal["clean", "noisy"] = "clean"
     """Protocol to select under."""
-    out: pathlib.Path | None = None
+    out: Annotated[pathlib.Path | None, verbs.OPT_PATH] = None
     """Output folder (default: CHECKPOINTS/sweep)."""
-    envs: int = 8
+    envs: int = DEFAULT_ENVS
     """Envs per lockstep sim worker."""
-    workers: int = 1
+    workers: int = DEFAULT_WORKERS
     """Local scoring workers."""
-    motions: str = ""
+    motions: Annotated[str, verbs.DOC_DEFAULT] = ""
     """Motion-set folder (default: the built default set)."""
     limit: int = 0
     """Score only the first N clips of the split (0: all)."""
@@ -60,6 +63,8 @@ def run_sweep(cfg: SweepCfg):  # type: ignore[no-untyped-def]
     from ddc.scorer.metrics import aggregate
     from ddc.scorer.sweep_plot import SweepPoint, plot_sweep, select_best
 
+    if not cfg.checkpoints.is_dir():
+        raise FileNotFoundError(f"checkpoint folder {cfg.checkpoints} does not exist")
     paths = sorted(cfg.checkpoints.glob("*.onnx"))
     if not paths:
         raise FileNotFoundError(f"no .onnx checkpoints in {cfg.checkpoints}")

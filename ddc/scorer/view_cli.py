@@ -11,7 +11,6 @@ own clock; SimTruth arrives once per control tick and is always logged.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import math
 import pathlib
@@ -19,9 +18,9 @@ import sys
 import threading
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
-from ddc.cfgcli import add_config_args, config_from_args
+from ddc import verbs
 from ddc.scorer.rerun_view import LoggerCfg, RobotLogger, default_blueprint, open_recording, resolve_joints
 
 if TYPE_CHECKING:
@@ -36,13 +35,13 @@ class ViewCfg:
 
     robot: str = "g1"
     """Robot whose topics are viewed: ddc/<robot>/truth, lowstate, lowcmd."""
-    rrd: pathlib.Path | None = None
-    """Also write the recording to this .rrd file."""
+    rrd: Annotated[pathlib.Path | None, verbs.OPT_PATH] = None
+    """Also write the recording to this .rrd file (its folder is created)."""
     serve: bool = True
     """Host a Rerun gRPC server that a remote viewer connects to (rerun --connect <uri>)."""
     grpc_port: int = 9876
     """Port of that gRPC server."""
-    connect: str | None = None
+    connect: Annotated[str | None, verbs.OPT_URL] = None
     """Stream to a running Rerun viewer at this URL, e.g. rerun+http://127.0.0.1:9876/proxy."""
     duration: float = 0.0
     """Seconds to run; 0 runs until interrupted (Ctrl-C)."""
@@ -54,7 +53,7 @@ class ViewCfg:
     """Log the robot's visual meshes (else a stick figure)."""
     batch_rows: int = 1
     """Rows buffered per entity before sending (fewer, larger sends; adds batch_rows ticks of latency)."""
-    recording_id: str | None = None
+    recording_id: Annotated[str | None, verbs.OPT_ID] = None
     """Rerun recording id (fresh if unset); loggers sharing one id merge in the viewer."""
 
     def __post_init__(self) -> None:
@@ -217,34 +216,31 @@ def run(
     return summary
 
 
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="ddc view", description="Live Rerun view of one robot's truth, lowstate and lowcmd over Zenoh."
-    )
-    add_config_args(parser, ViewCfg)
-    return parser
+PROG = "ddc view"
+DESCRIPTION = "Live Rerun view of one robot's truth, lowstate and lowcmd over Zenoh."
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``ddc view [--robot g1] [--rrd out.rrd] [--no-serve] [--connect URL] [--duration S] ...``."""
-    parser = _parser()
-    try:
-        from ddc.runtime.session import add_zenoh_args, open_session, zenoh_cfg_from_args
+def parse(argv: list[str]) -> Any:
+    """The parsed command line (`runtime.role.RoleArgs` of `ViewCfg`); raises `verbs.UsageError`."""
+    from ddc.runtime.role import parse_role
 
-        _runtime()
-    except ImportError as exc:
-        parser.parse_args(argv)  # --help still works
-        print(f"ddc view: the Zenoh runtime is not available: {exc}", file=sys.stderr)
-        return 2
-    add_zenoh_args(parser)
-    args = parser.parse_args(argv)
-    try:
-        cfg = config_from_args(ViewCfg, args)
-    except ValueError as exc:
-        parser.error(str(exc))
+    args = parse_role(ViewCfg, argv, prog=PROG, description=DESCRIPTION)
+    cfg = args.cfg
     if cfg.rrd is None and not cfg.serve and not cfg.connect:
-        parser.error("nothing would see the view: give --rrd, --serve or --connect")
-    with open_session(zenoh_cfg_from_args(args)) as session:
+        raise verbs.UsageError("nothing would see the view: give --rrd, --serve or --connect", prog=PROG)
+    return args
+
+
+@verbs.entry(PROG)
+def main(argv: list[str]) -> int:
+    """``ddc view [--robot g1] [--rrd out.rrd] [--no-serve] [--connect URL] [--duration S] ...``."""
+    from ddc.runtime.session import open_session
+
+    args = parse(argv)
+    cfg = args.cfg
+    if cfg.rrd is not None:
+        cfg.rrd.parent.mkdir(parents=True, exist_ok=True)
+    with open_session(args.zenoh) as session:
         summary = run(cfg, session)
     logged = ", ".join(f"{k} {v}" for k, v in sorted(summary.logged.items())) or "nothing"
     print(f"ddc view: logged {logged}" + (f"; wrote {cfg.rrd}" if cfg.rrd else ""))
