@@ -70,8 +70,8 @@ def test_overrides_make_the_ablation_configs_and_bad_ones_are_named() -> None:
     with pytest.raises(ValueError, match="≥ 0"):
         noise_cfg(("dof_vel_std=-1",))
     with pytest.raises(ValueError, match="need --protocol noisy"):
-        ControlCfg(noise=("orientation_std=0",))
-    core = make_core(ControlCfg(mode="lockstep", protocol="noisy", noise=("orientation_std=0",)), 2)
+        ControlCfg(noise=NoiseCfg(orientation_std=0.0))
+    core = make_core(ControlCfg(mode="lockstep", protocol="noisy", noise=NoiseCfg(orientation_std=0.0)), 2)
     assert all(slot.noise is not None and slot.noise.cfg.orientation_std == 0.0 for slot in core.slots)
     # without the IMU attitude error the attitude passes untouched; the joint velocities are still late
     noise = ObservationNoise(cfg, seed=1)

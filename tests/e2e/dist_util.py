@@ -92,9 +92,9 @@ class DistStack:
               connect: str | None = None, mode: str = "peer", listen: str = "tcp/127.0.0.1:0",
               env: dict[str, str] | None = None) -> Proc:
         argv = [*prefix, sys.executable, "-m", "tests.e2e.dist_roles", role, *args,
-                "--zenoh-mode", mode, "--zenoh-connect", connect or self.endpoint, "--log-level", "INFO"]
+                "--zenoh.mode", mode, "--zenoh.connect", connect or self.endpoint, "--log-level", "INFO"]
         if mode != "client":
-            argv += ["--zenoh-listen", listen]
+            argv += ["--zenoh.listen", listen]
         proc = Proc(name, argv, {**self._env(), **(env or {})})
         self.procs.append(proc)
         return proc

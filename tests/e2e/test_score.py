@@ -79,7 +79,7 @@ def test_an_interrupted_run_resumes_from_its_store(motions: pathlib.Path, tmp_pa
 
 def test_checkpoint_sweep_scores_onnx_checkpoints_and_picks_one(motions: pathlib.Path,
                                                                 tmp_path: pathlib.Path) -> None:
-    from ddc.bench.loop import write_mlp
+    from ddc.tools.bench.loop import write_mlp
 
     ckpts = tmp_path / "ckpts"
     ckpts.mkdir()

@@ -70,7 +70,7 @@ argv = ["ddc", "sim", "--mode", "realtime"]
 
 [[role]]
 name = "control"
-argv = ["ddc", "control", "--mode", "realtime", "--policy", "hold", "--autostart", "--ramp-time", "0.5"]
+argv = ["ddc", "control", "--mode", "realtime", "--policy", "hold", "--autostart", "--safety.ramp-time", "0.5"]
 """)
     launcher = subprocess.Popen([sys.executable, "-m", "ddc", "launch", str(stack), "--duration", "120"],
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)

@@ -58,8 +58,8 @@ def test_lockstep_episode_is_bit_identical_across_runs() -> None:
 
 
 def _realtime_pair(s: Stack, ramp: str = "0.5") -> None:
-    s.start("sim", "sim", "--mode", "realtime", "--band")
-    s.start("control", "control", "--mode", "realtime", "--policy", "hold", "--autostart", "--ramp-time", ramp)
+    s.start("sim", "sim", "--mode", "realtime", "--band.enabled")
+    s.start("control", "control", "--mode", "realtime", "--policy", "hold", "--autostart", "--safety.ramp-time", ramp)
 
 
 def test_killing_the_sim_sends_the_controller_to_damping_and_a_new_sim_recovers_it() -> None:
@@ -75,7 +75,7 @@ def test_killing_the_sim_sends_the_controller_to_damping_and_a_new_sim_recovers_
         assert st.fault == "stale_state"
         # stale for 3 control periods (60 ms), detected at the next loop wake-up (≤ 2 ms later)
         assert st.fault_time - st.last_state_time == pytest.approx(0.06, abs=0.01)
-        s.start("sim2", "sim", "--mode", "realtime", "--band")
+        s.start("sim2", "sim", "--mode", "realtime", "--band.enabled")
         assert wait_until(lambda: status.last.mode == "ramp", 60), s.output("control")
         assert wait_until(lambda: status.last.mode == "policy", 60), s.output("control")
         modes = [m.mode for m in status.all]

@@ -46,14 +46,25 @@ def test_exit_text() -> None:
 
 
 def test_parser_builds_launch_cfg() -> None:
-    args = cli.build_parser().parse_args(
-        ["s.toml", "--duration", "2.5", "--no-router", "--roles", "sim", "control"]
-    )
+    args = cli.parse(["s.toml", "--duration", "2.5", "--no-router", "--roles", "sim", "--roles", "control"])
     assert args.stack == pathlib.Path("s.toml")
-    from ddc.cfgcli import config_from_args
+    assert args.launch == LaunchCfg(duration=2.5, no_router=True, roles=("sim", "control"))
 
-    cfg = config_from_args(LaunchCfg, args)
-    assert cfg == LaunchCfg(duration=2.5, router=False, roles=("sim", "control"))
+
+def test_check_rejects_a_role_with_an_unknown_verb_or_flag(tmp_path: pathlib.Path, capsys) -> None:
+    f = tmp_path / "s.toml"
+    f.write_text('[[role]]\nname = "a"\nargv = ["ddc", "simm", "--mode", "lockstep"]\n'
+                 '[[role]]\nname = "b"\nargv = ["ddc", "control", "--mode", "lockstep", "--max-tilt", "1"]\n'
+                 '[[role]]\nname = "c"\nargv = ["ddc", "sim", "--mode", "lockstep", "--plant.timestep", "0.004"]\n'
+                 '[[role]]\nname = "d"\nargv = ["/bin/true", "--anything"]\n')
+    assert cli.main([str(f), "--check"]) == EXIT_BAD_STACK
+    err = capsys.readouterr().err
+    assert "role 'a'" in err and "unknown verb 'simm'" in err
+    assert "role 'b'" in err and "--max-tilt" in err
+    assert "role 'c'" not in err and "role 'd'" not in err  # valid nested flag; not a ddc verb
+    assert "2 role command line(s) do not parse" in err
+    f.write_text('[[role]]\nname = "b"\nargv = ["ddc", "control", "--safety.max-tilt", "0.8"]\n')
+    assert cli.main([str(f), "--check"]) == EXIT_OK
 
 
 def test_check_prints_the_plan(tmp_path: pathlib.Path, capsys) -> None:
@@ -73,9 +84,8 @@ def test_bad_inputs_exit_2(tmp_path: pathlib.Path, capsys) -> None:
     assert cli.main([str(f), "--check", "--roles", "b"]) == EXIT_BAD_STACK
     assert "no role(s) ['b']" in capsys.readouterr().err
     assert cli.main([str(f), "--duration", "-1"]) == EXIT_BAD_STACK
-    with pytest.raises(SystemExit) as exc:
-        cli.main(["--bogus-flag"])
-    assert exc.value.code == 2
+    assert cli.main(["--bogus-flag"]) == EXIT_BAD_STACK
+    assert "--bogus-flag" in capsys.readouterr().err
 
 
 def test_wiring_error_refuses_before_starting(tmp_path: pathlib.Path, capsys) -> None:

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-import argparse
+import os
+
 import json
 import pathlib
 import threading
@@ -12,7 +13,7 @@ from collections.abc import Callable
 import pytest
 
 from ddc.runtime import session as zs
-from ddc.runtime.session import ZenohCfg, add_zenoh_args, open_session, zenoh_cfg_from_args
+from ddc.runtime.session import ZenohCfg, open_session
 from ddc.runtime.topics import Node, declare_alive, key, list_alive, watch_alive
 
 WAIT_S = 20.0  # generous: a loaded 2-core CI box may be slow, we never assert on speed
@@ -87,21 +88,27 @@ def test_env_then_flags_precedence() -> None:
     assert cfg.mode == "client"
     assert cfg.connect == ("tcp/127.0.0.1:1000", "tcp/127.0.0.1:1001")
     assert cfg.listen == ()
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--mode", default="realtime")  # a role's own --mode must not collide
-    add_zenoh_args(parser)
-    args = parser.parse_args(
-        ["--mode", "lockstep", "--zenoh-mode", "peer", "--zenoh-connect", "tcp/h:1,tcp/h:2"]
-    )
-    cfg = zenoh_cfg_from_args(args, env=env)
-    assert args.mode == "lockstep"
-    assert cfg.mode == "peer"  # flag beats env
-    assert cfg.connect == ("tcp/h:1", "tcp/h:2")
-    assert cfg.listen == ()  # from env
-    assert zenoh_cfg_from_args(parser.parse_args([]), env={}) == ZenohCfg()
-    args = parser.parse_args(["--zenoh-shared-memory", "--zenoh-listen"])
-    cfg = zenoh_cfg_from_args(args, env={})
-    assert cfg.shared_memory is True and cfg.listen == ()
+    from ddc.runtime.role import parse_role
+    from ddc.sim_worker.config import SimCfg
+
+    # a role's defaults come from the environment, its --zenoh.* flags beat them
+    os_env = dict(os.environ)
+    try:
+        os.environ.clear()
+        os.environ.update(env)
+        args = parse_role(SimCfg, ["--mode", "lockstep", "--zenoh.mode", "peer", "--zenoh.connect", "tcp/h:1",
+                                   "tcp/h:2"], prog="ddc sim", description="")
+        assert args.cfg.mode == "lockstep"  # a role's own --mode does not collide with --zenoh.mode
+        assert args.zenoh.mode == "peer"  # flag beats env
+        assert args.zenoh.connect == ("tcp/h:1", "tcp/h:2")
+        assert args.zenoh.listen == ()  # from env
+        os.environ.clear()
+        assert parse_role(SimCfg, [], prog="ddc sim", description="").zenoh == ZenohCfg()
+        args = parse_role(SimCfg, ["--zenoh.shared-memory", "--zenoh.listen"], prog="ddc sim", description="")
+        assert args.zenoh.shared_memory is True and args.zenoh.listen == ()
+    finally:
+        os.environ.clear()
+        os.environ.update(os_env)
 
 
 def test_endpoint_helpers() -> None:

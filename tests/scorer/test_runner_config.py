@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 
+from ddc.controller.noise import NoiseCfg
 from ddc.scorer.config import ScoreCfg
 from ddc.scorer.runner import TrialRunner, config_hash
 
@@ -28,7 +29,20 @@ def test_noise_overrides_reach_the_controller_argv() -> None:
 
 def test_score_cfg_refuses_overrides_without_the_noisy_protocol() -> None:
     with pytest.raises(ValueError, match="need --protocol noisy"):
-        ScoreCfg(noise=("orientation_std=0",))
-    with pytest.raises(ValueError, match="NAME one of"):
-        ScoreCfg(protocol="noisy", noise=("nope=1",))
-    assert ScoreCfg(protocol="noisy", noise=("orientation_std=0",)).noise == ("orientation_std=0",)
+        ScoreCfg(noise=NoiseCfg(orientation_std=0.0))
+    cfg = ScoreCfg(protocol="noisy", noise=NoiseCfg(orientation_std=0.0))
+    assert cfg.noise_overrides == ("orientation_std=0.0",)
+    assert ScoreCfg(protocol="noisy").noise_overrides == ()
+    # the overrides the jobs carry give the same config hash as the old NAME=VALUE spelling
+    assert config_hash("noisy", 8, noise=cfg.noise_overrides) == config_hash("noisy", 8, noise=("orientation_std=0",))
+
+
+def test_score_command_line_maps_noise_onto_the_nested_fields() -> None:
+    from ddc.scorer.cli import parse
+    from ddc.verbs import UsageError
+
+    nested = parse(["--protocol", "noisy", "--noise.orientation-std", "0", "--noise.gyro-bias-std", "0"])
+    old = parse(["--protocol", "noisy", "--noise", "orientation_std=0", "--noise=gyro_bias_std=0"])
+    assert nested == old == ("run", ScoreCfg(protocol="noisy", noise=NoiseCfg(orientation_std=0.0, gyro_bias_std=0.0)))
+    with pytest.raises(UsageError, match="NAME one of"):
+        parse(["--protocol", "noisy", "--noise", "nope=1"])

@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from ddc.bench.model import mj_step_rate
-from ddc.bench.timing import per_call_seconds, table
+from ddc.tools.bench.model import mj_step_rate
+from ddc.tools.bench.timing import per_call_seconds, table
 from ddc.runtime.spawn import spawn_role, stop_role
 
 
@@ -41,7 +41,7 @@ def realtime_latency(session: Any, endpoint: str, seconds: float) -> np.ndarray:
     from ddc.sim_worker.env import SimEnv
 
     proc = spawn_role(("control", "--mode", "realtime", "--robot", "bench", "--policy", "hold",
-                       "--autostart", "--ramp-time", "0.2", "--report-every", "0"), endpoint)
+                       "--autostart", "--safety.ramp-time", "0.2", "--report-every", "0"), endpoint)
     try:
         node = Node(session, robot="bench")
         sent: dict[int, float] = {}

@@ -6,7 +6,8 @@ import re
 
 import pytest
 
-from ddc import check, cli
+from ddc import cli
+from ddc.tools import check
 
 
 def test_check_com_passes_and_reports_a_tiny_max_error(capsys: pytest.CaptureFixture[str]) -> None:
@@ -30,8 +31,8 @@ def test_check_com_fails_above_the_tolerance(capsys: pytest.CaptureFixture[str])
 
 def test_check_help_through_the_ddc_command(capsys: pytest.CaptureFixture[str]) -> None:
     assert cli.main(["check"]) == 2
-    assert "com" in capsys.readouterr().out
-    with pytest.raises(SystemExit) as exc:
-        cli.main(["check", "com", "--help"])
-    assert exc.value.code == 0
+    assert "a subcommand is required: {com}" in capsys.readouterr().err
+    assert cli.main(["check", "--help"]) == 0
+    assert re.search(r"usage: ddc check \{com\}", capsys.readouterr().out)
+    assert cli.main(["check", "com", "--help"]) == 0
     assert "--samples" in capsys.readouterr().out

@@ -9,14 +9,13 @@ release the band).
 
 from __future__ import annotations
 
-import argparse
 import pathlib
 import threading
 import time
 from dataclasses import dataclass
 from typing import Any
 
-from ddc.cfgcli import add_config_args, config_from_args
+from ddc import verbs
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -96,7 +95,7 @@ def run(cfg: DemoCfg) -> DemoResult:
         "grace_s": 15.0,  # the viewer flushes its recording on the way out
         "zenoh": {"router": True, "endpoint": endpoint},
         "role": [
-            {"name": "sim", "argv": ["ddc", "sim", "--mode", "realtime", "--band", "--report-every", "0"],
+            {"name": "sim", "argv": ["ddc", "sim", "--mode", "realtime", "--band.enabled", "--report-every", "0"],
              "publishes": ["lowstate:LowState", "truth:SimTruth"], "subscribes": ["lowcmd:LowCmd"]},
             {"name": "control", "argv": ["ddc", "control", "--mode", "realtime", "--policy", cfg.policy,
                                          "--report-every", "0"],
@@ -144,15 +143,17 @@ def run(cfg: DemoCfg) -> DemoResult:
                       control_modes=modes, wall=time.monotonic() - t_start)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="ddc demo", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_config_args(parser, DemoCfg)
-    args = parser.parse_args(argv)
-    try:
-        cfg = config_from_args(DemoCfg, args)
-    except ValueError as exc:
-        parser.error(str(exc))
+PROG = "ddc demo"
+
+
+def parse(argv: list[str]) -> DemoCfg:
+    """The parsed command line; raises `verbs.UsageError`."""
+    return verbs.parse(DemoCfg, argv, prog=PROG, description=(__doc__ or "").strip().replace("``", "`"))
+
+
+@verbs.entry(PROG)
+def main(argv: list[str]) -> int:
+    cfg = parse(argv)
     res = run(cfg)
     text = res.summary()
     print("\n" + text)

@@ -10,8 +10,8 @@ import pathlib
 import tempfile
 import time
 
-from ddc.bench.model import mj_step_rate
-from ddc.bench.timing import table
+from ddc.tools.bench.model import mj_step_rate
+from ddc.tools.bench.timing import table
 
 
 def tick_stages(policy: str, envs: int, motions: str = "", ticks: int = 60) -> dict[str, float]:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from ddc.bench.timing import per_call_seconds, table
+from ddc.tools.bench.timing import per_call_seconds, table
 
 
 def mj_step_rate(seconds: float = 1.0) -> float:

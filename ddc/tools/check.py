@@ -1,6 +1,6 @@
 """``ddc check <name>``: numerical self-checks of the pure cores.
 
-``ddc check com`` (DESIGN §5, paper appendix "Deployability" and its proxy-error table):
+``ddc check com`` (the paper's appendix "Deployability" and its proxy-error table):
 
 1. **Equivalence** — on random states (joints within limits, random base orientation, random base
    linear and angular velocity, a fixed support mask), the on-board reconstruction
@@ -16,7 +16,6 @@
 
 from __future__ import annotations
 
-import argparse
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -25,7 +24,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import numpy.typing as npt
 
-from ddc import cfgcli
+from ddc import verbs
 
 if TYPE_CHECKING:
     import mujoco
@@ -387,18 +386,17 @@ def run_com(cfg: ComCheckCfg) -> int:
 CHECKS = {"com": (ComCheckCfg, run_com, "on-board dynamic CoM == simulator value; proxy vs true CoM table")}
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``ddc check <name> [options]``; returns the exit code."""
-    summary = (__doc__ or "").split("\n\n")[0]
-    parser = argparse.ArgumentParser(prog="ddc check", description=summary)
-    sub = parser.add_subparsers(dest="check", metavar="<name>")
-    for name, (cfg_cls, _, summary) in CHECKS.items():
-        p = sub.add_parser(name, help=summary, description=summary)
-        cfgcli.add_config_args(p, cfg_cls)
-    args = parser.parse_args(argv)
-    if args.check is None:
-        parser.print_help()
-        return 2
-    cfg_cls, run, _ = CHECKS[args.check]
-    return run(cfgcli.config_from_args(cfg_cls, args))
+PROG = "ddc check"
 
+
+def parse(argv: list[str]) -> tuple[str, object]:
+    """(check name, its config); raises `verbs.UsageError`."""
+    subs = {name: (cfg_cls, summary) for name, (cfg_cls, _, summary) in CHECKS.items()}
+    return verbs.parse_subcommand(subs, argv, prog=PROG, description="Numerical self-checks of the pure cores.")
+
+
+@verbs.entry(PROG)
+def main(argv: list[str]) -> int:
+    """``ddc check <name> [options]``; returns the exit code."""
+    name, cfg = parse(argv)
+    return CHECKS[name][1](cfg)

@@ -1,0 +1,81 @@
+"""``ddc bench <what>`` — speed figures printed as ratios against a baseline measured in the same run.
+
+Never a pass/fail threshold: these machines are shared and noisy; the ratios are what to compare.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated, Any
+
+from ddc import verbs
+from ddc.scorer.config import DEFAULT_ENVS, DEFAULT_WORKERS
+
+PROG = "ddc bench"
+DESCRIPTION = ("Speed figures printed as ratios against a baseline measured in the same run; never a pass/fail "
+               "threshold (machines are shared and noisy).")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ModelBenchCfg:
+    """Raw mj_step rate, dynamic-CoM, CRC, LowState encode/decode."""
+
+    seconds: float = 1.0
+    """Length of the mj_step measurement (s)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoopBenchCfg:
+    """LowState→LowCmd latency over Zenoh; lockstep ticks/s for K envs."""
+
+    seconds: float = 5.0
+    """Length of the realtime latency run (s)."""
+    ticks: int = 300
+    """Lockstep ticks per measurement."""
+    envs: tuple[int, ...] = (1, 16)
+    """Lockstep batch sizes K."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScoreBenchCfg:
+    """Wall time to score the test split vs its physics-only lower bound."""
+
+    policy: str = "playback"
+    """Policy to score (built-in or .onnx)."""
+    envs: int = DEFAULT_ENVS
+    """Envs per lockstep sim worker (as ``ddc score``)."""
+    workers: int = DEFAULT_WORKERS
+    """Scoring workers, sim + controller pairs (as ``ddc score``)."""
+    limit: int = 0
+    """Only the first N test clips (0: all)."""
+    motions: Annotated[str, verbs.DOC_DEFAULT] = ""
+    """Motion-set folder (default: the built default set)."""
+
+
+SUBCOMMANDS: dict[str, tuple[type, str]] = {
+    "model": (ModelBenchCfg, "raw mj_step rate, dynamic-CoM, CRC, LowState encode/decode"),
+    "loop": (LoopBenchCfg, "LowState→LowCmd latency over Zenoh; lockstep ticks/s for K envs"),
+    "score": (ScoreBenchCfg, "wall time to score the test split vs its physics-only lower bound"),
+}
+
+
+def parse(argv: list[str]) -> tuple[str, Any]:
+    """(subcommand, its config); raises `verbs.UsageError`."""
+    return verbs.parse_subcommand(SUBCOMMANDS, argv, prog=PROG, description=DESCRIPTION)
+
+
+@verbs.entry(PROG)
+def main(argv: list[str]) -> int:
+    what, cfg = parse(argv)
+    if what == "score":
+        import ddc.tools.bench.score as score
+
+        return score.main(policy=cfg.policy, envs=cfg.envs, workers=cfg.workers, limit=cfg.limit,
+                          motions=cfg.motions)
+    if what == "model":
+        import ddc.tools.bench.model as model
+
+        return model.main(cfg.seconds)
+    import ddc.tools.bench.loop as loop
+
+    return loop.main(seconds=cfg.seconds, ticks=cfg.ticks, envs=tuple(cfg.envs))
