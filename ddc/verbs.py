@@ -25,7 +25,7 @@ import os
 import re
 import sys
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any, TypeVar
+from typing import Any, Protocol, TypeVar
 
 T = TypeVar("T")
 
@@ -315,11 +315,17 @@ def guard(prog: str, fn: Callable[[], int | None]) -> int:
         return EXIT_BROKEN_PIPE
 
 
-def entry(prog: str) -> Callable[[Callable[[list[str]], int | None]], Callable[[list[str] | None], int]]:
+class VerbMain(Protocol):
+    """A verb's ``main``: ``argv`` (default ``sys.argv[1:]``) -> exit code."""
+
+    def __call__(self, argv: list[str] | None = None) -> int: ...
+
+
+def entry(prog: str) -> Callable[[Callable[[list[str]], int | None]], VerbMain]:
     """Decorator for a verb's ``main(argv)``: ``argv`` defaults to ``sys.argv[1:]`` and the body runs
     under `guard`."""
 
-    def wrap(body: Callable[[list[str]], int | None]) -> Callable[[list[str] | None], int]:
+    def wrap(body: Callable[[list[str]], int | None]) -> VerbMain:
         @functools.wraps(body)
         def main(argv: list[str] | None = None) -> int:
             args = list(sys.argv[1:] if argv is None else argv)

@@ -79,9 +79,10 @@ def test_a_usage_error_is_one_line_and_exits_2(capsys: pytest.CaptureFixture[str
 
 
 def test_condense_error_keeps_the_message_and_suggestion() -> None:
-    box = ("╭─ Unrecognized options ───────────╮\n│ Unrecognized options: --envz     │\n│ ──────────────────────────────── │\n"
-           "│ Perhaps you meant:               │\n│     --envs INT                   │\n│ ──────────────────────────────── │\n"
-           "│ For full helptext, run x --help  │\n╰──────────────────────────────────╯\n")
+    rule = "│ ──────────────────────────────── │\n"
+    box = ("╭─ Unrecognized options ───────────╮\n│ Unrecognized options: --envz     │\n" + rule
+           + "│ Perhaps you meant:               │\n│     --envs INT                   │\n" + rule
+           + "│ For full helptext, run x --help  │\n╰──────────────────────────────────╯\n")
     assert verbs.condense_error(box) == "Unrecognized options: --envz (did you mean --envs?)"
 
 
@@ -116,7 +117,7 @@ def _config_classes() -> list[type]:
     from ddc.runtime.cli import LaunchArgs
     from ddc.runtime.secure_cli import AclCfg
     from ddc.scorer.cli import SUBCOMMANDS as SCORE
-    from ddc.scorer.view_cli import ViewCfg
+    from ddc.scorer.viewer.cli import ViewCfg
     from ddc.tools.bench.cli import SUBCOMMANDS as BENCH
     from ddc.tools.check import CHECKS
     from ddc.tools.demo import DemoCfg

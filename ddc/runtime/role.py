@@ -6,7 +6,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import signal
-import sys
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -91,4 +90,4 @@ def role_main(
     return verbs.guard(prog, body)
 
 
-__all__ = ["RoleArgs", "parse_role", "role_main", "stop_event", "sys"]
+__all__ = ["RoleArgs", "parse_role", "role_main", "stop_event"]

@@ -55,7 +55,6 @@ import zenoh
 
 from ddc import verbs
 
-
 DEFAULT_ROUTER_PORT = 7447
 DEFAULT_ROUTER_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_ROUTER_PORT}"
 DEFAULT_PEER_LISTEN = "tcp/127.0.0.1:0"
@@ -91,8 +90,9 @@ class ZenohCfg:
     """Zenoh shared-memory transport between processes on one machine."""
     connect_retry_ms: int = 250
     """First retry period for connect endpoints that do not answer yet (doubles up to 2 s)."""
-    config_file: Annotated[pathlib.Path | None, verbs.DOC_DEFAULT] = None
-    """Zenoh JSON5 config file loaded first (none by default) (TLS, access control, ...); the fields above override it."""
+    config_file: Annotated[pathlib.Path | None, verbs.OPT_PATH] = None
+    """Zenoh JSON5 config file loaded first (TLS, access control, ...; default none); the fields above
+    override it."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:

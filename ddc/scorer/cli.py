@@ -66,6 +66,7 @@ def make_jobs(cfg: ScoreCfg, clips: Sequence[Any], cfg_hash: str) -> tuple[list[
     from ddc.scorer.runner import PROTOCOL_SEEDS
 
     jobs, names = [], {}
+    noise = {"noise": list(cfg.noise_overrides)} if cfg.noise_overrides else {}
     for policy in cfg.policy:
         name, phash, arg = policy_identity(policy)
         names[phash] = name
@@ -74,7 +75,7 @@ def make_jobs(cfg: ScoreCfg, clips: Sequence[Any], cfg_hash: str) -> tuple[list[
                 jobs.append(ScoreJob.create(policy_hash=phash, clip_id=clip.clip_id, seed=seed, config_hash=cfg_hash,
                                             policy=arg, protocol=cfg.protocol,
                                             payload={"split": cfg.split, "class": clip.clip_class,
-                                                     **({"noise": list(cfg.noise_overrides)} if cfg.noise_overrides else {})}))
+                                                     **noise}))
     return jobs, names
 
 
@@ -121,10 +122,10 @@ def run(cfg: ScoreCfg, *, quiet: bool = False) -> tuple[list[Any], Any]:
     from ddc.runtime.session import ZenohCfg, free_tcp_endpoint, open_session, start_router, wait_for_endpoint
     from ddc.scorer.clips import split_clips
     from ddc.scorer.distributed.coordinator import run_coordinator
-    from ddc.scorer.live import LiveScoreView
     from ddc.scorer.report import write_report
     from ddc.scorer.runner import config_hash
     from ddc.scorer.store import ResultStore
+    from ddc.scorer.viewer.live import LiveScoreView
 
     clips = split_clips(cfg.split, cfg.motions or None)
     if cfg.limit:

@@ -399,4 +399,4 @@ def parse(argv: list[str]) -> tuple[str, object]:
 def main(argv: list[str]) -> int:
     """``ddc check <name> [options]``; returns the exit code."""
     name, cfg = parse(argv)
-    return CHECKS[name][1](cfg)
+    return CHECKS[name][1](cfg)  # type: ignore[arg-type]  # the config class CHECKS pairs with this check

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from ddc.scorer import rerun_view as rv
+from ddc.scorer.viewer import rerun_view as rv
 
 pytestmark = pytest.mark.e2e
 

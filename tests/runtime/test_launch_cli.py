@@ -5,8 +5,6 @@ from __future__ import annotations
 import pathlib
 import sys
 
-import pytest
-
 from ddc.runtime import cli
 from ddc.runtime.launcher import EXIT_BAD_STACK, EXIT_OK, LaunchCfg, exit_text, resolve_argv, role_env
 from ddc.runtime.session import ENV_CONNECT, ENV_LISTEN, ENV_MODE

@@ -19,8 +19,8 @@ import pytest
 from ddc.controller.dyncom import DynamicCom
 from ddc.robot import feet, g1
 from ddc.schemas.messages import LowCmd, LowState, SimTruth
-from ddc.scorer import rerun_view as rv
-from ddc.scorer import view_cli
+from ddc.scorer.viewer import cli as view_cli
+from ddc.scorer.viewer import rerun_view as rv
 from ddc.sim_worker.env import BandCfg, EnvCfg, SimEnv, lowcmd_from_targets
 
 TICKS = 50

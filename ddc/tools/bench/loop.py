@@ -20,9 +20,9 @@ from typing import Any
 
 import numpy as np
 
+from ddc.runtime.spawn import spawn_role, stop_role
 from ddc.tools.bench.model import mj_step_rate
 from ddc.tools.bench.timing import per_call_seconds, table
-from ddc.runtime.spawn import spawn_role, stop_role
 
 
 def _wait(cond: Any, timeout: float = 60.0) -> bool:

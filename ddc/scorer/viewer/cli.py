@@ -1,6 +1,6 @@
 """``ddc view``: the live Rerun view of one robot, fed over Zenoh.
 
-A thin node around `ddc.scorer.rerun_view.RobotLogger`: it subscribes to the robot's ``truth``,
+A thin node around `ddc.scorer.viewer.rerun_view.RobotLogger`: it subscribes to the robot's ``truth``,
 ``lowstate`` and ``lowcmd`` topics and logs every message into one Rerun recording, which goes to any
 of an ``.rrd`` file (``--rrd``), a hosted gRPC server a remote viewer connects to (``--serve``, the
 default; ``rerun --connect <uri>``) and a running viewer (``--connect URL``).
@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Annotated, Any
 
 from ddc import verbs
-from ddc.scorer.rerun_view import LoggerCfg, RobotLogger, default_blueprint, open_recording, resolve_joints
+from ddc.scorer.viewer.rerun_view import LoggerCfg, RobotLogger, default_blueprint, open_recording, resolve_joints
 
 if TYPE_CHECKING:
     import zenoh

@@ -22,7 +22,7 @@ class LiveScoreView:
 
     def __init__(self, session: Any, cfg: Any, names: dict[str, str]) -> None:
         from ddc.runtime.topics import Node
-        from ddc.scorer.rerun_view import LoggerCfg, RobotLogger, open_recording
+        from ddc.scorer.viewer.rerun_view import LoggerCfg, RobotLogger, open_recording
 
         self.rec, self.uri = open_recording(rrd=cfg.rrd, serve=cfg.serve, application_id="ddc-score")
         if self.uri:

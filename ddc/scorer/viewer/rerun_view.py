@@ -2,7 +2,7 @@
 
 `RobotLogger` turns the messages one robot produces — `SimTruth` (sim only), `LowState`, `LowCmd` — and
 the controller's mode into Rerun entities. It knows nothing about Zenoh: the ``ddc view`` node
-(`ddc.scorer.view_cli`) feeds it from subscriptions, the demo and tests feed it directly.
+(`ddc.scorer.viewer.cli`) feeds it from subscriptions, the demo and tests feed it directly.
 
 What it shows
 -------------
@@ -59,10 +59,9 @@ pyarrow table per entity; `scalar_values` / `vec3_values` turn a column into num
 from __future__ import annotations
 
 import collections
-import math
 import pathlib
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -74,24 +73,31 @@ import rerun.blueprint as rrb
 
 from ddc.controller.dyncom import DynamicCom, DynComResult
 from ddc.robot import feet, g1, plant
-from ddc.robot.kinematics import quat_wxyz_to_matrix
 from ddc.schemas.messages import LowCmd, LowState, SimTruth
-
-Array = npt.NDArray[np.float64]
-
-GRAVITY = 9.81
-"""Gravitational acceleration (m/s²) used for ω₀ and the contact threshold."""
-CONTACT_FRACTION = 0.05
-"""A foot is in contact when its vertical force exceeds this fraction of the robot's weight (DESIGN §7)."""
-FLOOR_Z = 0.0
-"""Height of the floor plane (the plant's floor is z = 0)."""
-_ON_FLOOR = FLOOR_Z + 0.002
-"""Where floor overlays (support polygon, capture point) are drawn: just above the floor, no z-fighting."""
-
-TIMELINE_TICK = "tick"
-"""Sequence timeline: the control tick (50 Hz)."""
-TIMELINE_SIM = "sim_time"
-"""Duration timeline: simulation (or robot-clock) time, s."""
+from ddc.scorer.viewer.geometry import (  # noqa: F401  (re-exported: the view's public helpers)
+    _ON_FLOOR,
+    CONTACT_FRACTION,
+    FLOOR_Z,
+    GRAVITY,
+    Array,
+    BodyMesh,
+    _closed,
+    body_meshes,
+    capture_point,
+    command_mode,
+    contact_mask,
+    foot_polygons,
+    support_polygon,
+)
+from ddc.scorer.viewer.rrd import (  # noqa: F401  (re-exported)
+    TIMELINE_SIM,
+    TIMELINE_TICK,
+    RrdContents,
+    read_rrd,
+    scalar_values,
+    time_values,
+    vec3_values,
+)
 
 JOINT_GROUPS: dict[str, tuple[int, ...]] = {
     "all": tuple(range(g1.NUM_DOF)),
@@ -177,155 +183,6 @@ class LoggerCfg:
             raise ValueError(f"LoggerCfg.batch_rows must be ≥ 1, got {self.batch_rows}")
         if self.control_period <= 0:
             raise ValueError(f"LoggerCfg.control_period must be > 0, got {self.control_period}")
-
-
-# --------------------------------------------------------------------------------------------------
-# Balance geometry (pure functions)
-# --------------------------------------------------------------------------------------------------
-
-
-def capture_point(com_pos: npt.ArrayLike, com_vel: npt.ArrayLike, g: float = GRAVITY) -> Array:
-    """Horizontal capture point (extrapolated CoM) ξ = c + ċ/ω₀ with ω₀ = √(g/h), h the CoM height.
-
-    Args:
-        com_pos: (3,) CoM position, world frame (floor at z = 0).
-        com_vel: (3,) CoM velocity.
-        g: gravity.
-
-    Returns:
-        (2,) ξ in the floor plane; the CoM's own projection if it is (nearly) on the floor.
-    """
-    c = np.asarray(com_pos, dtype=np.float64)
-    v = np.asarray(com_vel, dtype=np.float64)
-    h = float(c[2]) - FLOOR_Z
-    if h < 1e-3:
-        return c[:2].copy()
-    omega0 = math.sqrt(g / h)
-    return c[:2] + v[:2] / omega0
-
-
-def contact_mask(foot_force_z: npt.ArrayLike, mass: float, g: float = GRAVITY) -> npt.NDArray[np.bool_]:
-    """(left, right) feet in contact: vertical force above `CONTACT_FRACTION` of the weight ``m g``."""
-    return np.asarray(foot_force_z, dtype=np.float64) > CONTACT_FRACTION * mass * g
-
-
-def foot_polygons(foot_pos: npt.ArrayLike, foot_quat: npt.ArrayLike) -> Array:
-    """(2, 4, 3) sole polygons (CCW, world) of the (left, right) feet from their ankle-roll poses."""
-    pos = np.asarray(foot_pos, dtype=np.float64)
-    quat = np.asarray(foot_quat, dtype=np.float64)
-    return np.stack([feet.support_polygon_world(pos[i], quat_wxyz_to_matrix(quat[i])) for i in range(2)])
-
-
-def support_polygon(polygons: Array, in_contact: npt.ArrayLike) -> Array:
-    """The base of support: the convex hull (CCW, xy) of the sole polygons of the feet in contact.
-
-    Args:
-        polygons: (2, 4, 3) from `foot_polygons`.
-        in_contact: (2,) contact mask.
-
-    Returns:
-        (n, 2) hull vertices; (0, 2) when no foot is in contact.
-    """
-    mask = np.asarray(in_contact, dtype=bool)
-    if not mask.any():
-        return np.zeros((0, 2))
-    return feet.convex_hull_xy(polygons[mask].reshape(-1, 3))
-
-
-def command_mode(cmd: LowCmd) -> str:
-    """What a LowCmd asks of the motors: ``disabled`` (no motor enabled), ``damping`` (kp = 0 on every
-    enabled motor, the drivers' safe state) or ``position`` (PD towards q)."""
-    enabled = np.asarray(cmd.mode[: g1.NUM_DOF]) == 1
-    if not enabled.any():
-        return "disabled"
-    if not np.any(np.asarray(cmd.kp[: g1.NUM_DOF])[enabled] > 0.0):
-        return "damping"
-    return "position"
-
-
-def _closed(xy: Array, z: float = _ON_FLOOR) -> Array:
-    """A closed 3-D line strip on the plane ``z`` through the 2-D vertices ``xy``."""
-    pts = np.empty((len(xy) + 1, 3))
-    pts[:-1, :2] = xy
-    pts[-1, :2] = xy[0]
-    pts[:, 2] = z
-    return pts
-
-
-# --------------------------------------------------------------------------------------------------
-# Static geometry
-# --------------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class BodyMesh:
-    """The visual mesh of one body, in the body frame."""
-
-    body: str
-    """MuJoCo body name."""
-    body_id: int
-    """MuJoCo body id."""
-    vertices: npt.NDArray[np.float32]
-    """(n, 3) vertex positions in the body frame (each geom's local pose applied)."""
-    triangles: npt.NDArray[np.uint32]
-    """(m, 3) vertex indices."""
-    normals: npt.NDArray[np.float32]
-    """(n, 3) unit vertex normals (area-weighted face normals)."""
-    colors: npt.NDArray[np.uint8]
-    """(n, 4) RGBA per vertex (from the geoms' rgba / material)."""
-
-
-def _vertex_normals(v: Array, f: npt.NDArray[np.int64]) -> Array:
-    """Area-weighted vertex normals of a triangle mesh."""
-    face_n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    n = np.zeros_like(v)
-    for axis in range(3):
-        w = np.repeat(face_n[:, axis], 3)
-        n[:, axis] = np.bincount(f.reshape(-1), weights=w, minlength=len(v))
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
-
-
-def body_meshes(model: mujoco.MjModel, group: int = 1) -> list[BodyMesh]:
-    """The visual meshes (mesh geoms of ``group``) of every body, merged per body, in the body frame.
-
-    MuJoCo stores each mesh in its own frame and puts the geom at ``geom_pos``/``geom_quat`` in its body,
-    so a vertex in the body frame is ``geom_pos + R(geom_quat) v``.
-    """
-    per_body: dict[int, list[tuple[Array, npt.NDArray[np.int64], npt.NDArray[np.uint8]]]] = {}
-    for gid in range(model.ngeom):
-        if model.geom_group[gid] != group or model.geom_type[gid] != mujoco.mjtGeom.mjGEOM_MESH:
-            continue
-        mid = int(model.geom_dataid[gid])
-        if mid < 0:
-            continue
-        v0, nv = int(model.mesh_vertadr[mid]), int(model.mesh_vertnum[mid])
-        f0, nf = int(model.mesh_faceadr[mid]), int(model.mesh_facenum[mid])
-        verts = np.asarray(model.mesh_vert[v0 : v0 + nv], dtype=np.float64)
-        faces = np.asarray(model.mesh_face[f0 : f0 + nf], dtype=np.int64)
-        R = quat_wxyz_to_matrix(model.geom_quat[gid])
-        verts = model.geom_pos[gid] + verts @ R.T
-        matid = int(model.geom_matid[gid])
-        rgba = model.mat_rgba[matid] if matid >= 0 else model.geom_rgba[gid]
-        color = np.clip(np.round(np.asarray(rgba) * 255.0), 0, 255).astype(np.uint8)
-        per_body.setdefault(int(model.geom_bodyid[gid]), []).append((verts, faces, color))
-
-    out: list[BodyMesh] = []
-    for bid in sorted(per_body):
-        parts = per_body[bid]
-        offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
-        verts = np.concatenate([p[0] for p in parts])
-        faces = np.concatenate([p[1] + off for p, off in zip(parts, offsets)])
-        colors = np.concatenate([np.tile(p[2], (len(p[0]), 1)) for p in parts])
-        out.append(BodyMesh(
-            body=mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, bid),
-            body_id=bid,
-            vertices=verts.astype(np.float32),
-            triangles=faces.astype(np.uint32),
-            normals=_vertex_normals(verts, faces).astype(np.float32),
-            colors=colors,
-        ))
-    return out
 
 
 # --------------------------------------------------------------------------------------------------
@@ -746,81 +603,3 @@ class RobotLogger:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-# --------------------------------------------------------------------------------------------------
-# Reading a recording back
-# --------------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class RrdContents:
-    """One recording of an ``.rrd`` file, one pyarrow table per entity (paths without the leading /)."""
-
-    temporal: dict[str, Any]
-    """Entity → ``pyarrow.Table`` of its rows on the timelines (columns ``tick``, ``sim_time``,
-    ``log_time`` where present, and ``<Archetype>:<field>`` list columns), sorted by ``tick``."""
-    static: dict[str, Any]
-    """Entity → ``pyarrow.Table`` of its static rows."""
-
-    def entities(self) -> set[str]:
-        return set(self.temporal) | set(self.static)
-
-
-def _iter_chunks(path: str | pathlib.Path) -> Iterator[Any]:
-    reader = rr.chunk.RrdReader(path)
-    yield from reader.stream().to_chunks()
-
-
-def read_rrd(path: str | pathlib.Path) -> RrdContents:
-    """Load the first recording of an ``.rrd`` into per-entity tables.
-
-    Uses ``rerun.chunk.RrdReader(path).stream().to_chunks()`` and each chunk's ``to_record_batch()``
-    (rerun-sdk 0.41; the reading API changes between releases).
-    """
-    import pyarrow as pa
-
-    temporal: dict[str, list[Any]] = {}
-    static: dict[str, list[Any]] = {}
-    for chunk in _iter_chunks(path):
-        entity = chunk.entity_path.lstrip("/")
-        if entity.startswith("__"):  # recording properties
-            continue
-        table = pa.Table.from_batches([chunk.to_record_batch()])
-        (static if chunk.is_static else temporal).setdefault(entity, []).append(table)
-
-    def merge(parts: list[Any], sort: bool) -> Any:
-        table = pa.concat_tables(parts, promote_options="permissive")
-        if sort and TIMELINE_TICK in table.column_names:
-            table = table.sort_by([(TIMELINE_TICK, "ascending")])
-        return table
-
-    return RrdContents(
-        temporal={e: merge(p, True) for e, p in temporal.items()},
-        static={e: merge(p, False) for e, p in static.items()},
-    )
-
-
-def _rows(table: Any, column: str) -> list[Any]:
-    return [row for row in table.column(column).to_pylist() if row is not None]
-
-
-def scalar_values(table: Any, column: str = "Scalars:scalars") -> Array:
-    """(rows,) the single value per row of a list column (e.g. a ``Scalars`` series)."""
-    return np.array([row[0] for row in _rows(table, column)], dtype=np.float64)
-
-
-def vec3_values(table: Any, column: str) -> Array:
-    """(rows, 3) the first 3-vector per row of a list column (``Points3D:positions``,
-    ``Transform3D:translation``, ...)."""
-    return np.array([row[0] for row in _rows(table, column)], dtype=np.float64).reshape(-1, 3)
-
-
-def time_values(table: Any, timeline: str = TIMELINE_SIM) -> Array:
-    """(rows,) a timeline column as numbers: seconds for a duration timeline, the value for a sequence."""
-    import pyarrow as pa
-
-    column = table.column(timeline)
-    if pa.types.is_duration(column.type):
-        return column.cast(pa.int64()).to_numpy().astype(np.float64) * 1e-9
-    return column.to_numpy().astype(np.float64)
