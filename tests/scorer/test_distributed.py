@@ -355,8 +355,7 @@ def test_cli_refuses_bad_arguments(tmp_path: pathlib.Path, capsys: Any) -> None:
     assert worker_main([]) == 2
     assert coordinator_main(["--store", str(tmp_path)]) == 2
     assert "--jobs" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        worker_main(["--help"])
+    assert worker_main(["--help"]) == 0
     assert "--executor" in capsys.readouterr().out
 
 

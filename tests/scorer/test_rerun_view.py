@@ -269,10 +269,10 @@ def test_view_cfg_and_help(capsys: pytest.CaptureFixture[str]) -> None:
     assert cfg.serve and cfg.logger_cfg() == rv.LoggerCfg()
     with pytest.raises(ValueError):
         view_cli.ViewCfg(joints=("nope",))
-    with pytest.raises(SystemExit) as exc:
-        view_cli.main(["--help"])
-    assert exc.value.code == 0
+    assert view_cli.main(["--help"]) == 0
     assert "--max-rate-hz" in capsys.readouterr().out
+    assert view_cli.main(["--no-serve"]) == 2  # nothing would see the view
+    assert "give --rrd, --serve or --connect" in capsys.readouterr().err
 
 
 def test_rate_limit_thins_on_the_message_clock() -> None:
