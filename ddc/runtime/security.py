@@ -16,7 +16,7 @@ the topic registry (`runtime.topics`):
 `issue_certificates` makes the CA and the role certificates with the ``openssl`` command-line tool (EC
 P-256; the CA key never needs to leave the machine that runs it); `write_security_dir` writes them plus
 ``router.json5`` and one ``<role>.json5`` per role, which every process takes as its Zenoh config file
-(``--zenoh-config`` / ``DDC_ZENOH_CONFIG``, or a stack file's ``[zenoh] security``). ``ddc secure init``
+(``--zenoh.config-file`` / ``DDC_ZENOH_CONFIG``, or a stack file's ``[zenoh] security``). ``ddc secure init``
 is the command line.
 """
 

@@ -23,7 +23,7 @@ Across machines: run the router where every machine can reach it, set ``DDC_ZENO
 address and ``DDC_ZENOH_LISTEN`` to an address the other machines can reach (e.g. ``tcp/0.0.0.0:0``).
 
 Configuration precedence, lowest first: :class:`ZenohCfg` defaults, an optional Zenoh JSON5 file
-(``--zenoh-config``: TLS, access control, ...), environment variables (``DDC_ZENOH_MODE``,
+(``--zenoh.config-file``: TLS, access control, ...), environment variables (``DDC_ZENOH_MODE``,
 ``DDC_ZENOH_CONNECT``, ``DDC_ZENOH_LISTEN``, ``DDC_ZENOH_CONFIG``; endpoint lists are comma or space
 separated, an empty value means none), then command-line flags (``--zenoh.mode`` ...). ``ddc launch``
 sets the environment variables for every role it starts, so a role needs no flags at all.
