@@ -138,7 +138,7 @@ def test_a_noise_ablation_runs_through_the_controller_and_is_keyed_apart(motions
     score(motions, out, "--policy", "playback", "--protocol", "noisy", "--noise", "orientation_std=0",
           "--noise", "gyro_bias_std=0", "--limit", "1", "--envs", "10", "--workers", "1")
     results = json.loads((out / "results.json").read_text())
-    assert results["meta"]["noise_overrides"] == "orientation_std=0 gyro_bias_std=0"
+    assert results["meta"]["noise_overrides"] == "orientation_std=0.0 gyro_bias_std=0.0"  # NoiseCfg field order
     trials = results["trials"]
     assert sorted(t["seed"] for t in trials) == list(range(10))
     want = config_hash("noisy", 10, noise=("orientation_std=0", "gyro_bias_std=0"))
