@@ -1,13 +1,16 @@
 """The one console command: ``ddc <verb> ...``.
 
-Each verb lives in its role's ``cli.py``; this module only dispatches, importing the verb's module
-lazily so that ``ddc --help`` stays fast and importing one role never drags in another.
+Each verb lives in its role's ``cli.py`` (tools in ``ddc/tools/``); this module only dispatches, importing
+the verb's module lazily so that ``ddc --help`` stays fast and importing one role never drags in another.
+Every verb's ``main(argv)`` parses a config dataclass with `ddc.verbs.parse` and runs under
+`ddc.verbs.guard` (same exit codes everywhere: 2 usage, 130 Ctrl-C, 141 closed pipe).
 """
 
 from __future__ import annotations
 
 import importlib
 import sys
+from collections.abc import Sequence
 
 # verb -> (module with a ``main(argv)``, one-line summary)
 VERBS: dict[str, tuple[str, str]] = {
@@ -15,12 +18,12 @@ VERBS: dict[str, tuple[str, str]] = {
     "secure": ("ddc.runtime.secure_cli", "certificates, TLS and access control for a stack's Zenoh network"),
     "sim": ("ddc.sim_worker.cli", "MuJoCo sim worker (realtime or lockstep) over Zenoh"),
     "control": ("ddc.controller.cli", "the G1 LowCmd loop: observation, policy, safety"),
-    "view": ("ddc.scorer.view_cli", "live Rerun view of a robot stream"),
+    "view": ("ddc.scorer.viewer.cli", "live Rerun view of a robot stream"),
     "motions": ("ddc.motions.cli", "build, inspect and load the stratified single-leg motion set"),
     "score": ("ddc.scorer.cli", "score policies on the benchmark; checkpoint sweeps; distributed scoring"),
-    "check": ("ddc.check", "numerical self-checks (e.g. `ddc check com`)"),
-    "bench": ("ddc.bench.cli", "speed figures as ratios against a baseline measured in the same run"),
-    "demo": ("ddc.demo", "sim + controller + Rerun logger, headless, writes an .rrd and a summary"),
+    "check": ("ddc.tools.check", "numerical self-checks (e.g. `ddc check com`)"),
+    "bench": ("ddc.tools.bench.cli", "speed figures as ratios against a baseline measured in the same run"),
+    "demo": ("ddc.tools.demo", "sim + controller + Rerun logger, headless, writes an .rrd and a summary"),
 }
 
 
@@ -32,10 +35,37 @@ def _usage() -> str:
     return "\n".join(lines)
 
 
+def check_argv(argv: Sequence[str]) -> str | None:
+    """Parse ``ddc <verb> args...`` (``argv`` without the leading ``ddc``) with the verb's own parser, running
+    nothing; returns what is wrong in one line, or None when it parses."""
+    import contextlib
+    import io
+
+    from ddc.verbs import UsageError
+
+    if not argv:
+        return "no verb"
+    verb, rest = argv[0], list(argv[1:])
+    if verb not in VERBS:
+        return f"unknown verb {verb!r} (verbs: {', '.join(VERBS)})"
+    module = importlib.import_module(VERBS[verb][0])
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            module.parse(rest)
+    except UsageError as exc:
+        return str(exc)
+    except SystemExit as exc:  # --help in a role's argv: it prints help and does nothing
+        return None if exc.code in (0, None) else f"exit {exc.code}"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Dispatch ``ddc <verb> args...`` to the verb's ``main``; returns the process exit code."""
     args = list(sys.argv[1:] if argv is None else argv)
-    if not args or args[0] in ("-h", "--help", "help"):
+    if not args:
+        print(_usage(), file=sys.stderr)
+        return 2
+    if args[0] in ("-h", "--help", "help"):
         print(_usage())
         return 0
     from ddc.runtime.spawn import watch_parent
@@ -45,8 +75,9 @@ def main(argv: list[str] | None = None) -> int:
     if verb not in VERBS:
         print(f"ddc: unknown verb {verb!r}\n\n{_usage()}", file=sys.stderr)
         return 2
-    module = importlib.import_module(VERBS[verb][0])
-    return int(module.main(rest) or 0)
+    from ddc.verbs import guard
+
+    return guard(f"ddc {verb}", lambda: importlib.import_module(VERBS[verb][0]).main(rest))
 
 
 if __name__ == "__main__":

@@ -19,8 +19,8 @@ import pytest
 from ddc.controller.dyncom import DynamicCom
 from ddc.robot import feet, g1
 from ddc.schemas.messages import LowCmd, LowState, SimTruth
-from ddc.scorer import rerun_view as rv
-from ddc.scorer import view_cli
+from ddc.scorer.viewer import cli as view_cli
+from ddc.scorer.viewer import rerun_view as rv
 from ddc.sim_worker.env import BandCfg, EnvCfg, SimEnv, lowcmd_from_targets
 
 TICKS = 50
@@ -269,10 +269,10 @@ def test_view_cfg_and_help(capsys: pytest.CaptureFixture[str]) -> None:
     assert cfg.serve and cfg.logger_cfg() == rv.LoggerCfg()
     with pytest.raises(ValueError):
         view_cli.ViewCfg(joints=("nope",))
-    with pytest.raises(SystemExit) as exc:
-        view_cli.main(["--help"])
-    assert exc.value.code == 0
+    assert view_cli.main(["--help"]) == 0
     assert "--max-rate-hz" in capsys.readouterr().out
+    assert view_cli.main(["--no-serve"]) == 2  # nothing would see the view
+    assert "give --rrd, --serve or --connect" in capsys.readouterr().err
 
 
 def test_rate_limit_thins_on_the_message_clock() -> None:
