@@ -34,6 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ddc.robot import feet
+from ddc.robot.support import quat_wxyz_to_matrices, signed_distance_2d
 from ddc.scorer.trial import Trial
 
 __all__ = [
@@ -137,28 +138,6 @@ class Tier(enum.StrEnum):
 # --------------------------------------------------------------------------------------------------
 
 
-def quat_wxyz_to_matrices(quat: npt.ArrayLike) -> Array:
-    """Rotation matrices (..., 3, 3) of quaternions (..., 4) given as w, x, y, z (normalized first).
-
-    The vectorized twin of `ddc.robot.kinematics.quat_wxyz_to_matrix`, kept here so scoring needs
-    neither pinocchio nor a Python loop over ticks.
-    """
-    q = np.asarray(quat, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    R = np.empty((*q.shape[:-1], 3, 3))
-    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    R[..., 0, 1] = 2 * (x * y - w * z)
-    R[..., 0, 2] = 2 * (x * z + w * y)
-    R[..., 1, 0] = 2 * (x * y + w * z)
-    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    R[..., 1, 2] = 2 * (y * z - w * x)
-    R[..., 2, 0] = 2 * (x * z - w * y)
-    R[..., 2, 1] = 2 * (y * z + w * x)
-    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
-
-
 def _stance_rotations(trial: Trial) -> Array:
     return quat_wxyz_to_matrices(trial.foot_quat[:, trial.stance])
 
@@ -243,28 +222,6 @@ def axis_margins(points_xy: npt.ArrayLike, trial: Trial) -> Array:
     pts = np.asarray(points_xy, dtype=np.float64)[..., :2]
     to_left, to_right, to_toe, to_heel = _heading_sides(pts, trial)
     return np.stack([np.fmin(to_left, to_right), np.fmin(to_toe, to_heel)], axis=-1)
-
-
-def signed_distance_2d(points_xy: npt.ArrayLike, polygons_xy: npt.ArrayLike) -> Array:
-    """(N,) signed distance (m) of points (N, 2) to convex polygons (N, V, 2), positive inside.
-
-    The vectorized form of `feet.signed_distance_to_polygon`, for polygons in either winding (the floor
-    projection of a foot turned upside down is clockwise); a degenerate polygon (zero area) gives −inf.
-    """
-    p = np.asarray(points_xy, dtype=np.float64)[:, None, :2]
-    a = np.asarray(polygons_xy, dtype=np.float64)[..., :2]
-    b = np.roll(a, -1, axis=1)
-    edge = b - a
-    cross = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    winding = np.sign(cross.sum(axis=1))[:, None]  # +1 CCW, −1 CW (sign of the signed area)
-    length = np.linalg.norm(edge, axis=-1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        normal = winding[..., None] * np.stack([-edge[..., 1], edge[..., 0]], axis=-1) / length[..., None]
-        inside = np.nan_to_num(((p - a) * normal).sum(axis=-1), nan=np.inf)  # zero-length edge: no limit
-        t = np.nan_to_num(np.clip(((p - a) * edge).sum(axis=-1) / length**2, 0.0, 1.0), nan=0.0)
-    gap = np.linalg.norm(a + t[..., None] * edge - p, axis=-1).min(axis=1)
-    out = np.where(np.all(inside >= 0, axis=1), inside.min(axis=1), -gap)
-    return np.where(winding[:, 0] == 0, -np.inf, out)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -1,0 +1,198 @@
+"""Support-boundary geometry on batched arrays: support polygons, signed distances, capture point.
+
+Pure numpy (no MuJoCo, no pinocchio), shared by the benchmark's metrics (`ddc.scorer.metrics`) and the
+trainer's reward terms (`ddc.trainer.rewards`), so both measure the capture point against the same
+boundary in the same way.
+
+- A foot's support polygon is `feet.SUPPORT_POLYGON_FOOT` placed by the ankle-roll pose and projected
+  to the floor; in double support the boundary is the convex hull of both feet's polygons.
+- `hull_edges` finds the edges of the convex hull of a fixed number of points per row, vectorized over
+  rows: a pair of points is a hull edge when every other point lies on one side of the line through
+  them. With 8 points (two feet) that is 28 candidate pairs, cheap in numpy and free of per-row Python
+  loops; duplicated points (one foot given twice) and collinear points are harmless.
+- Signed distances are positive inside, negative outside (the distance to the boundary).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+import numpy.typing as npt
+
+from ddc.robot import feet
+
+Array = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+__all__ = [
+    "HullEdges",
+    "capture_point",
+    "hull_edges",
+    "quat_wxyz_to_matrices",
+    "ray_exit_distance",
+    "signed_distance_2d",
+    "signed_distance_hull",
+    "sole_centres",
+    "support_points",
+]
+
+
+def quat_wxyz_to_matrices(quat: npt.ArrayLike) -> Array:
+    """Rotation matrices (..., 3, 3) of quaternions (..., 4) given as w, x, y, z (normalized first).
+
+    The vectorized twin of `ddc.robot.kinematics.quat_wxyz_to_matrix`, with no Python loop over rows.
+    """
+    q = np.asarray(quat, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    R = np.empty((*q.shape[:-1], 3, 3))
+    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    R[..., 0, 1] = 2 * (x * y - w * z)
+    R[..., 0, 2] = 2 * (x * z + w * y)
+    R[..., 1, 0] = 2 * (x * y + w * z)
+    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    R[..., 1, 2] = 2 * (y * z - w * x)
+    R[..., 2, 0] = 2 * (x * z - w * y)
+    R[..., 2, 1] = 2 * (y * z + w * x)
+    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def signed_distance_2d(points_xy: npt.ArrayLike, polygons_xy: npt.ArrayLike) -> Array:
+    """(N,) signed distance (m) of points (N, 2) to convex polygons (N, V, 2), positive inside.
+
+    The vectorized form of `feet.signed_distance_to_polygon`, for polygons in either winding (the floor
+    projection of a foot turned upside down is clockwise); a degenerate polygon (zero area) gives −inf.
+    """
+    p = np.asarray(points_xy, dtype=np.float64)[:, None, :2]
+    a = np.asarray(polygons_xy, dtype=np.float64)[..., :2]
+    b = np.roll(a, -1, axis=1)
+    edge = b - a
+    cross = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    winding = np.sign(cross.sum(axis=1))[:, None]  # +1 CCW, −1 CW (sign of the signed area)
+    length = np.linalg.norm(edge, axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        normal = winding[..., None] * np.stack([-edge[..., 1], edge[..., 0]], axis=-1) / length[..., None]
+        inside = np.nan_to_num(((p - a) * normal).sum(axis=-1), nan=np.inf)  # zero-length edge: no limit
+        t = np.nan_to_num(np.clip(((p - a) * edge).sum(axis=-1) / length**2, 0.0, 1.0), nan=0.0)
+    gap = np.linalg.norm(a + t[..., None] * edge - p, axis=-1).min(axis=1)
+    out = np.where(np.all(inside >= 0, axis=1), inside.min(axis=1), -gap)
+    return np.where(winding[:, 0] == 0, -np.inf, out)
+
+
+def support_points(foot_pos: npt.ArrayLike, foot_rot: npt.ArrayLike) -> Array:
+    """World support-polygon vertices of feet: (..., 4, 3) from ankle-roll positions (..., 3) and rotation
+    matrices (..., 3, 3) (foot → world), in the order of `feet.SUPPORT_POLYGON_FOOT`."""
+    p = np.asarray(foot_pos, dtype=np.float64)
+    R = np.asarray(foot_rot, dtype=np.float64)
+    return p[..., None, :] + np.einsum("vj,...ij->...vi", feet.SUPPORT_POLYGON_FOOT, R)
+
+
+def sole_centres(foot_pos: npt.ArrayLike, foot_rot: npt.ArrayLike) -> Array:
+    """World positions (..., 3) of the sole centres (`feet.SOLE_CENTER_FOOT`) of feet at ankle-roll poses
+    (..., 3) / (..., 3, 3)."""
+    p = np.asarray(foot_pos, dtype=np.float64)
+    R = np.asarray(foot_rot, dtype=np.float64)
+    return p + np.einsum("j,...ij->...i", feet.SOLE_CENTER_FOOT, R)
+
+
+@dataclass(frozen=True)
+class HullEdges:
+    """Candidate edges of a convex hull per row (rows × P candidate pairs); only ``valid`` ones are edges."""
+
+    start: Array
+    """(N, P, 2) first point of each pair."""
+    end: Array
+    """(N, P, 2) second point of each pair."""
+    normal: Array
+    """(N, P, 2) unit inward normal of the edge's line (zero where not valid)."""
+    valid: BoolArray
+    """(N, P) the pair is an edge of the hull (all points on its inner side, non-zero length)."""
+
+
+_PAIRS: dict[int, tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]] = {}
+
+
+def _pairs(n: int) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    if n not in _PAIRS:
+        i, j = np.array(list(combinations(range(n), 2)), dtype=np.int64).T
+        _PAIRS[n] = (i, j)
+    return _PAIRS[n]
+
+
+def hull_edges(points_xy: npt.ArrayLike, tol: float = 1e-9) -> HullEdges:
+    """The edges of the convex hull of each row's points (N, M, 2), vectorized over rows.
+
+    Args:
+        points_xy: (N, M, 2) points (M ≥ 3 per row; repeated points allowed).
+        tol: how far (m) a point may lie on the outer side of a line and still count as on it.
+
+    Returns:
+        `HullEdges` over the M(M−1)/2 point pairs of each row.
+    """
+    pts = np.asarray(points_xy, dtype=np.float64)[..., :2]
+    i, j = _pairs(pts.shape[1])
+    a, b = pts[:, i], pts[:, j]  # (N, P, 2)
+    edge = b - a
+    length = np.hypot(edge[..., 0], edge[..., 1])
+    ok = length > 1e-9
+    safe = np.where(ok, length, 1.0)
+    n = np.stack([-edge[..., 1], edge[..., 0]], axis=-1) / safe[..., None]
+    side = np.einsum("npk,nmk->npm", n, pts) - (n * a).sum(-1)[..., None]  # (N, P, M)
+    left = np.all(side >= -tol, axis=-1)
+    right = np.all(side <= tol, axis=-1)
+    valid = ok & (left | right)
+    normal = np.where((valid & left)[..., None], n, np.where(valid[..., None], -n, 0.0))
+    return HullEdges(start=a, end=b, normal=normal, valid=valid)
+
+
+def signed_distance_hull(points_xy: npt.ArrayLike, edges: HullEdges) -> Array:
+    """(N,) signed distance of points (N, 2) to the convex hulls of `hull_edges`: inside, the distance to
+    the nearest edge line; outside, minus the distance to the nearest edge segment. A row with no valid
+    edge (all points coincide) gives −inf."""
+    p = np.asarray(points_xy, dtype=np.float64)[:, None, :2]
+    rel = p - edges.start
+    inside = np.where(edges.valid, (rel * edges.normal).sum(-1), np.inf)
+    edge = edges.end - edges.start
+    len2 = np.where(edges.valid, (edge * edge).sum(-1), 1.0)
+    t = np.clip((rel * edge).sum(-1) / len2, 0.0, 1.0)
+    gap = np.where(edges.valid, np.linalg.norm(rel - t[..., None] * edge, axis=-1), np.inf)
+    out = np.where(np.min(inside, axis=1) >= 0.0, np.min(inside, axis=1), -np.min(gap, axis=1))
+    return np.where(edges.valid.any(axis=1), out, -np.inf)
+
+
+def ray_exit_distance(points_xy: npt.ArrayLike, directions_xy: npt.ArrayLike, edges: HullEdges) -> Array:
+    """(N,) distance along unit directions (N, 2) from points (N, 2) to the hull boundary.
+
+    0 for a point already outside (or on the boundary), +inf for a zero direction or a ray that never
+    leaves (not possible for a bounded hull with a non-zero direction).
+    """
+    p = np.asarray(points_xy, dtype=np.float64)[:, None, :2]
+    u = np.asarray(directions_xy, dtype=np.float64)[:, None, :2]
+    depth = np.where(edges.valid, ((p - edges.start) * edges.normal).sum(-1), np.inf)  # ≥ 0 inside
+    closing = np.where(edges.valid, -(u * edges.normal).sum(-1), 0.0)  # > 0: moving toward that edge
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dist = np.where(closing > 1e-12, depth / closing, np.inf)
+    out = np.min(dist, axis=1)
+    outside = np.min(depth, axis=1) <= 0.0
+    return np.where(outside, 0.0, out)
+
+
+def capture_point(com_pos: npt.ArrayLike, com_vel: npt.ArrayLike, ground_z: npt.ArrayLike, *,
+                  gravity: float = 9.81, min_height: float = 0.1) -> Array:
+    """(..., 2) extrapolated CoM (Hof 2005) on the floor: ``ξ = c + ċ/ω₀``, ``ω₀ = √(g/h)``.
+
+    Args:
+        com_pos: (..., 3) CoM position (m).
+        com_vel: (..., 3) CoM velocity (m/s).
+        ground_z: (...,) height of the support (sole centre) the pendulum stands on (m).
+        gravity: g (m/s²).
+        min_height: floor on the pendulum length h = c_z − ground_z (m); binds only for a collapsed robot.
+    """
+    c = np.asarray(com_pos, dtype=np.float64)
+    v = np.asarray(com_vel, dtype=np.float64)
+    h = np.maximum(c[..., 2] - np.asarray(ground_z, dtype=np.float64), min_height)
+    omega0 = np.sqrt(gravity / h)
+    return np.asarray(c[..., :2] + v[..., :2] / omega0[..., None])
