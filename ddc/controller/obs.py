@@ -25,6 +25,7 @@ Conventions:
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,9 +33,11 @@ import numpy.typing as npt
 
 from ddc.controller.reference import FUTURE_OFFSETS, Reference
 from ddc.robot import g1
+from ddc.robot.support import quat_wxyz_to_matrices
 
 GRAVITY = 9.81
 NUM_FUTURE = len(FUTURE_OFFSETS)
+_FUTURE = np.array(FUTURE_OFFSETS, dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -97,12 +100,42 @@ CRITIC_LAYOUT = ObsLayout(
 )
 """Critic: the 459 shared terms + privileged state (134) = 593."""
 assert ACTOR_LAYOUT.dim == 463 and CRITIC_LAYOUT.dim == 593
+ACTOR_DIM = ACTOR_LAYOUT.dim
+CRITIC_DIM = CRITIC_LAYOUT.dim
+
+OBS_VARIANTS: dict[str, tuple[tuple[str, slice], ...]] = {
+    "full": (),
+    "no_future": (("future_command", slice(None)), ("future_support", slice(None))),
+    "static_com": (("dyn_com", slice(2, 4)),),
+    "no_com": (("dyn_com", slice(None)),),
+}
+"""Actor-observation variants of the paper's ablations: which (term, part of the term) are zeroed. The
+layout (and so the ONNX contract) stays the same; ``static_com`` keeps the CoM offset rᴮ and drops its
+velocity ṙᴮ, ``no_com`` drops the whole dynamic-CoM block, ``no_future`` the future window."""
+
+
+def actor_mask(variant: str = "full") -> npt.NDArray[np.float32]:
+    """(463,) 1 where the variant keeps an actor-observation dimension, 0 where it zeroes it.
+
+    Train and deploy apply the same mask (``obs * mask``): the trainer's environment after its noise, the
+    exporter in front of the graph's normalizer, so the controller needs nothing new.
+    """
+    if variant not in OBS_VARIANTS:
+        raise ValueError(f"unknown observation variant {variant!r}; variants are {sorted(OBS_VARIANTS)}")
+    mask = np.ones(ACTOR_LAYOUT.dim, np.float32)
+    slices = ACTOR_LAYOUT.slices()
+    for term, part in OBS_VARIANTS[variant]:
+        whole = slices[term]
+        mask[whole][part] = 0.0
+    return mask
+
 
 
 def quat_to_matrix(quat: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Rotation matrix of a quaternion w, x, y, z (normalized here)."""
-    q = np.asarray(quat, dtype=np.float64)
-    w, x, y, z = q / np.linalg.norm(q)
+    w, x, y, z = (float(c) for c in np.asarray(quat, dtype=np.float64).reshape(4))
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
@@ -164,12 +197,87 @@ class Privileged:
     """(3,) world support centre (contact-weighted sole centres)."""
 
 
+def privileged_obs(
+    *,
+    base_pos: npt.ArrayLike,
+    base_quat: npt.ArrayLike,
+    base_lin_vel: npt.ArrayLike,
+    com_pos: npt.ArrayLike,
+    com_vel: npt.ArrayLike,
+    body_pos: npt.ArrayLike,
+    body_quat: npt.ArrayLike,
+    support_center: npt.ArrayLike,
+    ref_root_pos: npt.ArrayLike,
+    base_rot: npt.ArrayLike | None = None,
+    body_rot: npt.ArrayLike | None = None,
+) -> npt.NDArray[np.float64]:
+    """(K, 134) the critic's privileged terms for K envs at once, in `CRITIC_LAYOUT` order after the shared
+    terms: support-relative capture point (heading-frame xy), base linear velocity, body positions and 6-d
+    orientations, reference root position — all in the base frame.
+
+    Arguments are batched `Privileged` fields (world frame) plus ``ref_root_pos`` (K, 3), the reference root
+    position in the world (`ObservationBuilder.ref_root_position`). A simulator that has the rotation matrices
+    of the quaternions at hand passes them as ``base_rot`` (K, 3, 3) / ``body_rot`` (K, 14, 3, 3) instead of
+    having them converted.
+    """
+    pb = np.asarray(base_pos, dtype=np.float64)
+    R = quat_wxyz_to_matrices(base_quat) if base_rot is None else np.asarray(base_rot, dtype=np.float64)
+    Rt = R.swapaxes(-1, -2)
+    yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
+    c, s = np.cos(yaw), np.sin(yaw)
+    com = np.asarray(com_pos, dtype=np.float64)
+    sc = np.asarray(support_center, dtype=np.float64)
+    omega0 = np.sqrt(GRAVITY / np.maximum(com[:, 2] - sc[:, 2], 0.05))
+    d = com + np.asarray(com_vel, dtype=np.float64) / omega0[:, None] - sc
+    xcom_rel = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=-1)  # R_yawᵀ d, xy
+    lin = np.einsum("kij,kj->ki", Rt, np.asarray(base_lin_vel, dtype=np.float64))
+    bpos = (np.asarray(body_pos, dtype=np.float64) - pb[:, None]) @ R  # Rᵀ (p − p_base) per body
+    brot = Rt[:, None] @ (quat_wxyz_to_matrices(body_quat) if body_rot is None else np.asarray(body_rot, np.float64))
+    ref = np.einsum("kij,kj->ki", Rt, np.asarray(ref_root_pos, dtype=np.float64) - pb)
+    k = pb.shape[0]
+    return np.concatenate([xcom_rel, lin, bpos.reshape(k, -1), rotation_6d(brot).reshape(k, -1), ref], axis=1)
+
+
+PRIVILEGED_DIM = CRITIC_LAYOUT.dim - (ACTOR_LAYOUT.dim - 4)
+"""Dims of the critic's privileged block (after the 459 shared terms)."""
+
+
+@dataclass(eq=False)
+class _ReferenceTables:
+    """Per-frame tables of one reference under one yaw anchor (built once per episode)."""
+
+    reference: Reference
+    yaw_offset: float
+    rotation: npt.NDArray[np.float64]
+    """(T, 3, 3) ``rot_z(yaw_offset) R_ref``: the reference root orientation re-anchored to the robot."""
+    command: npt.NDArray[np.float64]
+    """(T, 58) reference joint positions relative to the default pose, then joint velocities."""
+    root_pos: npt.NDArray[np.float64]
+    """(T, 3) ``rot_z(yaw_offset)`` applied to the reference root position."""
+    ahead: npt.NDArray[np.float64]
+    """(T, 302) per frame f ≥ 0: the support phase at f, then the future window's commands and support
+    phases (the terms after ``ref_orientation``, which depend on the frame alone)."""
+
+    @classmethod
+    def of(cls, reference: Reference, yaw_offset: float) -> _ReferenceTables:
+        Rz = rot_z(yaw_offset)
+        rotation = np.einsum("ij,tjk->tik", Rz, quat_wxyz_to_matrices(reference.root_quat))
+        command = np.concatenate([reference.joint_pos - g1.DEFAULT_POSE, reference.joint_vel], axis=1)
+        T = reference.num_frames
+        future = np.minimum(np.arange(T)[:, None] + _FUTURE, T - 1)  # (T, 5)
+        ahead = np.concatenate([reference.support, command[future].reshape(T, -1),
+                                reference.support[future].reshape(T, -1)], axis=1)
+        return cls(reference=reference, yaw_offset=yaw_offset, rotation=rotation, command=command,
+                   root_pos=reference.root_pos @ Rz.T, ahead=ahead)
+
+
 @dataclass
 class ObservationBuilder:
     """Builds actor (and critic) observations for one env, frame by frame.
 
     Holds the only state an observation needs across ticks: the previous action and the yaw anchor of
-    the reference. `reset` at each episode start.
+    the reference (plus per-frame tables of the reference, rebuilt whenever the reference or the anchor
+    changes). `reset` at each episode start.
     """
 
     reference: Reference
@@ -178,6 +286,7 @@ class ObservationBuilder:
     prev_action: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros(g1.NUM_DOF))
     yaw_offset: float = 0.0
     """Robot heading minus reference heading at the episode start (rad)."""
+    _tables: _ReferenceTables | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.dyncom is None:
@@ -197,58 +306,66 @@ class ObservationBuilder:
     def record_action(self, action: npt.ArrayLike) -> None:
         self.prev_action = np.asarray(action, dtype=np.float64).copy()
 
-    def _shared(self, proprio: Proprio, frame: int, R: npt.NDArray[np.float64]) -> list[npt.NDArray[np.float64]]:
-        ref = self.reference
+    def _ref_tables(self) -> _ReferenceTables:
+        t = self._tables
+        if t is None or t.reference is not self.reference or t.yaw_offset != self.yaw_offset:
+            t = self._tables = _ReferenceTables.of(self.reference, self.yaw_offset)
+        return t
+
+    def ref_root_position(self, frame: int) -> npt.NDArray[np.float64]:
+        """(3,) the reference root position at ``frame`` (clamped), re-anchored by the yaw offset."""
+        return self._ref_tables().root_pos[self.reference.clamp(frame)]
+
+    def _fill_shared(self, out: npt.NDArray[np.float64], proprio: Proprio, frame: int) -> None:
+        """Write the 459 shared terms (`_SHARED` order) into ``out``."""
+        ref, tables = self.reference, self._ref_tables()
         f = ref.clamp(frame)
-        R_ref = rot_z(self.yaw_offset) @ quat_to_matrix(ref.root_quat[f])
-        future = [ref.clamp(frame + k) for k in FUTURE_OFFSETS]
-        fut_cmd = np.concatenate(
-            [np.concatenate([ref.joint_pos[k] - g1.DEFAULT_POSE, ref.joint_vel[k]]) for k in future]
-        )
-        return [
-            proprio.gyro,
-            proprio.q - g1.DEFAULT_POSE,
-            proprio.dq,
-            self.prev_action,
-            projected_gravity(R),
-            ref.joint_pos[f] - g1.DEFAULT_POSE,
-            ref.joint_vel[f],
-            rotation_6d(R.T @ R_ref),
-            ref.support[f],
-            fut_cmd,
-            ref.support[future].reshape(-1),
-        ]
+        R = quat_to_matrix(proprio.quat)
+        n = g1.NUM_DOF
+        out[0:3] = proprio.gyro
+        out[3:3 + n] = proprio.q - g1.DEFAULT_POSE
+        out[3 + n:3 + 2 * n] = proprio.dq
+        out[3 + 2 * n:3 + 3 * n] = self.prev_action
+        i = 3 + 3 * n
+        out[i:i + 3] = -R[2, :]  # projected gravity Rᵀ (0, 0, −1)
+        i += 3
+        out[i:i + 2 * n] = tables.command[f]
+        i += 2 * n
+        out[i:i + 6] = (R.T @ tables.rotation[f])[:, :2].T.reshape(6)  # rotation_6d
+        i += 6
+        if frame >= 0:
+            out[i:] = tables.ahead[f]  # frames past the end hold the last frame: its row is the clamped one's
+            return
+        future = np.clip(frame + _FUTURE, 0, ref.num_frames - 1)
+        out[i:i + 2] = ref.support[f]
+        i += 2
+        out[i:i + NUM_FUTURE * 2 * n] = tables.command[future].reshape(-1)
+        i += NUM_FUTURE * 2 * n
+        out[i:i + 2 * NUM_FUTURE] = ref.support[future].reshape(-1)
 
     def actor(self, proprio: Proprio, frame: int) -> npt.NDArray[np.float32]:
         """The 463-d actor observation at reference ``frame``."""
-        R = quat_to_matrix(proprio.quat)
+        out = np.empty(ACTOR_DIM)
         dyn = self.dyncom.compute(proprio.q, proprio.dq, proprio.gyro, proprio.quat)  # type: ignore[attr-defined]
-        parts = [np.asarray(dyn.obs, dtype=np.float64), *self._shared(proprio, frame, R)]
-        out = np.concatenate(parts).astype(np.float32)
-        assert out.shape == (ACTOR_LAYOUT.dim,)
-        return out
+        out[0:4] = dyn.obs
+        self._fill_shared(out[4:], proprio, frame)
+        return out.astype(np.float32)
 
     def critic(self, proprio: Proprio, frame: int, priv: Privileged) -> npt.NDArray[np.float32]:
         """The 593-d critic observation at reference ``frame`` (needs the sim's privileged state)."""
-        R = quat_to_matrix(priv.base_quat)
-        Rh = rot_z(yaw_of(R))
-        omega0 = np.sqrt(GRAVITY / max(float(priv.com_pos[2] - priv.support_center[2]), 0.05))
-        xcom = priv.com_pos + priv.com_vel / omega0
-        xcom_rel = (Rh.T @ (xcom - priv.support_center))[:2]
-        body_pos_b = (priv.body_pos - priv.base_pos) @ R
-        body_R = np.stack([R.T @ quat_to_matrix(qb) for qb in priv.body_quat])
-        f = self.reference.clamp(frame)
-        R_ref_world = rot_z(self.yaw_offset)
-        ref_pos = R_ref_world @ self.reference.root_pos[f]
-        ref_pos_b = R.T @ (ref_pos - priv.base_pos)
-        parts = [
-            *self._shared(proprio, frame, quat_to_matrix(proprio.quat)),
-            xcom_rel,
-            R.T @ priv.base_lin_vel,
-            body_pos_b.reshape(-1),
-            rotation_6d(body_R).reshape(-1),
-            ref_pos_b,
-        ]
-        out = np.concatenate(parts).astype(np.float32)
-        assert out.shape == (CRITIC_LAYOUT.dim,)
-        return out
+        out = np.empty(CRITIC_DIM)
+        shared = ACTOR_DIM - 4
+        self._fill_shared(out[:shared], proprio, frame)
+        out[shared:] = privileged_obs(
+            base_pos=priv.base_pos[None], base_quat=priv.base_quat[None], base_lin_vel=priv.base_lin_vel[None],
+            com_pos=priv.com_pos[None], com_vel=priv.com_vel[None], body_pos=priv.body_pos[None],
+            body_quat=priv.body_quat[None], support_center=priv.support_center[None],
+            ref_root_pos=self.ref_root_position(frame)[None])[0]
+        return out.astype(np.float32)
+
+
+def critic_from_actor(actor_obs: npt.ArrayLike, privileged: npt.ArrayLike) -> npt.NDArray[np.float32]:
+    """(K, 593) critic observations from clean actor observations (K, 463) — whose last 459 dims are the
+    shared terms — and `privileged_obs` (K, 134): what `ObservationBuilder.critic` builds, for a batch."""
+    a = np.asarray(actor_obs, dtype=np.float32)
+    return np.concatenate([a[:, 4:], np.asarray(privileged, dtype=np.float64).astype(np.float32)], axis=1)

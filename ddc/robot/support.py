@@ -100,16 +100,26 @@ def sole_centres(foot_pos: npt.ArrayLike, foot_rot: npt.ArrayLike) -> Array:
 
 @dataclass(frozen=True)
 class HullEdges:
-    """Candidate edges of a convex hull per row (rows × P candidate pairs); only ``valid`` ones are edges."""
+    """Candidate edges of a convex hull per row (rows × P candidate pairs); only ``valid`` ones are edges.
+
+    Invalid pairs carry a zero normal and an offset of −inf, so every point is infinitely deep inside their
+    "line" and they never bind a minimum."""
 
     start: Array
     """(N, P, 2) first point of each pair."""
-    end: Array
-    """(N, P, 2) second point of each pair."""
+    edge: Array
+    """(N, P, 2) second point minus first."""
     normal: Array
     """(N, P, 2) unit inward normal of the edge's line (zero where not valid)."""
+    offset: Array
+    """(N, P) ``normal · start`` (−inf where not valid): a point p is ``normal · p − offset`` inside the line."""
     valid: BoolArray
     """(N, P) the pair is an edge of the hull (all points on its inner side, non-zero length)."""
+
+    @property
+    def end(self) -> Array:
+        """(N, P, 2) second point of each pair."""
+        return self.start + self.edge
 
 
 _PAIRS: dict[int, tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]] = {}
@@ -134,50 +144,64 @@ def hull_edges(points_xy: npt.ArrayLike, tol: float = 1e-9) -> HullEdges:
     """
     pts = np.asarray(points_xy, dtype=np.float64)[..., :2]
     i, j = _pairs(pts.shape[1])
-    a, b = pts[:, i], pts[:, j]  # (N, P, 2)
-    edge = b - a
-    length = np.hypot(edge[..., 0], edge[..., 1])
+    a = pts[:, i]  # (N, P, 2)
+    e = pts[:, j] - a
+    length = np.hypot(e[..., 0], e[..., 1])
     ok = length > 1e-9
-    safe = np.where(ok, length, 1.0)
-    n = np.stack([-edge[..., 1], edge[..., 0]], axis=-1) / safe[..., None]
-    side = np.einsum("npk,nmk->npm", n, pts) - (n * a).sum(-1)[..., None]  # (N, P, M)
-    left = np.all(side >= -tol, axis=-1)
-    right = np.all(side <= tol, axis=-1)
-    valid = ok & (left | right)
-    normal = np.where((valid & left)[..., None], n, np.where(valid[..., None], -n, 0.0))
-    return HullEdges(start=a, end=b, normal=normal, valid=valid)
+    inv = 1.0 / np.where(ok, length, 1.0)
+    nx, ny = -e[..., 1] * inv, e[..., 0] * inv
+    c = nx * a[..., 0] + ny * a[..., 1]
+    px, py = pts[..., 0].T[:, :, None], pts[..., 1].T[:, :, None]  # (M, N, 1): reductions over a leading axis
+    side = nx * px + ny * py - c  # (M, N, P): how far each point lies on the left of each pair's line
+    left = ok & (side.min(0) >= -tol)
+    right = ok & (side.max(0) <= tol) & ~left
+    valid = left | right
+    sign = np.where(left, 1.0, np.where(right, -1.0, 0.0))
+    normal = np.stack([nx * sign, ny * sign], axis=-1)
+    offset = np.where(valid, c * sign, -np.inf)
+    return HullEdges(start=a, edge=e, normal=normal, offset=offset, valid=valid)
+
+
+def _depth(points_xy: Array, edges: HullEdges) -> Array:
+    """(N, P) how far inside each candidate edge's line the points are (+inf for invalid pairs)."""
+    n = edges.normal
+    return np.asarray(n[..., 0] * points_xy[:, None, 0] + n[..., 1] * points_xy[:, None, 1] - edges.offset)
 
 
 def signed_distance_hull(points_xy: npt.ArrayLike, edges: HullEdges) -> Array:
     """(N,) signed distance of points (N, 2) to the convex hulls of `hull_edges`: inside, the distance to
     the nearest edge line; outside, minus the distance to the nearest edge segment. A row with no valid
     edge (all points coincide) gives −inf."""
-    p = np.asarray(points_xy, dtype=np.float64)[:, None, :2]
-    rel = p - edges.start
-    inside = np.where(edges.valid, (rel * edges.normal).sum(-1), np.inf)
-    edge = edges.end - edges.start
-    len2 = np.where(edges.valid, (edge * edge).sum(-1), 1.0)
-    t = np.clip((rel * edge).sum(-1) / len2, 0.0, 1.0)
-    gap = np.where(edges.valid, np.linalg.norm(rel - t[..., None] * edge, axis=-1), np.inf)
-    out = np.where(np.min(inside, axis=1) >= 0.0, np.min(inside, axis=1), -np.min(gap, axis=1))
+    p = np.asarray(points_xy, dtype=np.float64)[:, :2]
+    depth = _depth(p, edges)
+    inside = depth.min(axis=1)
+    out = inside.copy()
+    outside = inside < 0.0
+    if outside.any():
+        rel = p[outside, None] - edges.start[outside]
+        e = edges.edge[outside]
+        len2 = np.where(edges.valid[outside], (e * e).sum(-1), 1.0)
+        t = np.clip((rel * e).sum(-1) / len2, 0.0, 1.0)
+        d = rel - t[..., None] * e
+        gap = np.where(edges.valid[outside], np.hypot(d[..., 0], d[..., 1]), np.inf)
+        out[outside] = -gap.min(axis=1)
     return np.where(edges.valid.any(axis=1), out, -np.inf)
 
 
 def ray_exit_distance(points_xy: npt.ArrayLike, directions_xy: npt.ArrayLike, edges: HullEdges) -> Array:
     """(N,) distance along unit directions (N, 2) from points (N, 2) to the hull boundary.
 
-    0 for a point already outside (or on the boundary), +inf for a zero direction or a ray that never
-    leaves (not possible for a bounded hull with a non-zero direction).
+    0 for a point already outside (or on the boundary), +inf for a zero direction (a ray from inside a
+    bounded hull with a non-zero direction always leaves it).
     """
-    p = np.asarray(points_xy, dtype=np.float64)[:, None, :2]
-    u = np.asarray(directions_xy, dtype=np.float64)[:, None, :2]
-    depth = np.where(edges.valid, ((p - edges.start) * edges.normal).sum(-1), np.inf)  # ≥ 0 inside
-    closing = np.where(edges.valid, -(u * edges.normal).sum(-1), 0.0)  # > 0: moving toward that edge
+    p = np.asarray(points_xy, dtype=np.float64)[:, :2]
+    u = np.asarray(directions_xy, dtype=np.float64)[:, :2]
+    depth = _depth(p, edges)  # ≥ 0 inside
+    n = edges.normal
+    closing = -(n[..., 0] * u[:, None, 0] + n[..., 1] * u[:, None, 1])  # > 0: moving toward that edge
     with np.errstate(divide="ignore", invalid="ignore"):
-        dist = np.where(closing > 1e-12, depth / closing, np.inf)
-    out = np.min(dist, axis=1)
-    outside = np.min(depth, axis=1) <= 0.0
-    return np.where(outside, 0.0, out)
+        dist = np.where(closing > 1e-12, depth / np.where(closing > 1e-12, closing, 1.0), np.inf)
+    return np.where(depth.min(axis=1) <= 0.0, 0.0, dist.min(axis=1))
 
 
 def capture_point(com_pos: npt.ArrayLike, com_vel: npt.ArrayLike, ground_z: npt.ArrayLike, *,
