@@ -258,7 +258,8 @@ class _Plant:
         idx = self.index
         ids = np.asarray(idx.actuator_id)
         contiguous = bool(np.array_equal(ids, np.arange(ids[0], ids[0] + len(ids))))
-        self._actuators: slice | npt.NDArray[np.int64] = slice(int(ids[0]), int(ids[0]) + len(ids)) if contiguous else ids
+        self._actuators: slice | npt.NDArray[np.int64] = (slice(int(ids[0]), int(ids[0]) + len(ids)) if contiguous
+                                                          else ids)
         self._sensors = np.array([*range(idx.imu_quat_adr, idx.imu_quat_adr + 4),
                                   *range(idx.imu_gyro_adr, idx.imu_gyro_adr + 3), *idx.foot_touch_adr])
         self._warnings = self._warning_count()
@@ -351,11 +352,13 @@ class _Plant:
         return int(np.unique(self.model.geom_bodyid[geoms[~ok]]).size)
 
     def _warning_count(self) -> int:
-        """MuJoCo's count of bad accelerations (its reaction to an unstable step: it resets the data)."""
-        return int(self.data.warning[_BADQACC].number)
+        """MuJoCo's count of bad positions / velocities / accelerations (it resets the data on each)."""
+        w = self.data.warning
+        return int(w[_BADQACC].number) + int(w[_BADQVEL].number) + int(w[_BADQPOS].number)
 
 
-_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+_BADQACC, _BADQVEL, _BADQPOS = (int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQVEL),
+                                int(mujoco.mjtWarning.mjWARN_BADQPOS))
 _KP32 = g1.KP.astype(np.float32).astype(np.float64)
 _KD32 = g1.KD.astype(np.float32).astype(np.float64)
 _NB = len(g1.CRITIC_BODIES)
@@ -422,7 +425,8 @@ class _Truth:
         # the whole-body CoM: v_p = v + ω × (p − c)
         w, v = raw.cvel[..., :3], raw.cvel[..., 3:]
         r = points - raw.com_pos[:, None]
-        vel = v + np.stack([w[..., 1] * r[..., 2] - w[..., 2] * r[..., 1], w[..., 2] * r[..., 0] - w[..., 0] * r[..., 2],
+        vel = v + np.stack([w[..., 1] * r[..., 2] - w[..., 2] * r[..., 1],
+                            w[..., 2] * r[..., 0] - w[..., 0] * r[..., 2],
                             w[..., 0] * r[..., 1] - w[..., 1] * r[..., 0]], axis=-1)
         finite = np.isfinite(raw.qpos).all(axis=1) & np.isfinite(raw.qvel).all(axis=1)
         return cls(com_pos=raw.com_pos, com_vel=raw.com_vel, base_pos=raw.qpos[:, 0:3], base_quat=raw.qpos[:, 3:7],
@@ -633,6 +637,12 @@ class G1TrainEnv:
         """The true state the last step read (a copy)."""
         return dataclasses.replace(self._truth, **{f.name: getattr(self._truth, f.name).copy()
                                                    for f in dataclasses.fields(self._truth)})
+
+    def set_band(self, env: int, on: bool) -> None:
+        """Hang one env on the elastic band (the gantry of `SimEnv`) from its current pose, or release it: for
+        tests and probes of the episode logic with a robot that cannot fall. Its physics then steps through
+        `SimEnv.step`, which applies the band; the band stays as set across resets."""
+        self._plants[env].sim.set_band(on)
 
     def push_now(self, env: int, lin: npt.ArrayLike, ang: npt.ArrayLike = (0.0, 0.0, 0.0)) -> None:
         """Kick one env's pelvis now (world-frame linear / angular velocity), e.g. to test a fall."""

@@ -47,7 +47,8 @@ Array = npt.NDArray[np.float64]
 
 def _check_range(name: str, lo: float, hi: float, *, minimum: float = -math.inf) -> None:
     if not (math.isfinite(lo) and math.isfinite(hi) and minimum <= lo <= hi):
-        raise ValueError(f"{name}: expected {minimum if math.isfinite(minimum) else '-inf'} ≤ lo ≤ hi, got ({lo}, {hi})")
+        floor = minimum if math.isfinite(minimum) else "-inf"
+        raise ValueError(f"{name}: expected {floor} ≤ lo ≤ hi, got ({lo}, {hi})")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -199,7 +200,8 @@ class RewardCfg:
         unknown = [t for t in terms if t not in TERMS]
         if unknown:
             raise ValueError(f"unknown reward terms {unknown}; terms are {list(TERMS)}")
-        return dataclasses.replace(self, **{t: 0.0 for t in terms})
+        zeros: dict[str, Any] = dict.fromkeys(terms, 0.0)
+        return dataclasses.replace(self, **zeros)
 
 
 @dataclass(frozen=True, kw_only=True)
