@@ -205,7 +205,7 @@ def privileged_obs(
     com_pos: npt.ArrayLike,
     com_vel: npt.ArrayLike,
     body_pos: npt.ArrayLike,
-    body_quat: npt.ArrayLike,
+    body_quat: npt.ArrayLike | None,
     support_center: npt.ArrayLike,
     ref_root_pos: npt.ArrayLike,
     base_rot: npt.ArrayLike | None = None,
@@ -232,7 +232,11 @@ def privileged_obs(
     xcom_rel = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=-1)  # R_yawᵀ d, xy
     lin = np.einsum("kij,kj->ki", Rt, np.asarray(base_lin_vel, dtype=np.float64))
     bpos = (np.asarray(body_pos, dtype=np.float64) - pb[:, None]) @ R  # Rᵀ (p − p_base) per body
-    brot = Rt[:, None] @ (quat_wxyz_to_matrices(body_quat) if body_rot is None else np.asarray(body_rot, np.float64))
+    if body_rot is None:
+        if body_quat is None:
+            raise ValueError("privileged_obs needs body_quat or body_rot")
+        body_rot = quat_wxyz_to_matrices(body_quat)
+    brot = Rt[:, None] @ np.asarray(body_rot, dtype=np.float64)
     ref = np.einsum("kij,kj->ki", Rt, np.asarray(ref_root_pos, dtype=np.float64) - pb)
     k = pb.shape[0]
     return np.concatenate([xcom_rel, lin, bpos.reshape(k, -1), rotation_6d(brot).reshape(k, -1), ref], axis=1)

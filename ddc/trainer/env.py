@@ -16,9 +16,12 @@ Episodes (DESIGN §8):
   controller's `Reference.clamp` does past a clip's end. Reaching the time limit is a *truncation*.
 - **Terminations** (no bootstrap): a fall as the benchmark defines it — base tilt above 1 rad, or the
   pelvis below half the *reference* pelvis height at that frame (a well-tracked deep squat is not a fall);
-  a tracking blow-up — the 14 tracked bodies' mean world position error above ``track_blowup_m``; or the
-  physics going unstable (a MuJoCo instability warning or a non-finite state; its observations are
-  zeroed before they are returned).
+  the tilt must also exceed the reference's own pelvis tilt by ``tilt_slack_rad`` (some generated clips
+  lean the pelvis past 1 rad: tracking them is not a fall); a tracking blow-up — the 14 tracked bodies'
+  mean world position error above ``track_blowup_m``; or the physics going unstable (a MuJoCo
+  instability warning, after which MuJoCo has reset the data, or a non-finite state; that env's
+  observations are zeroed before they are returned). ``info["ended_fall" | "ended_blowup" |
+  "ended_unstable"]`` say which.
 
 Observations:
 
@@ -31,8 +34,15 @@ Observations:
   the 14 bodies' base-frame poses and the reference root position.
 
 Actions: the controller's ``a``: ``q* = default + ACTION_SCALE · a`` (clamped to the URDF limits with
-``clamp_targets``, like the controller's `MotorTargets.pose`), default gains, as an ONNX policy's targets.
-Rewards: `ddc.trainer.rewards` on the true state. Randomization: `ddc.trainer.randomization`.
+``clamp_targets``, like the controller's `MotorTargets.pose`), default gains, as an ONNX policy's targets,
+rounded to float32 as a LowCmd carries them. Rewards: `ddc.trainer.rewards` on the true state.
+Randomization (per episode, per env, from the env's own seeded stream): `ddc.trainer.randomization`.
+
+Determinism: env i draws everything (clip, start frame, randomization, pushes, noise) from
+``SeedSequence([seed, i])``; the same seed and actions give bit-identical results on one machine.
+
+Speed: `rollout_speed` measures env steps/s against bare ``mj_step`` in the same call and splits the env's
+time by stage (`TIMING_STAGES`); `env_steps_per_second` is the probe ``ddc bench train`` calls.
 """
 
 from __future__ import annotations
@@ -71,7 +81,7 @@ from ddc.trainer.randomization import (
     sample_domain,
     sample_push,
 )
-from ddc.trainer.vecenv import StepResult
+from ddc.trainer.vecenv import StepResult, VecEnv
 
 Array = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
@@ -299,8 +309,11 @@ class _Plant:
         """Joint targets with the default gains, as a LowCmd carries them (float32), applied by a servo
         whose encoder reads ``q + bias``. The gains are in the actuators since `reset`, so this writes
         ``ctrl = kp q*`` alone — the value `plant.set_motor_command` writes for zero ``dq*`` and ``tau``."""
-        q = q_target.astype(np.float32).astype(np.float64) - bias
-        self.data.ctrl[self._actuators] = _KP32 * q
+        self.set_ctrl(motor_ctrl(q_target, bias))
+
+    def set_ctrl(self, ctrl: Array) -> None:
+        """Write precomputed `motor_ctrl` values (the batched form of `command`)."""
+        self.data.ctrl[self._actuators] = ctrl
 
     def push(self, lin: Array, ang: Array) -> None:
         """Add a world-frame velocity kick to the pelvis (the free joint's qvel: linear in world, angular in
@@ -333,7 +346,6 @@ class _Plant:
         sel = self.bodies
         raw.xpos[i] = d.xpos[sel]
         raw.xmat[i] = d.xmat[sel]
-        raw.xquat[i] = d.xquat[sel]
         raw.cvel[i] = d.cvel[sel]
         raw.com_pos[i] = d.subtree_com[self.root]
         raw.com_vel[i] = d.subtree_linvel[self.root]
@@ -360,6 +372,12 @@ class _Plant:
 _BADQACC, _BADQVEL, _BADQPOS = (int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQVEL),
                                 int(mujoco.mjtWarning.mjWARN_BADQPOS))
 _KP32 = g1.KP.astype(np.float32).astype(np.float64)
+
+
+def motor_ctrl(q_target: Array, bias: Array) -> Array:
+    """The actuator controls of joint targets (any leading shape) sent as float32 LowCmd fields to servos
+    whose encoders read ``q + bias``: ``kp (q*₃₂ − bias)``."""
+    return np.asarray(_KP32 * (q_target.astype(np.float32).astype(np.float64) - bias))
 _KD32 = g1.KD.astype(np.float32).astype(np.float64)
 _NB = len(g1.CRITIC_BODIES)
 _SENSORS = ("quat", "gyro", "touch")
@@ -374,7 +392,6 @@ class _Raw:
     xpos: Array
     """(K, 16, 3): the 14 tracked bodies, then the (left, right) feet."""
     xmat: Array
-    xquat: Array
     cvel: Array
     com_pos: Array
     com_vel: Array
@@ -387,7 +404,7 @@ class _Raw:
     def zeros(cls, k: int, nq: int, nv: int) -> _Raw:
         n = _NB + 2
         return cls(qpos=np.zeros((k, nq)), qvel=np.zeros((k, nv)), xpos=np.zeros((k, n, 3)), xmat=np.zeros((k, n, 9)),
-                   xquat=np.zeros((k, n, 4)), cvel=np.zeros((k, n, 6)), com_pos=np.zeros((k, 3)),
+                   cvel=np.zeros((k, n, 6)), com_pos=np.zeros((k, 3)),
                    com_vel=np.zeros((k, 3)), sensors=np.zeros((k, 9)), undesired=np.zeros(k),
                    unstable=np.zeros(k, bool))
 
@@ -404,7 +421,6 @@ class _Truth:
     joint_pos: Array
     body_pos: Array
     body_rot: Array
-    body_quat: Array
     body_lin_vel: Array
     body_ang_vel: Array
     foot_pos: Array
@@ -431,7 +447,7 @@ class _Truth:
         finite = np.isfinite(raw.qpos).all(axis=1) & np.isfinite(raw.qvel).all(axis=1)
         return cls(com_pos=raw.com_pos, com_vel=raw.com_vel, base_pos=raw.qpos[:, 0:3], base_quat=raw.qpos[:, 3:7],
                    base_lin_vel=raw.qvel[:, 0:3], joint_pos=raw.qpos[:, qpos_adr], body_pos=raw.xpos[:, :_NB],
-                   body_rot=rot[:, :_NB], body_quat=raw.xquat[:, :_NB], body_lin_vel=vel[:, :_NB],
+                   body_rot=rot[:, :_NB], body_lin_vel=vel[:, :_NB],
                    body_ang_vel=w[:, :_NB], foot_pos=foot_pos, foot_rot=foot_rot, sole_vel=vel[:, _NB:],
                    foot_force=raw.sensors[:, 7:9], undesired=raw.undesired, unstable=raw.unstable | ~finite)
 
@@ -480,7 +496,10 @@ class G1TrainEnv:
         self._plants = [_Plant(cfg.plant) for _ in range(k)]
         dyncom = DynamicCom()  # one pinocchio workspace for every builder (single-threaded)
         self._builders = [ObservationBuilder(reference=Reference.hold(), dyncom=dyncom) for _ in range(k)]
-        self._noise = noise_amplitude(cfg.noise, ACTOR_LAYOUT)
+        amp = noise_amplitude(cfg.noise, ACTOR_LAYOUT)
+        self._noisy = np.flatnonzero(amp)
+        """Actor dims that get training noise."""
+        self._noise = amp[self._noisy]
         self._mask = actor_mask(cfg.obs_variant)
         self._lower, self._upper = kinematics.joint_limits()
         self._rngs: list[np.random.Generator] = []
@@ -557,8 +576,9 @@ class G1TrainEnv:
         if self.cfg.clamp_targets:
             targets = np.clip(targets, self._lower, self._upper)
         push = self.cfg.push
+        ctrl = motor_ctrl(targets, self._bias)
         for i, p in enumerate(self._plants):
-            p.command(targets[i], self._bias[i])
+            p.set_ctrl(ctrl[i])
             if push.enabled and self._tick[i] >= self._next_push[i]:
                 p.push(*sample_push(self._rngs[i], push))
                 self._next_push[i] = self._tick[i] + push_delay_ticks(self._rngs[i], push, CONTROL_DT)
@@ -719,12 +739,13 @@ class G1TrainEnv:
             ref_root[j] = b.ref_root_position(f)
         priv = privileged_obs(base_pos=t.base_pos[envs], base_quat=t.base_quat[envs],
                               base_lin_vel=t.base_lin_vel[envs], com_pos=t.com_pos[envs], com_vel=t.com_vel[envs],
-                              body_pos=t.body_pos[envs], body_quat=t.body_quat[envs], support_center=centre,
+                              body_pos=t.body_pos[envs], body_quat=None, support_center=centre,
                               ref_root_pos=ref_root, base_rot=t.body_rot[envs, R.ROOT], body_rot=t.body_rot[envs])
         self._critic[envs] = critic_from_actor(clean, priv)
-        if self.cfg.noise.enabled:
+        if self._noisy.size:
             for j, i in enumerate(envs):
-                clean[j] += self._rngs[i].uniform(-1.0, 1.0, self.obs_dim).astype(np.float32) * self._noise
+                draw = self._rngs[i].uniform(-1.0, 1.0, self._noisy.size).astype(np.float32)
+                clean[j, self._noisy] += draw * self._noise
         self._obs[envs] = clean * self._mask
 
     def _reward(self, a: Array) -> tuple[F32, dict[str, F32], Array]:
@@ -758,6 +779,10 @@ class G1TrainEnv:
             blowup = err > c.track_blowup_m
         unstable = t.unstable.copy()
         return {"fall": (tilted | low) & ~unstable, "blowup": blowup & ~unstable, "unstable": unstable}
+
+
+def _is_a_vecenv(env: G1TrainEnv) -> VecEnv:
+    return env  # the type checker proves G1TrainEnv satisfies the VecEnv protocol
 
 
 # --------------------------------------------------------------------------------------------------
