@@ -4,6 +4,7 @@ the LowCmd / LowState-equivalent sim path, randomization in the plant, determini
 from __future__ import annotations
 
 import dataclasses
+import pathlib
 
 import mujoco
 import numpy as np
@@ -183,7 +184,9 @@ def test_a_full_episode_truncates_and_does_not_terminate(motions: str) -> None:
     assert env.ticks[0] == 0  # auto-reset
 
 
-def test_unstable_physics_terminates_with_clean_observations(motions: str) -> None:
+def test_unstable_physics_terminates_with_clean_observations(motions: str, tmp_path: pathlib.Path,
+                                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning to MUJOCO_LOG.TXT in the working directory
     env = env_of(motions, 1, **CLEAN)
     env.reset(0)
     env._plants[0].data.qvel[:] = 1e12  # blow the physics up
