@@ -708,8 +708,12 @@ class G1TrainEnv:
 
     def _proprios(self, envs: npt.NDArray[np.int64]) -> list[Proprio]:
         """What each env's LowState reports (the controller's `Proprio`)."""
-        q, dq, gyro, quat = _proprio_rows(self._raw, self._bias, self._qadr, self._dadr)
-        return [Proprio(q=q[i], dq=dq[i], gyro=gyro[i], quat=_unit32(quat[i])) for i in envs]
+        every = len(envs) == self.num_envs
+        raw = self._raw if every else dataclasses.replace(
+            self._raw, qpos=self._raw.qpos[envs], qvel=self._raw.qvel[envs], sensors=self._raw.sensors[envs])
+        q, dq, gyro, quat = _proprio_rows(raw, self._bias if every else self._bias[envs], self._qadr, self._dadr)
+        rows = range(len(envs)) if not every else envs
+        return [Proprio(q=q[j], dq=dq[j], gyro=gyro[j], quat=_unit32(quat[j])) for j in rows]
 
     def _support(self, envs: Sequence[int] | npt.NDArray[np.int64]) -> Array:
         return self._ref["support"][envs]
