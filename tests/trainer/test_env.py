@@ -207,3 +207,24 @@ def test_factory_and_speed_probe(motions: str) -> None:
         make_env(1, 0, motions=motions, ablation="nope")
     with pytest.raises(ValueError, match="no train clips"):
         make_env(1, 0, cfg=dataclasses.replace(EnvTrainCfg(), classes=("P0F0",)), motions=motions)
+
+
+def test_body_velocities_match_mujoco_and_the_clip(motions: str) -> None:
+    env = env_of(motions, 1, **CLEAN)
+    env.reset(1)
+    for _ in range(3):
+        env.step(env.playback_actions())
+    p, t = env._plants[0], env.truth()
+    res = np.zeros(6)
+    for j, body in enumerate([*p.critic_bodies, *p.feet][: len(g1.CRITIC_BODIES)]):
+        mujoco.mj_objectVelocity(p.model, p.data, mujoco.mjtObj.mjOBJ_XBODY, int(body), res, 0)
+        np.testing.assert_allclose(t.body_lin_vel[0, j], res[3:], atol=1e-9)  # at the body origin, world
+        np.testing.assert_allclose(t.body_ang_vel[0, j], res[:3], atol=1e-9)
+    track = env.track(env.clips[0])
+    clip_root = env._motions.clip(env.clips[0]).derived
+    # two central differences (world-frame increments here, body-frame ones rotated there) agree to O(dt²);
+    # a frame mix-up would be off by the order of the angular velocity itself
+    w = clip_root.root_ang_vel_world
+    err = np.abs(track.body_ang_vel[:, R.ROOT] - w).max()
+    assert np.abs(w).max() > 0.2 and err < 0.05 * np.abs(w).max()
+    np.testing.assert_allclose(track.body_lin_vel[:, R.ROOT], clip_root.root_lin_vel, atol=1e-9)
