@@ -33,12 +33,11 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from ddc.robot.support import quat_wxyz_to_matrices, signed_distance_2d
 from ddc.scorer.support import (  # the support-polygon geometry
     _heading_sides,
     _to_heading,
     axis_margins,
-    quat_wxyz_to_matrices,
-    signed_distance_2d,
     stance_heading,
     stance_sole_center,
     support_polygons_3d,
