@@ -35,6 +35,17 @@ class SimCfg:
     """Stop after this many wall-clock seconds (0: run until SIGINT/SIGTERM or an operator shutdown)."""
     report_every: float = 5.0
     """Realtime: seconds between status lines (real-time factor, rates, drops); 0 for none."""
+    dds: bool = False
+    """Realtime: be the robot on DDS (``rt/lowstate`` out at state_hz, ``rt/lowcmd`` in, checked as the G1
+    does) instead of on Zenoh lowstate/lowcmd; truth, status and operator stay on Zenoh."""
+    dds_domain: int = 1
+    """--dds: DDS domain id (1, like Unitree's simulator; the real robot uses 0)."""
+    dds_interface: str = "lo"
+    """--dds: network interface CycloneDDS uses (empty: its choice)."""
+    dds_peers: tuple[str, ...] = ()
+    """--dds: unicast discovery peers; given, multicast is off (tests: 127.0.0.1)."""
+    dds_uint8_as: Literal["byte", "uint8"] = "byte"
+    """--dds: 8-bit member flavour of the unitree_hg types (byte: CycloneDDS 0.10.x peers, as the robot)."""
 
     def __post_init__(self) -> None:
         if self.num_envs < 1:
@@ -47,6 +58,8 @@ class SimCfg:
             raise ValueError("--state-hz must be in (0, physics_hz]")
         if self.duration < 0:
             raise ValueError("--duration must be ≥ 0")
+        if self.dds and self.mode != "realtime":
+            raise ValueError("--dds plays the robot in realtime mode only")
 
     @property
     def robot_name(self) -> str:

@@ -158,14 +158,27 @@ def _payload_to_image(data: bytes | bytearray | memoryview, which: str) -> npt.N
     return image
 
 
-def encode_lowcmd(cmd: LowCmd) -> bytes:
-    """The serialized ``LowCmd_`` sample (header + XCDR1 payload) for ``cmd``, its ``crc`` field as is."""
-    return _image_to_payload(crc.lowcmd_image(cmd), "lowcmd")
+def _set_crc(image: npt.NDArray[np.uint8]) -> int:
+    value = crc.crc32_words(image)
+    image[-4:] = np.frombuffer(np.uint32(value).astype("<u4").tobytes(), np.uint8)
+    return value
 
 
-def encode_lowstate(st: LowState) -> bytes:
-    """The serialized ``LowState_`` sample (header + XCDR1 payload) for ``st``, its ``crc`` field as is."""
-    return _image_to_payload(crc.lowstate_image(st), "lowstate")
+def encode_lowcmd(cmd: LowCmd, *, set_crc: bool = False) -> bytes:
+    """The serialized ``LowCmd_`` sample (header + XCDR1 payload) for ``cmd``: its ``crc`` field as is, or,
+    with ``set_crc``, the CRC computed on the same packed image (one packing for both)."""
+    image = crc.lowcmd_image(cmd)
+    if set_crc:
+        _set_crc(image)
+    return _image_to_payload(image, "lowcmd")
+
+
+def encode_lowstate(st: LowState, *, set_crc: bool = False) -> bytes:
+    """The serialized ``LowState_`` sample for ``st``; ``set_crc`` as in `encode_lowcmd`."""
+    image = crc.lowstate_image(st)
+    if set_crc:
+        _set_crc(image)
+    return _image_to_payload(image, "lowstate")
 
 
 def image_to_lowcmd(image: npt.NDArray[np.uint8]) -> LowCmd:
