@@ -36,7 +36,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ddc.deploy.dds import wire
+from ddc.deploy.dds import convert, wire
 from ddc.deploy.dds.transport import LOWCMD_TOPIC, LOWSTATE_TOPIC, DdsCfg, DdsLink
 from ddc.runtime.role import stop_event
 from ddc.runtime.topics import Node
@@ -44,7 +44,7 @@ from ddc.schemas import crc
 from ddc.schemas.codec import validate
 from ddc.schemas.messages import NUM_DOF, LowCmd, Operator
 
-__all__ = ["STATE_DROPS", "CMD_DROPS", "BridgeCfg", "BridgeStats", "run"]
+__all__ = ["CMD_DROPS", "STATE_DROPS", "BridgeCfg", "BridgeStats", "run"]
 
 log = logging.getLogger("ddc.bridge")
 
@@ -143,8 +143,8 @@ def run(cfg: BridgeCfg, session: Any, *, stop: threading.Event | None = None) ->
     def on_state(data: bytes, t: float) -> None:
         stats.states_in += 1
         try:
-            st, crc_good = wire.decode_lowstate(data)
-        except wire.WireError:
+            st, crc_good = convert.decode_lowstate_any(data, link.types)
+        except ValueError:
             drop_state("malformed")
             return
         if cfg.accept_unchecked_state:

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from ddc.deploy.dds import wire
+from ddc.deploy.dds import convert, wire
 from ddc.deploy.dds.transport import LOWCMD_TOPIC, LOWSTATE_TOPIC, DdsCfg, DdsLink
 from ddc.robot.plant import PlantCfg
 from ddc.runtime.role import stop_event
@@ -86,8 +86,8 @@ def run(cfg: SimCfg, session: Any, *, stop: threading.Event | None = None) -> Dd
     def on_cmd(data: bytes, _t: float) -> None:
         stats.commands_received += 1
         try:
-            cmd, crc_good = wire.decode_lowcmd(data)
-        except wire.WireError:
+            cmd, crc_good = convert.decode_lowcmd_any(data, link.types)
+        except ValueError:
             drops["malformed"] += 1
             return
         if not crc_good:

@@ -11,6 +11,7 @@
  *   LowState_.wireless_remote[j]      = j
  *   LowState_.crc                     = LowCmd_.crc
  * Usage: dds_echo_peer DOMAIN N  (config from CYCLONEDDS_URI; exits after N echoes or 30 s idle).
+ *        dds_echo_peer typeinfo    (prints the XTypes type information and type map idlc generated, hex)
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -19,8 +20,22 @@
 #include "dds/version.h"
 #include "unitree_hg.h"
 
+static void dump(const char *name, const dds_topic_descriptor_t *d)
+{
+  printf("%s info ", name);
+  for (uint32_t i = 0; i < d->type_information.sz; i++) printf("%02x", d->type_information.data[i]);
+  printf("\n%s map ", name);
+  for (uint32_t i = 0; i < d->type_mapping.sz; i++) printf("%02x", d->type_mapping.data[i]);
+  printf("\n");
+}
+
 int main(int argc, char **argv)
 {
+  if (argc == 2 && strcmp(argv[1], "typeinfo") == 0) {
+    dump("LowCmd_", &unitree_hg_msg_dds__LowCmd__desc);
+    dump("LowState_", &unitree_hg_msg_dds__LowState__desc);
+    return 0;
+  }
   if (argc != 3) { fprintf(stderr, "usage: %s DOMAIN N\n", argv[0]); return 2; }
   dds_domainid_t domain = (dds_domainid_t) atoi(argv[1]);
   int n_max = atoi(argv[2]);

@@ -7,9 +7,9 @@ Every field is carried over, the CRC field included, unchanged.
 
 from __future__ import annotations
 
-import numpy as np
-
 from typing import Any
+
+import numpy as np
 
 from ddc.deploy.dds.unitree_hg import NUM_MOTORS, HgTypes, hg_types
 from ddc.schemas.messages import LowCmd, LowState
@@ -18,7 +18,11 @@ __all__ = ["from_idl_lowcmd", "from_idl_lowstate", "to_idl_lowcmd", "to_idl_lows
 
 
 def _ro(values: object, dtype: str) -> np.ndarray:
-    a = np.array(values, dtype=dtype)
+    # the byte flavour reads an array of bytes as a bytes object
+    if isinstance(values, bytes | bytearray):
+        a = np.frombuffer(values, np.uint8).copy()
+    else:
+        a = np.array(values, dtype=dtype)
     a.flags.writeable = False
     return a
 
@@ -61,8 +65,8 @@ def to_idl_lowstate(st: LowState, hg: HgTypes | None = None) -> Any:
                     reserve=[int(v) for v in st.motor_reserve[i]])
         for i in range(NUM_MOTORS)
     ]
-    return hg.LowState_(version=[int(v) for v in st.version], mode_pr=int(st.mode_pr), mode_machine=int(st.mode_machine),
-                     tick=int(st.tick), imu_state=imu, motor_state=motors,
+    return hg.LowState_(version=[int(v) for v in st.version], mode_pr=int(st.mode_pr),
+                        mode_machine=int(st.mode_machine), tick=int(st.tick), imu_state=imu, motor_state=motors,
                      wireless_remote=[int(v) for v in st.wireless_remote], reserve=[int(v) for v in st.reserve],
                      crc=int(st.crc))
 
@@ -84,3 +88,40 @@ def from_idl_lowstate(msg: Any) -> LowState:
         motorstate=_ro([x.motorstate for x in m], "<u4"), motor_reserve=_ro([x.reserve for x in m], "<u4"),
         wireless_remote=_ro(msg.wireless_remote, "|u1"), reserve=_ro(msg.reserve, "<u4"), crc=msg.crc,
     )
+
+
+def decode_lowstate_any(data: bytes, hg: HgTypes | None = None) -> tuple[LowState, bool]:
+    """A serialized ``LowState_`` of any encoding (fast path for little-endian XCDR1, the binding's
+    deserializer for big-endian or XCDR2) and whether its CRC is right.
+
+    Raises:
+        ValueError: not a LowState_ (``wire.WireError`` or the binding's error).
+    """
+    from ddc.deploy.dds import wire
+    from ddc.schemas import crc
+
+    try:
+        return wire.decode_lowstate(data)
+    except wire.WireError:
+        pass
+    try:
+        st = from_idl_lowstate((hg or hg_types()).LowState_.deserialize(data))
+    except Exception as exc:
+        raise ValueError(f"undecodable LowState_ sample: {exc}") from exc
+    return st, bool(crc.crc_ok(st))
+
+
+def decode_lowcmd_any(data: bytes, hg: HgTypes | None = None) -> tuple[LowCmd, bool]:
+    """`decode_lowstate_any` for ``LowCmd_``."""
+    from ddc.deploy.dds import wire
+    from ddc.schemas import crc
+
+    try:
+        return wire.decode_lowcmd(data)
+    except wire.WireError:
+        pass
+    try:
+        cmd = from_idl_lowcmd((hg or hg_types()).LowCmd_.deserialize(data))
+    except Exception as exc:
+        raise ValueError(f"undecodable LowCmd_ sample: {exc}") from exc
+    return cmd, bool(crc.crc_ok(cmd))

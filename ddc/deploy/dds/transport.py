@@ -17,12 +17,13 @@ Nothing opens on import; `DdsLink` needs the ``cyclonedds`` package.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 from xml.sax.saxutils import quoteattr
 
 __all__ = ["LOWCMD_TOPIC", "LOWSTATE_TOPIC", "DdsCfg", "DdsLink", "RawReader", "RawWriter", "cyclone_xml"]
@@ -169,8 +170,8 @@ def _writer_qos() -> Any:
 class DdsLink:
     """One CycloneDDS participant on the robot's domain with the unitree_hg topics."""
 
-    _domains: dict[int, Any] = {}
-    _domain_lock = threading.Lock()
+    _domains: ClassVar[dict[int, Any]] = {}
+    _domain_lock: ClassVar[threading.Lock] = threading.Lock()
 
     def __init__(self, cfg: DdsCfg) -> None:
         from cyclonedds.domain import Domain, DomainParticipant
@@ -212,8 +213,6 @@ class DdsLink:
     def close(self) -> None:
         """Delete the readers and writers (the participant goes with the process or the garbage collector)."""
         for e in self._entities:
-            try:
-                e.set_listener(None) if hasattr(e, "set_listener") else None
-            except Exception:  # noqa: S110 - best effort teardown
-                pass
+            with contextlib.suppress(Exception):  # best-effort teardown: no more callbacks into Python
+                e.set_listener(None)
         self._entities.clear()

@@ -1,3 +1,5 @@
+# mypy: ignore-errors
+# (cyclonedds member annotations - types.array[T, N], a flavour variable - are runtime objects mypy cannot type)
 """The ``unitree_hg`` messages as CycloneDDS Python types, wire-compatible with the G1.
 
 Module / type names (``unitree_hg::msg::dds_::LowCmd_`` on the wire), member order, member types and
@@ -13,8 +15,8 @@ annotations`` here: cyclonedds reads the member types from the evaluated annotat
 
 import functools
 from dataclasses import dataclass, field
-from typing import Any, Literal, NamedTuple
 from pathlib import Path
+from typing import Any, Literal, NamedTuple
 
 from cyclonedds.idl import IdlStruct, annotations, types
 
@@ -92,9 +94,9 @@ def hg_types(uint8_as: Uint8As = "byte") -> HgTypes:
         """0 = PR (serial pitch/roll), 1 = AB (parallel)."""
         mode_machine: u8 = 0
         """Robot type, copied from LowState."""
-        motor_cmd: types.array[MotorCmd_, 35] = field(default_factory=_motor_cmds)  # type: ignore[valid-type]
+        motor_cmd: types.array[MotorCmd_, 35] = field(default_factory=_motor_cmds)
         """35 motor slots."""
-        reserve: types.array[types.uint32, 4] = field(default_factory=lambda: [0] * 4)  # type: ignore[valid-type]
+        reserve: types.array[types.uint32, 4] = field(default_factory=lambda: [0] * 4)
         """Unused."""
         crc: types.uint32 = 0
         """CRC32 of the packed C-struct image."""
@@ -106,13 +108,13 @@ def hg_types(uint8_as: Uint8As = "byte") -> HgTypes:
     class IMUState_(IdlStruct, typename="unitree_hg.msg.dds_.IMUState_"):
         """The pelvis IMU."""
 
-        quaternion: types.array[types.float32, 4] = field(default_factory=lambda: [1.0, 0.0, 0.0, 0.0])  # type: ignore[valid-type]
+        quaternion: types.array[types.float32, 4] = field(default_factory=lambda: [1.0, 0.0, 0.0, 0.0])
         """w, x, y, z."""
-        gyroscope: types.array[types.float32, 3] = field(default_factory=lambda: [0.0] * 3)  # type: ignore[valid-type]
+        gyroscope: types.array[types.float32, 3] = field(default_factory=lambda: [0.0] * 3)
         """rad/s, pelvis frame."""
-        accelerometer: types.array[types.float32, 3] = field(default_factory=lambda: [0.0] * 3)  # type: ignore[valid-type]
+        accelerometer: types.array[types.float32, 3] = field(default_factory=lambda: [0.0] * 3)
         """m/s², pelvis frame."""
-        rpy: types.array[types.float32, 3] = field(default_factory=lambda: [0.0] * 3)  # type: ignore[valid-type]
+        rpy: types.array[types.float32, 3] = field(default_factory=lambda: [0.0] * 3)
         """Roll, pitch, yaw, rad."""
         temperature: types.int16 = 0
         """°C."""
@@ -134,15 +136,15 @@ def hg_types(uint8_as: Uint8As = "byte") -> HgTypes:
         """Acceleration, rad/s²."""
         tau_est: types.float32 = 0.0
         """Estimated torque, N·m."""
-        temperature: types.array[types.int16, 2] = field(default_factory=lambda: [0, 0])  # type: ignore[valid-type]
+        temperature: types.array[types.int16, 2] = field(default_factory=lambda: [0, 0])
         """Winding, casing, °C."""
         vol: types.float32 = 0.0
         """Supply voltage, V."""
-        sensor: types.array[types.uint32, 2] = field(default_factory=lambda: [0, 0])  # type: ignore[valid-type]
+        sensor: types.array[types.uint32, 2] = field(default_factory=lambda: [0, 0])
         """Sensor words."""
         motorstate: types.uint32 = 0
         """Driver status / error bits."""
-        reserve: types.array[types.uint32, 4] = field(default_factory=lambda: [0] * 4)  # type: ignore[valid-type]
+        reserve: types.array[types.uint32, 4] = field(default_factory=lambda: [0] * 4)
         """Unused."""
 
 
@@ -156,7 +158,7 @@ def hg_types(uint8_as: Uint8As = "byte") -> HgTypes:
     class LowState_(IdlStruct, typename="unitree_hg.msg.dds_.LowState_"):
         """The G1 low-level state (topic ``rt/lowstate``)."""
 
-        version: types.array[types.uint32, 2] = field(default_factory=lambda: [0, 0])  # type: ignore[valid-type]
+        version: types.array[types.uint32, 2] = field(default_factory=lambda: [0, 0])
         """Firmware version words."""
         mode_pr: u8 = 0
         """0 = PR, 1 = AB."""
@@ -166,11 +168,11 @@ def hg_types(uint8_as: Uint8As = "byte") -> HgTypes:
         """Robot clock, ms."""
         imu_state: IMUState_ = field(default_factory=IMUState_)
         """Pelvis IMU."""
-        motor_state: types.array[MotorState_, 35] = field(default_factory=_motor_states)  # type: ignore[valid-type]
+        motor_state: types.array[MotorState_, 35] = field(default_factory=_motor_states)
         """35 motor slots."""
-        wireless_remote: types.array[u8, 40] = field(default_factory=lambda: [0] * 40)  # type: ignore[valid-type]
+        wireless_remote: types.array[u8, 40] = field(default_factory=lambda: [0] * 40)
         """Raw wireless remote bytes."""
-        reserve: types.array[types.uint32, 4] = field(default_factory=lambda: [0] * 4)  # type: ignore[valid-type]
+        reserve: types.array[types.uint32, 4] = field(default_factory=lambda: [0] * 4)
         """Unused."""
         crc: types.uint32 = 0
         """CRC32 of the packed C-struct image."""

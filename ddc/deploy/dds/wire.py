@@ -13,8 +13,8 @@ The byte maps are computed once from a description of the types (`LOWCMD_LAYOUT`
 by two layout walkers (C and CDR alignment rules), so nothing here is a hand-counted offset. The result
 is byte-identical to what the cyclonedds Python serializer produces from the ``unitree_hg`` IdlStruct
 classes (the tests compare them on random messages) but some 100x faster, which matters at 500 Hz.
-XCDR2 payloads (which add DHEADERs in front of struct arrays) are not decoded here: the transport falls
-back to the binding's own deserializer for those.
+XCDR2 payloads (which add DHEADERs in front of struct arrays) and big-endian ones are not decoded here:
+``ddc.deploy.dds.convert.decode_*_any`` falls back to the binding's own deserializer for those.
 """
 
 from __future__ import annotations
@@ -214,7 +214,7 @@ def image_to_lowstate(image: npt.NDArray[np.uint8]) -> LowState:
 
 def _own(a: Any, dtype: type) -> npt.NDArray[Any]:
     """A read-only, contiguous copy (the image's fields are strided views into it)."""
-    out = np.array(a, dtype=dtype)
+    out: npt.NDArray[Any] = np.array(a, dtype=dtype)
     out.flags.writeable = False
     return out
 
