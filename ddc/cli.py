@@ -16,6 +16,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "sim": ("ddc.sim_worker.cli", "MuJoCo sim worker (realtime or lockstep) over Zenoh"),
     "control": ("ddc.controller.cli", "the G1 LowCmd loop: observation, policy, safety"),
     "bridge": ("ddc.deploy.cli", "the real robot: its DDS rt/lowstate|rt/lowcmd to Zenoh and back"),
+    "op": ("ddc.deploy.op_cli", "operator commands: start, stop, damp, estop, band-on/off (or keyboard)"),
     "view": ("ddc.scorer.view_cli", "live Rerun view of a robot stream"),
     "motions": ("ddc.motions.cli", "build, inspect and load the stratified single-leg motion set"),
     "score": ("ddc.scorer.cli", "score policies on the benchmark; checkpoint sweeps; distributed scoring"),

@@ -20,6 +20,11 @@ Counters, rates and the state→command latency (from a state's arrival on DDS t
 command that answers it, matched by the tick the controller echoes in ``reserve[0]``) are logged every
 ``report_every`` seconds and in the final summary.
 
+E-stop: an operator ``estop`` (``ddc op estop``) or the remote's e-stop button (``B``, see
+`ddc.deploy.remote`) latches damping *in the bridge*: from then on every controller command is dropped
+(reason ``estop``) and the bridge itself answers each robot state with a damping command (kp 0, kd
+``estop_kd``, no torque) until it is restarted — it does not depend on the controller being alive.
+
 ``--accept-unchecked-state`` is the explicit, named mode for simulators that publish states without a
 CRC and with ``mode_machine`` 0 (Unitree's unitree_mujoco): their states are forwarded with the CRC
 recomputed and ``mode_machine`` set to ``--mode-machine``. Never for the robot.
@@ -38,10 +43,12 @@ import numpy as np
 
 from ddc.deploy.dds import convert, wire
 from ddc.deploy.dds.transport import LOWCMD_TOPIC, LOWSTATE_TOPIC, DdsCfg, DdsLink
+from ddc.deploy.remote import RemoteMapper, decode_remote
 from ddc.runtime.role import stop_event
 from ddc.runtime.topics import Node
 from ddc.schemas import crc
 from ddc.schemas.codec import validate
+from ddc.schemas.build import lowcmd_from_targets
 from ddc.schemas.messages import NUM_DOF, LowCmd, Operator
 
 __all__ = ["CMD_DROPS", "STATE_DROPS", "BridgeCfg", "BridgeStats", "run"]
@@ -50,7 +57,7 @@ log = logging.getLogger("ddc.bridge")
 
 STATE_DROPS = ("malformed", "crc", "mode_machine", "invalid", "repeated_tick")
 """Reasons a DDS state is not forwarded."""
-CMD_DROPS = ("crc", "mode_machine", "invalid", "no_state", "stale_state")
+CMD_DROPS = ("crc", "mode_machine", "invalid", "no_state", "stale_state", "estop")
 """Reasons a Zenoh command is not forwarded."""
 
 
@@ -75,6 +82,10 @@ class BridgeCfg:
     accept_unchecked_state: bool = False
     """Forward states with a bad CRC / mode_machine 0 (simulators such as unitree_mujoco that send
     neither); CRC recomputed, mode_machine set to --mode-machine. Never on the robot."""
+    estop_kd: float = 1.0
+    """kd of the damping the bridge sends once e-stopped."""
+    remote_estop: bool = True
+    """Latch the e-stop when the wireless remote's e-stop button goes down."""
     duration: float = 0.0
     """Stop after this many seconds (0: until SIGINT/SIGTERM or an operator shutdown)."""
     report_every: float = 5.0
@@ -108,6 +119,9 @@ class BridgeStats:
     latency: collections.deque[float] = field(default_factory=lambda: collections.deque(maxlen=100_000))
     """State→command latencies (s), the latest 100 000."""
     mode_machine: int = 0
+    estopped: str = ""
+    """Who latched the e-stop ("" while not)."""
+    damping_sent: int = 0
 
     def latency_ms(self) -> tuple[float, float, float]:
         """p50, p99, max of the state→command latency in ms (NaN before any command)."""
@@ -120,7 +134,8 @@ class BridgeStats:
         p50, p99, mx = self.latency_ms()
         return (f"bridge {self.wall_time:.1f} s: states {self.states_out}/{self.states_in} forwarded, dropped "
                 f"{self.state_drops}; commands {self.commands_out}/{self.commands_in} forwarded, dropped "
-                f"{self.command_drops}; mode_machine {self.mode_machine}; latency state->command "
+                f"{self.command_drops}; mode_machine {self.mode_machine}; "
+                f"estop {self.estopped or 'no'} ({self.damping_sent} damping commands); latency state->command "
                 f"p50 {p50:.3f} ms p99 {p99:.3f} ms max {mx:.3f} ms ({len(self.latency)} samples)")
 
 
@@ -135,6 +150,13 @@ def run(cfg: BridgeCfg, session: Any, *, stop: threading.Event | None = None) ->
     last_tick: list[int | None] = [None]
     last_state_t = [-np.inf]
     arrivals: collections.OrderedDict[int, float] = collections.OrderedDict()
+    mapper = RemoteMapper()
+    zeros = np.zeros(NUM_DOF)
+
+    def estop(who: str) -> None:
+        if not stats.estopped:
+            stats.estopped = who
+            log.warning("E-STOP by %s: damping latched, controller commands dropped until restart", who)
 
     def drop_state(reason: str) -> None:
         with lock:
@@ -167,6 +189,17 @@ def run(cfg: BridgeCfg, session: Any, *, stop: threading.Event | None = None) ->
             drop_state("repeated_tick")
             return
         last_tick[0] = st.tick
+        if cfg.remote_estop:
+            try:
+                if mapper(decode_remote(st.wireless_remote)) == "estop":
+                    estop("remote")
+            except ValueError:
+                pass  # a garbled remote sample is no button press
+        if stats.estopped:
+            damp = lowcmd_from_targets(zeros, zeros, zeros, np.full(NUM_DOF, cfg.estop_kd), zeros,
+                                       mode_machine=stats.mode_machine, with_crc=False)
+            writer.write(wire.encode_lowcmd(damp, set_crc=True))
+            stats.damping_sent += 1
         with lock:
             arrivals[st.tick] = t
             while len(arrivals) > 64:
@@ -181,6 +214,9 @@ def run(cfg: BridgeCfg, session: Any, *, stop: threading.Event | None = None) ->
 
     def on_cmd(cmd: LowCmd) -> None:
         stats.commands_in += 1
+        if stats.estopped:
+            drop_cmd("estop")
+            return
         if stats.mode_machine == 0:
             drop_cmd("no_state")
             return
@@ -207,6 +243,8 @@ def run(cfg: BridgeCfg, session: Any, *, stop: threading.Event | None = None) ->
     def on_operator(msg: Operator) -> None:
         if msg.action == "shutdown":
             stop.set()
+        elif msg.action == "estop":
+            estop(f"operator {msg.source or '?'}")
 
     node.subscribe("lowcmd", on_cmd)
     node.subscribe("operator", on_operator)

@@ -11,7 +11,8 @@ the topic registry (`runtime.topics`):
 - every known role may declare subscribers/queryables/liveliness and receive data on ``ddc/**``, and may
   publish on every registry topic except the command topics;
 - only the command writers (``control`` and the real-robot ``bridge``) may publish ``lowcmd`` /
-  ``lowcmd_batch``: a sim, a viewer or a scorer cannot move the robot, even by mistake.
+  ``lowcmd_batch``: a sim, a viewer or a scorer cannot move the robot, even by mistake;
+- only the ``operator`` role (``ddc op``) may publish ``operator`` (start, stop, damp, e-stop, ...).
 
 `issue_certificates` makes the CA and the role certificates with the ``openssl`` command-line tool (EC
 P-256; the CA key never needs to leave the machine that runs it); `write_security_dir` writes them plus
@@ -36,6 +37,10 @@ COMMAND_WRITERS: tuple[str, ...] = ("control", "bridge")
 """The roles that may publish joint commands."""
 COMMAND_TOPICS: tuple[str, ...] = ("lowcmd", "lowcmd_batch")
 """Registry topics that carry joint commands."""
+OPERATOR_WRITERS: tuple[str, ...] = ("operator",)
+"""The roles that may publish operator commands."""
+OPERATOR_TOPICS: tuple[str, ...] = ("operator",)
+"""Registry topics that carry operator commands."""
 ROUTER = "router"
 
 _MESSAGES_NOT_DATA = ("declare_subscriber", "declare_queryable", "query", "reply", "liveliness_token",
@@ -51,22 +56,32 @@ def _role_name_ok(name: str) -> bool:
 
 
 def topic_key_patterns() -> tuple[list[str], list[str]]:
-    """(data topics anyone may publish, command topics) as key expressions, from the topic registry."""
+    """(data topics anyone may publish, command topics) as key expressions, from the topic registry
+    (operator topics are in neither: see `operator_key_patterns`)."""
     from ddc.runtime.topics import TOPICS
 
     data: list[str] = []
     commands: list[str] = []
     for name, topic in TOPICS.items():
-        if topic.kind != "pubsub":
+        if topic.kind != "pubsub" or name in OPERATOR_TOPICS:
             continue
         pattern = topic.render_fields(dict.fromkeys(topic.fields, "*"), wildcards=True)
         (commands if name in COMMAND_TOPICS else data).append(pattern)
     return sorted(set(data)), sorted(set(commands))
 
 
-def access_control(roles: Iterable[str], command_writers: Sequence[str] = COMMAND_WRITERS) -> dict[str, Any]:
+def operator_key_patterns() -> list[str]:
+    """The operator topics as key expressions."""
+    from ddc.runtime.topics import TOPICS
+
+    return sorted({TOPICS[n].render_fields(dict.fromkeys(TOPICS[n].fields, "*"), wildcards=True)
+                   for n in OPERATOR_TOPICS})
+
+
+def access_control(roles: Iterable[str], command_writers: Sequence[str] = COMMAND_WRITERS,
+                   operator_writers: Sequence[str] = OPERATOR_WRITERS) -> dict[str, Any]:
     """The router's ``access_control`` block (Zenoh 1.x ACL) for these role certificates."""
-    roles = sorted(set(roles) | set(command_writers))
+    roles = sorted(set(roles) | set(command_writers) | set(operator_writers))
     data, commands = topic_key_patterns()
     return {
         "enabled": True,
@@ -80,14 +95,18 @@ def access_control(roles: Iterable[str], command_writers: Sequence[str] = COMMAN
              "key_exprs": data},
             {"id": "command", "permission": "allow", "flows": ["ingress"], "messages": ["put", "delete"],
              "key_exprs": commands},
+            {"id": "operate", "permission": "allow", "flows": ["ingress"], "messages": ["put", "delete"],
+             "key_exprs": operator_key_patterns()},
         ],
         "subjects": [
             {"id": "roles", "cert_common_names": roles},
             {"id": "command_writers", "cert_common_names": sorted(set(command_writers))},
+            {"id": "operator_writers", "cert_common_names": sorted(set(operator_writers))},
         ],
         "policies": [
             {"id": "every_role", "rules": ["declare", "receive", "publish"], "subjects": ["roles"]},
             {"id": "commands", "rules": ["command"], "subjects": ["command_writers"]},
+            {"id": "operators", "rules": ["operate"], "subjects": ["operator_writers"]},
         ],
     }
 

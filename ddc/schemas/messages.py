@@ -261,19 +261,20 @@ class Episode(Message):
     """Which env of a batched worker this episode is for."""
 
 
-OPERATOR_ACTIONS = ("start", "stop", "band_on", "band_off", "reset", "shutdown")
+OPERATOR_ACTIONS = ("start", "stop", "damp", "estop", "band_on", "band_off", "reset", "shutdown")
 
 
 @register_message
 @dataclass(frozen=True, kw_only=True, eq=False)
 class Operator(Message):
-    """An operator's command to a running role: start/stop the policy, switch the sim's elastic band,
-    reset the sim to the default stand, or shut the role down."""
+    """An operator's command to a running role: start/stop the policy, damp (motors to damping, the
+    controller waits for a new start), estop (damping latched: the bridge sends only damping until it is
+    restarted), switch the sim's elastic band, reset the sim to the default stand, or shut the role down."""
 
     NAME: ClassVar[str] = "ddc.Operator"
     VERSION: ClassVar[int] = 1
 
-    action: Literal["start", "stop", "band_on", "band_off", "reset", "shutdown"] = field(
+    action: Literal["start", "stop", "damp", "estop", "band_on", "band_off", "reset", "shutdown"] = field(
         metadata=str_spec(choices=OPERATOR_ACTIONS)
     )
     """What to do."""

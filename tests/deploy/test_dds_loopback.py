@@ -18,6 +18,7 @@ import pytest
 from ddc.deploy.dds import wire
 from ddc.deploy.dds.transport import LOWCMD_TOPIC, LOWSTATE_TOPIC, DdsCfg, DdsLink, cyclone_xml
 from ddc.deploy.dds.unitree_hg import hg_types
+from ddc.deploy.remote import encode_remote
 from ddc.robot import g1
 from ddc.schemas import crc
 from ddc.schemas.build import lowcmd_from_targets
@@ -271,10 +272,47 @@ def test_bridge_drops_and_counts_bad_states_and_bad_commands() -> None:
         time.sleep(1.5)  # the state is now stale: a command is refused
         node.publish("lowcmd", cmd)
         time.sleep(0.5)
+        # the remote's e-stop button in a state: the bridge answers with damping itself, drops commands
+        out.write(state(wireless_remote=np.frombuffer(encode_remote(["B"]), np.uint8)))
+        assert wait_until(lambda: len(cmds) == 2, 30), s.output("bridge")
+        damp, damp_crc = wire.decode_lowcmd(cmds[1])
+        assert damp_crc and damp.mode_machine == 5
+        assert np.all(damp.kp == 0) and np.all(damp.kd[:29] == 1.0) and np.all(damp.tau == 0)
+        out.write(state())
+        node.publish("lowcmd", cmd)
+        assert wait_until(lambda: len(cmds) == 3, 30)
+        assert np.all(wire.decode_lowcmd(cmds[2])[0].kp == 0)  # still damping: the e-stop is latched
+        time.sleep(0.3)
         node.publish("operator", Operator(action="shutdown"))
         assert s.procs["bridge"].wait(30) == 0, s.output("bridge")
         summary = _summary(s.output("bridge"), "bridge ")
         robot.close()
     assert "'malformed': 0, 'crc': 3, 'mode_machine': 2, 'invalid': 1, 'repeated_tick': 1" in summary, summary
     assert "'crc': 2, 'mode_machine': 1, 'invalid': 0, 'no_state': 0, 'stale_state': 1" in summary, summary
-    assert len(cmds) == 1
+    assert "'stale_state': 1, 'estop': 1" in summary and "estop remote (2 damping commands)" in summary, summary
+
+
+def test_ddc_op_estop_latches_damping_in_the_bridge() -> None:
+    dom = ddsutil.domain_id()
+    with stack() as s:
+        s.start("bridge", "bridge", "--domain", str(dom), "--interface", "lo", "--peers", "127.0.0.1",
+                "--report-every", "0")
+        robot = DdsLink(DdsCfg.loopback(dom))
+        out = robot.writer(LOWSTATE_TOPIC)
+        cmds: list[bytes] = []
+        robot.reader(LOWCMD_TOPIC, lambda data, _t: cmds.append(data))
+        assert wait_until(lambda: out.matched > 0, 60), s.output("bridge")
+        base = SimEnv().lowstate(with_crc=False)
+        op = s.start("op", "op", "estop")
+        assert op.wait(60) == 0, s.output("op")
+        assert "sent estop" in s.output("op")
+        time.sleep(0.3)
+        for k in range(3):
+            out.write(wire.encode_lowstate(base.replace_unchecked(tick=10 + k), set_crc=True))
+            time.sleep(0.05)
+        assert wait_until(lambda: len(cmds) >= 3, 30), s.output("bridge")
+        assert all(np.all(wire.decode_lowcmd(c)[0].kp == 0) for c in cmds)
+        s.procs["bridge"].send_signal(signal.SIGTERM)
+        assert s.procs["bridge"].wait(30) == 0
+        robot.close()
+    assert "E-STOP by operator ddc op" in s.output("bridge")

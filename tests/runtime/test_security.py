@@ -14,8 +14,10 @@ from ddc.runtime import cli as launch_cli
 from ddc.runtime.launcher import role_env
 from ddc.runtime.security import (
     COMMAND_TOPICS,
+    OPERATOR_TOPICS,
     SecurityError,
     access_control,
+    operator_key_patterns,
     role_config,
     topic_key_patterns,
     write_security_dir,
@@ -35,7 +37,20 @@ def test_key_patterns_cover_every_topic_and_commands_are_apart() -> None:
     for name, topic in TOPICS.items():
         if topic.kind == "pubsub":
             pattern = topic.key.format(**dict.fromkeys(topic.fields, "*"))
-            assert pattern in (commands if name in COMMAND_TOPICS else data), name
+            if name in OPERATOR_TOPICS:
+                assert pattern in operator_key_patterns() and pattern not in data, name
+            else:
+                assert pattern in (commands if name in COMMAND_TOPICS else data), name
+
+
+def test_only_the_operator_role_may_publish_operator_commands() -> None:
+    acl = access_control(["sim", "control", "operator"])
+    rules = {r["id"]: r for r in acl["rules"]}
+    subjects = {s["id"]: s["cert_common_names"] for s in acl["subjects"]}
+    by_rule = {rule: [subjects[s] for s in p["subjects"]] for p in acl["policies"] for rule in p["rules"]}
+    assert rules["operate"]["key_exprs"] == ["ddc/*/operator"]
+    assert by_rule["operate"] == [["operator"]]
+    assert "ddc/*/operator" not in rules["publish"]["key_exprs"]
 
 
 def test_acl_denies_by_default_and_gives_commands_to_the_writers_only() -> None:
@@ -47,7 +62,7 @@ def test_acl_denies_by_default_and_gives_commands_to_the_writers_only() -> None:
     assert rules["command"]["key_exprs"] == ["ddc/*/lowcmd", "ddc/*/lowcmd_batch"]
     assert rules["command"]["flows"] == ["ingress"] and "put" in rules["command"]["messages"]
     assert by_rule["command"] == [["control"]]
-    assert by_rule["publish"] == [["control", "sim", "viewer"]]
+    assert by_rule["publish"] == [["control", "operator", "sim", "viewer"]]  # the operator role always exists
     assert all("lowcmd" not in k for k in rules["publish"]["key_exprs"])
 
 
