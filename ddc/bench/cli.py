@@ -17,6 +17,8 @@ def main(argv: list[str] | None = None) -> int:
     lp.add_argument("--seconds", type=float, default=5.0, help="length of the realtime latency run (s)")
     lp.add_argument("--ticks", type=int, default=300, help="lockstep ticks per measurement")
     lp.add_argument("--envs", type=int, nargs="*", default=[1, 16], help="lockstep batch sizes K")
+    dd = sub.add_parser("dds", help="LowState→LowCmd latency through ddc bridge (DDS) vs the Zenoh path")
+    dd.add_argument("--seconds", type=float, default=5.0, help="length of each latency run (s)")
     sc = sub.add_parser("score", help="wall time to score the test split vs its physics-only lower bound")
     sc.add_argument("--policy", default="playback", help="policy to score (built-in or .onnx)")
     sc.add_argument("--envs", type=int, default=24, help="envs per lockstep sim worker")
@@ -29,6 +31,10 @@ def main(argv: list[str] | None = None) -> int:
 
         return score.main(policy=args.policy, envs=args.envs, workers=args.workers, limit=args.limit,
                           motions=args.motions)
+    if args.what == "dds":
+        import ddc.bench.dds as dds
+
+        return dds.main(seconds=args.seconds)
     if args.what == "model":
         import ddc.bench.model as model
 

@@ -15,8 +15,8 @@ through `TargetRateLimiter` after the per-joint limit clamp; `check_start` when 
 
 from __future__ import annotations
 
-import math
 import collections
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any

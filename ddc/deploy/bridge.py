@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -47,8 +48,8 @@ from ddc.deploy.remote import RemoteMapper, decode_remote
 from ddc.runtime.role import stop_event
 from ddc.runtime.topics import Node
 from ddc.schemas import crc
-from ddc.schemas.codec import validate
 from ddc.schemas.build import lowcmd_from_targets
+from ddc.schemas.codec import validate
 from ddc.schemas.messages import NUM_DOF, LowCmd, Operator
 
 __all__ = ["CMD_DROPS", "STATE_DROPS", "BridgeCfg", "BridgeStats", "run"]
@@ -142,6 +143,10 @@ class BridgeStats:
 def run(cfg: BridgeCfg, session: Any, *, stop: threading.Event | None = None) -> BridgeStats:
     """Bridge until ``stop``, ``cfg.duration`` or an operator shutdown; returns the counters."""
     stop = stop_event(stop)
+    # CycloneDDS calls the state handler from its receive thread, which must take the GIL: with Python's
+    # default 5 ms switch interval a busy thread can hold it for longer than two robot periods, and the
+    # samples then queue in the socket buffer. 0.5 ms keeps the hand-over well inside one period.
+    sys.setswitchinterval(min(sys.getswitchinterval(), 0.0005))
     stats = BridgeStats(mode_machine=cfg.mode_machine)
     lock = threading.Lock()
     node = Node(session, robot=cfg.robot)

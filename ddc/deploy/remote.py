@@ -5,7 +5,7 @@ Layout (Unitree's published remote-controller data; little-endian, C struct of 4
 | bytes | field |
 |---|---|
 | 0–1 | header |
-| 2–3 | buttons, u16 bit field: bit 0 R1, 1 L1, 2 start, 3 select, 4 R2, 5 L2, 6 F1, 7 F2, 8 A, 9 B, 10 X, 11 Y, 12 up, 13 right, 14 down, 15 left |
+| 2–3 | buttons, u16 bit field, bit 0 first: R1 L1 start select R2 L2 F1 F2 A B X Y up right down left |
 | 4–7 | lx (f32, left stick x, −1…1) |
 | 8–11 | rx (f32, right stick x) |
 | 12–15 | ry (f32, right stick y) |

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import queue
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -77,6 +78,7 @@ def _env_cfg(cfg: SimCfg) -> EnvCfg:
 def run(cfg: SimCfg, session: Any, *, stop: threading.Event | None = None) -> DdsSimStats:
     """Play the robot on DDS until ``stop``, ``cfg.duration`` or an operator shutdown."""
     stop = stop_event(stop)
+    sys.setswitchinterval(min(sys.getswitchinterval(), 0.0005))  # the DDS receive thread needs the GIL promptly
     env = SimEnv(_env_cfg(cfg))
     stats = DdsSimStats()
     lock = threading.Lock()

@@ -17,7 +17,6 @@ Nothing opens on import; `DdsLink` needs the ``cyclonedds`` package.
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import threading
 import time
@@ -119,40 +118,64 @@ class RawWriter:
 
 
 class RawReader:
-    """Calls ``handler(payload, t_arrival)`` (bytes, ``time.perf_counter()``) for every sample on a topic, from
-    CycloneDDS's listener thread; exceptions in the handler are counted and logged, never raised there."""
+    """Calls ``handler(payload, t_arrival)`` (bytes, ``time.perf_counter()`` when taken) for the newest sample
+    on a topic, from a thread of its own; exceptions in the handler are counted and logged.
 
-    def __init__(self, participant: Any, topic: Any, handler: Callable[[bytes, float], None]) -> None:
+    No Python runs on CycloneDDS's receive path: the reader keeps the last sample (keep-last 1) in C and
+    a waitset wakes this thread, which takes what is there. A slow handler therefore skips stale samples
+    (counted in ``skipped``) instead of letting them queue in the socket buffer — the newest state or
+    command is the only one worth acting on, as on the robot.
+    """
+
+    def __init__(self, participant: Any, topic: Any, handler: Callable[[bytes, float], None], *,
+                 name: str = "dds-reader") -> None:
         from cyclonedds._clayer import ddspy_take
-        from cyclonedds.core import InstanceState, Listener, SampleState, ViewState
+        from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
         from cyclonedds.sub import DataReader
 
         self.handler_errors = 0
         self.received = 0
+        self.skipped = 0
+        self._reader = DataReader(participant, topic, qos=_reader_qos())
         mask = SampleState.Any | ViewState.Any | InstanceState.Any
+        self._waitset = WaitSet(participant)
+        self._condition = ReadCondition(self._reader, SampleState.NotRead | ViewState.Any | InstanceState.Any)
+        self._waitset.attach(self._condition)
+        self._stop = threading.Event()
 
-        def on_data(reader: Any) -> None:
-            t = time.perf_counter()
-            ret = ddspy_take(reader._ref, mask, 16)
-            if isinstance(ret, int):
-                return
-            for data, info in ret:
-                if not info.valid_data:
+        def loop() -> None:
+            while not self._stop.is_set():
+                if self._waitset.wait(50_000_000) <= 0:  # 50 ms, so close() is noticed
                     continue
-                self.received += 1
+                ret = ddspy_take(self._reader._ref, mask, 16)
+                if isinstance(ret, int):
+                    continue
+                valid = [data for data, info in ret if info.valid_data]
+                if not valid:
+                    continue
+                t = time.perf_counter()
+                self.received += len(valid)
+                self.skipped += len(valid) - 1
                 try:
-                    handler(data, t)
+                    handler(valid[-1], t)
                 except Exception:
                     self.handler_errors += 1
                     if self.handler_errors <= 5:
                         log.exception("DDS sample handler failed")
 
-        self._reader = DataReader(participant, topic, qos=_reader_qos(), listener=Listener(on_data_available=on_data))
+        self._thread = threading.Thread(target=loop, name=name, daemon=True)
+        self._thread.start()
 
     @property
     def matched(self) -> int:
         """Writers currently matched to this reader."""
         return len(self._reader.get_matched_publications())
+
+    def close(self) -> None:
+        """Stop the thread (the handler is not called after this returns)."""
+        self._stop.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout=1.0)
 
 
 def _reader_qos() -> Any:
@@ -195,6 +218,7 @@ class DdsLink:
             LOWSTATE_TOPIC: Topic(self.participant, LOWSTATE_TOPIC, self.types.LowState_),
         }
         self._entities: list[Any] = []
+        self._readers: list[RawReader] = []
 
     def writer(self, topic: str) -> RawWriter:
         """A raw writer on ``rt/lowcmd`` or ``rt/lowstate``."""
@@ -206,13 +230,13 @@ class DdsLink:
 
     def reader(self, topic: str, handler: Callable[[bytes, float], None]) -> RawReader:
         """A raw reader on ``rt/lowcmd`` or ``rt/lowstate`` calling ``handler(payload, t_arrival)``."""
-        r = RawReader(self.participant, self._topics[topic], handler)
-        self._entities.append(r._reader)
+        r = RawReader(self.participant, self._topics[topic], handler, name=f"dds-{topic}")
+        self._readers.append(r)
         return r
 
     def close(self) -> None:
-        """Delete the readers and writers (the participant goes with the process or the garbage collector)."""
-        for e in self._entities:
-            with contextlib.suppress(Exception):  # best-effort teardown: no more callbacks into Python
-                e.set_listener(None)
+        """Stop the reader threads (no handler runs after this); the entities go with the participant."""
+        for r in self._readers:
+            r.close()
+        self._readers.clear()
         self._entities.clear()
