@@ -9,7 +9,7 @@ the topics, type names and type information on the wire are those of the IdlStru
 unitree_hg peer matches.
 
 QoS: writers reliable / keep-last 1 (they match best-effort and reliable readers alike and never
-block), readers best-effort / keep-last 1 (they match any writer). That is what Unitree's SDK gets from
+block), readers best-effort / keep-last `READER_DEPTH` (they match any writer). That is what Unitree's SDK gets from
 CycloneDDS's defaults.
 
 Nothing opens on import; `DdsLink` needs the ``cyclonedds`` package.
@@ -118,13 +118,13 @@ class RawWriter:
 
 
 class RawReader:
-    """Calls ``handler(payload, t_arrival)`` (bytes, ``time.perf_counter()`` when taken) for the newest sample
-    on a topic, from a thread of its own; exceptions in the handler are counted and logged.
+    """Calls ``handler(payload, t_arrival)`` (bytes, ``time.perf_counter()`` when taken) for every sample on
+    a topic, in order, from a thread of its own; exceptions in the handler are counted and logged.
 
-    No Python runs on CycloneDDS's receive path: the reader keeps the last sample (keep-last 1) in C and
-    a waitset wakes this thread, which takes what is there. A slow handler therefore skips stale samples
-    (counted in ``skipped``) instead of letting them queue in the socket buffer — the newest state or
-    command is the only one worth acting on, as on the robot.
+    No Python runs on CycloneDDS's receive path: the reader keeps the last `READER_DEPTH` samples in C
+    and a waitset wakes this thread, which takes what is there. A handler that falls behind by more than
+    that loses the oldest samples in C (bounded delay) instead of letting them queue, unbounded, in the
+    socket buffer — which is what a handler called on the receive thread does under load.
     """
 
     def __init__(self, participant: Any, topic: Any, handler: Callable[[bytes, float], None], *,
@@ -135,7 +135,6 @@ class RawReader:
 
         self.handler_errors = 0
         self.received = 0
-        self.skipped = 0
         self._reader = DataReader(participant, topic, qos=_reader_qos())
         mask = SampleState.Any | ViewState.Any | InstanceState.Any
         self._waitset = WaitSet(participant)
@@ -147,21 +146,20 @@ class RawReader:
             while not self._stop.is_set():
                 if self._waitset.wait(50_000_000) <= 0:  # 50 ms, so close() is noticed
                     continue
-                ret = ddspy_take(self._reader._ref, mask, 16)
+                ret = ddspy_take(self._reader._ref, mask, READER_DEPTH)
                 if isinstance(ret, int):
                     continue
-                valid = [data for data, info in ret if info.valid_data]
-                if not valid:
-                    continue
                 t = time.perf_counter()
-                self.received += len(valid)
-                self.skipped += len(valid) - 1
-                try:
-                    handler(valid[-1], t)
-                except Exception:
-                    self.handler_errors += 1
-                    if self.handler_errors <= 5:
-                        log.exception("DDS sample handler failed")
+                for data, info in ret:
+                    if not info.valid_data:
+                        continue
+                    self.received += 1
+                    try:
+                        handler(data, t)
+                    except Exception:
+                        self.handler_errors += 1
+                        if self.handler_errors <= 5:
+                            log.exception("DDS sample handler failed")
 
         self._thread = threading.Thread(target=loop, name=name, daemon=True)
         self._thread.start()
@@ -178,10 +176,14 @@ class RawReader:
             self._thread.join(timeout=1.0)
 
 
+READER_DEPTH = 32
+"""Samples a reader keeps in C for its thread (64 ms of a 500 Hz stream)."""
+
+
 def _reader_qos() -> Any:
     from cyclonedds.core import Policy, Qos
 
-    return Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(1))
+    return Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(READER_DEPTH))
 
 
 def _writer_qos() -> Any:
