@@ -123,6 +123,8 @@ class BridgeStats:
     estopped: str = ""
     """Who latched the e-stop ("" while not)."""
     damping_sent: int = 0
+    superseded: int = 0
+    """DDS states not looked at because a newer one had arrived by the time the bridge got to them."""
 
     def latency_ms(self) -> tuple[float, float, float]:
         """p50, p99, max of the state→command latency in ms (NaN before any command)."""
@@ -133,8 +135,8 @@ class BridgeStats:
 
     def summary(self) -> str:
         p50, p99, mx = self.latency_ms()
-        return (f"bridge {self.wall_time:.1f} s: states {self.states_out}/{self.states_in} forwarded, dropped "
-                f"{self.state_drops}; commands {self.commands_out}/{self.commands_in} forwarded, dropped "
+        return (f"bridge {self.wall_time:.1f} s: states {self.states_out}/{self.states_in} forwarded "
+                f"({self.superseded} superseded by newer ones), dropped {self.state_drops}; commands {self.commands_out}/{self.commands_in} forwarded, dropped "
                 f"{self.command_drops}; mode_machine {self.mode_machine}; "
                 f"estop {self.estopped or 'no'} ({self.damping_sent} damping commands); latency state->command "
                 f"p50 {p50:.3f} ms p99 {p99:.3f} ms max {mx:.3f} ms ({len(self.latency)} samples)")
@@ -253,7 +255,7 @@ def run(cfg: BridgeCfg, session: Any, *, stop: threading.Event | None = None) ->
 
     node.subscribe("lowcmd", on_cmd)
     node.subscribe("operator", on_operator)
-    link.reader(LOWSTATE_TOPIC, on_state)
+    state_reader = link.reader(LOWSTATE_TOPIC, on_state, latest_only=True)
     node.declare_alive("bridge", cfg.robot)
     log.info("bridging DDS domain %d (%s) rt/lowstate|rt/lowcmd <-> Zenoh ddc/%s/lowstate|lowcmd", cfg.domain,
              cfg.interface or "any interface", cfg.robot)
@@ -275,6 +277,7 @@ def run(cfg: BridgeCfg, session: Any, *, stop: threading.Event | None = None) ->
                 break
     finally:
         stats.wall_time = time.perf_counter() - t0
+        stats.superseded = state_reader.superseded
         node.close()
         link.close()
     return stats

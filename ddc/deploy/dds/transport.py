@@ -124,17 +124,20 @@ class RawReader:
     No Python runs on CycloneDDS's receive path: the reader keeps the last `READER_DEPTH` samples in C
     and a waitset wakes this thread, which takes what is there. A handler that falls behind by more than
     that loses the oldest samples in C (bounded delay) instead of letting them queue, unbounded, in the
-    socket buffer — which is what a handler called on the receive thread does under load.
+    socket buffer — which is what a handler called on the receive thread does under load. With
+    ``latest_only`` the handler gets only the newest sample of each take (a state stream: older states
+    are stale once a newer one is there); the others are counted in ``superseded``.
     """
 
     def __init__(self, participant: Any, topic: Any, handler: Callable[[bytes, float], None], *,
-                 name: str = "dds-reader") -> None:
+                 name: str = "dds-reader", latest_only: bool = False) -> None:
         from cyclonedds._clayer import ddspy_take
         from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
         from cyclonedds.sub import DataReader
 
         self.handler_errors = 0
         self.received = 0
+        self.superseded = 0
         self._reader = DataReader(participant, topic, qos=_reader_qos())
         mask = SampleState.Any | ViewState.Any | InstanceState.Any
         self._waitset = WaitSet(participant)
@@ -150,10 +153,12 @@ class RawReader:
                 if isinstance(ret, int):
                     continue
                 t = time.perf_counter()
-                for data, info in ret:
-                    if not info.valid_data:
-                        continue
-                    self.received += 1
+                valid = [data for data, info in ret if info.valid_data]
+                self.received += len(valid)
+                if latest_only and len(valid) > 1:
+                    self.superseded += len(valid) - 1
+                    valid = valid[-1:]
+                for data in valid:
                     try:
                         handler(data, t)
                     except Exception:
@@ -230,9 +235,11 @@ class DdsLink:
         self._entities.append(w)
         return RawWriter(w)
 
-    def reader(self, topic: str, handler: Callable[[bytes, float], None]) -> RawReader:
-        """A raw reader on ``rt/lowcmd`` or ``rt/lowstate`` calling ``handler(payload, t_arrival)``."""
-        r = RawReader(self.participant, self._topics[topic], handler, name=f"dds-{topic}")
+    def reader(self, topic: str, handler: Callable[[bytes, float], None], *,
+               latest_only: bool = False) -> RawReader:
+        """A raw reader on ``rt/lowcmd`` or ``rt/lowstate`` calling ``handler(payload, t_arrival)`` (see
+        `RawReader` for ``latest_only``)."""
+        r = RawReader(self.participant, self._topics[topic], handler, name=f"dds-{topic}", latest_only=latest_only)
         self._readers.append(r)
         return r
 
