@@ -136,8 +136,9 @@ class BridgeStats:
     def summary(self) -> str:
         p50, p99, mx = self.latency_ms()
         return (f"bridge {self.wall_time:.1f} s: states {self.states_out}/{self.states_in} forwarded "
-                f"({self.superseded} superseded by newer ones), dropped {self.state_drops}; commands {self.commands_out}/{self.commands_in} forwarded, dropped "
-                f"{self.command_drops}; mode_machine {self.mode_machine}; "
+                f"({self.superseded} superseded by newer ones), dropped {self.state_drops}; "
+                f"commands {self.commands_out}/{self.commands_in} forwarded, dropped {self.command_drops}; "
+                f"mode_machine {self.mode_machine}; "
                 f"estop {self.estopped or 'no'} ({self.damping_sent} damping commands); latency state->command "
                 f"p50 {p50:.3f} ms p99 {p99:.3f} ms max {mx:.3f} ms ({len(self.latency)} samples)")
 
