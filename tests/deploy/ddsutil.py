@@ -142,12 +142,18 @@ class PlainClient:
 
         self._domain = Domain(dom, loopback_xml(dom))
         self.dp = DomainParticipant(dom)
-        self.reader = DataReader(self.dp, Topic(self.dp, "rt/lowstate", LowState_),
-                                 qos=Qos(Policy.History.KeepLast(1000)))
+        states = Topic(self.dp, "rt/lowstate", LowState_)
+        self.reader = DataReader(self.dp, states, qos=Qos(Policy.History.KeepLast(1000)))
+        self.newest = DataReader(self.dp, states, qos=Qos(Policy.History.KeepLast(1)))
         self.writer = DataWriter(self.dp, Topic(self.dp, "rt/lowcmd", LowCmd_))
 
     def states(self) -> list[Any]:
         return list(self.reader.take(1000))
+
+    def latest(self) -> Any:
+        """The newest state not yet seen by this method, or None."""
+        got = self.newest.take(1)
+        return got[-1] if got else None
 
     def wait_states(self, n: int, timeout_s: float = 60.0) -> list[Any]:
         got: list[Any] = []

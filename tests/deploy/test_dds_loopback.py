@@ -140,9 +140,8 @@ def test_plain_unitree_hg_client_drives_sim_dds() -> None:
         deadline = time.monotonic() + 60
         last = first[-1]
         while time.monotonic() < deadline and abs(last.motor_state[12].q - target[12]) > 0.03:
-            client.send(good)
-            states = client.states()
-            last = states[-1] if states else last
+            client.send(good)  # a command every 2 ms, as Unitree's examples do (the newest state only)
+            last = client.latest() or last
             time.sleep(0.002)
         assert abs(last.motor_state[12].q - target[12]) < 0.03, s.output("sim")
         assert all(m.mode == 1 for m in last.motor_state[:29])
@@ -224,8 +223,8 @@ def test_bridge_drops_and_counts_bad_states_and_bad_commands() -> None:
         robot = DdsLink(DdsCfg.loopback(dom))  # this test plays the robot on DDS
         out = robot.writer(LOWSTATE_TOPIC)
         cmds: list[bytes] = []
-        robot.reader(LOWCMD_TOPIC, lambda data, _t: cmds.append(data))
-        assert wait_until(lambda: out.matched > 0, 60), s.output("bridge")
+        cmd_reader = robot.reader(LOWCMD_TOPIC, lambda data, _t: cmds.append(data))
+        assert wait_until(lambda: out.matched > 0 and cmd_reader.matched > 0, 60), s.output("bridge")
         base = SimEnv().lowstate(with_crc=False)
         tick = [100]
 
@@ -300,14 +299,15 @@ def test_ddc_op_estop_latches_damping_in_the_bridge() -> None:
         robot = DdsLink(DdsCfg.loopback(dom))
         out = robot.writer(LOWSTATE_TOPIC)
         cmds: list[bytes] = []
-        robot.reader(LOWCMD_TOPIC, lambda data, _t: cmds.append(data))
-        assert wait_until(lambda: out.matched > 0, 60), s.output("bridge")
+        cmd_reader = robot.reader(LOWCMD_TOPIC, lambda data, _t: cmds.append(data))
+        # both directions discovered: a command written before its reader is matched is lost
+        assert wait_until(lambda: out.matched > 0 and cmd_reader.matched > 0, 60), s.output("bridge")
         base = SimEnv().lowstate(with_crc=False)
         op = s.start("op", "op", "estop")
         assert op.wait(60) == 0, s.output("op")
         assert "sent estop" in s.output("op")
         time.sleep(0.3)
-        for k in range(3):
+        for k in range(10):
             out.write(wire.encode_lowstate(base.replace_unchecked(tick=10 + k), set_crc=True))
             time.sleep(0.05)
         assert wait_until(lambda: len(cmds) >= 3, 30), s.output("bridge")
