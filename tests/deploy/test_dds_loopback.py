@@ -316,3 +316,35 @@ def test_ddc_op_estop_latches_damping_in_the_bridge() -> None:
         assert s.procs["bridge"].wait(30) == 0
         robot.close()
     assert "E-STOP by operator ddc op" in s.output("bridge")
+
+
+def test_unchecked_state_mode_takes_a_simulator_without_crc_and_mode_machine() -> None:
+    """Unitree's unitree_mujoco sends crc 0 and mode_machine 0: only the named mode forwards such states."""
+    dom = ddsutil.domain_id()
+    with stack() as s:
+        s.start("strict", "bridge", "--robot", "strict", "--domain", str(dom), "--interface", "lo",
+                "--peers", "127.0.0.1", "--report-every", "0")
+        s.start("lax", "bridge", "--robot", "lax", "--domain", str(dom), "--interface", "lo", "--peers",
+                "127.0.0.1", "--report-every", "0", "--accept-unchecked-state", "--mode-machine", "5")
+        strict, lax = Latest(), Latest()
+        s.node("strict").subscribe("lowstate", strict)
+        s.node("lax").subscribe("lowstate", lax)
+        sim = DdsLink(DdsCfg.loopback(dom))
+        out = sim.writer(LOWSTATE_TOPIC)
+        assert wait_until(lambda: out.matched >= 2, 60), s.output("strict") + s.output("lax")
+        base = SimEnv().lowstate(with_crc=False).replace_unchecked(mode_machine=0, crc=0)
+        for k in range(20):
+            out.write(wire.encode_lowstate(base.replace_unchecked(tick=k + 1)))
+            time.sleep(0.02)
+        assert wait_until(lambda: lax.count >= 10, 30), s.output("lax")
+        st = lax.last
+        assert st.mode_machine == 5 and crc.crc_ok(st)  # what the controller sees: a checked state
+        time.sleep(0.3)
+        assert strict.count == 0  # the robot's default refuses them all
+        for name in ("strict", "lax"):
+            s.procs[name].send_signal(signal.SIGTERM)
+            assert s.procs[name].wait(30) == 0
+        sim.close()
+    summary = _summary(s.output("strict"), "bridge ")
+    m = re.search(r"states 0/(\d+) forwarded \((\d+) superseded.*?'crc': (\d+),", summary)
+    assert m and int(m[1]) == int(m[3]) and int(m[1]) + int(m[2]) == 20, summary  # each seen one: a CRC drop
