@@ -237,11 +237,12 @@ def test_bridge_drops_and_counts_bad_states_and_bad_commands() -> None:
         bad = [wire.encode_lowstate(base.replace_unchecked(tick=1, crc=123))] * 3  # crc
         bad += [state(mode_machine=4)] * 2  # mode_machine
         bad += [state(q=np.full(35, np.nan, np.float32))]  # invalid
-        for blob in bad:
+        for blob in bad:  # spaced, so that none is superseded by the next before the bridge looks at it
             out.write(blob)
-            time.sleep(0.02)
+            time.sleep(0.1)
         good = state()
         out.write(good)
+        time.sleep(0.1)
         out.write(good)  # repeated tick
         assert wait_until(lambda: states.count == 2, 30)
         # a big-endian sample (another peer's encoding) is read by the binding's deserializer and forwarded
