@@ -52,10 +52,19 @@ class ScoreBenchCfg:
     """Motion-set folder (default: the built default set)."""
 
 
+@dataclass(frozen=True, kw_only=True)
+class DdsBenchCfg:
+    """LowState→LowCmd latency through ddc bridge (DDS) vs the Zenoh path."""
+
+    seconds: float = 5.0
+    """Length of each latency run (s)."""
+
+
 SUBCOMMANDS: dict[str, tuple[type, str]] = {
     "model": (ModelBenchCfg, "raw mj_step rate, dynamic-CoM, CRC, LowState encode/decode"),
     "loop": (LoopBenchCfg, "LowState→LowCmd latency over Zenoh; lockstep ticks/s for K envs"),
     "score": (ScoreBenchCfg, "wall time to score the test split vs its physics-only lower bound"),
+    "dds": (DdsBenchCfg, "LowState→LowCmd latency through ddc bridge (DDS) vs the Zenoh path"),
 }
 
 
@@ -72,6 +81,10 @@ def main(argv: list[str]) -> int:
 
         return score.main(policy=cfg.policy, envs=cfg.envs, workers=cfg.workers, limit=cfg.limit,
                           motions=cfg.motions)
+    if what == "dds":
+        import ddc.tools.bench.dds as dds
+
+        return dds.main(seconds=cfg.seconds)
     if what == "model":
         import ddc.tools.bench.model as model
 
