@@ -17,6 +17,8 @@ VERBS: dict[str, tuple[str, str]] = {
     "control": ("ddc.controller.cli", "the G1 LowCmd loop: observation, policy, safety"),
     "view": ("ddc.scorer.view_cli", "live Rerun view of a robot stream"),
     "motions": ("ddc.motions.cli", "build, inspect and load the stratified single-leg motion set"),
+    "train": ("ddc.trainer.cli", "FastSAC learner (`ddc train`) and rollout workers (`ddc train worker`)"),
+    "export": ("ddc.deploy.cli", "export a training checkpoint to an ONNX actor with the controller's contract"),
     "score": ("ddc.scorer.cli", "score policies on the benchmark; checkpoint sweeps; distributed scoring"),
     "check": ("ddc.check", "numerical self-checks (e.g. `ddc check com`)"),
     "bench": ("ddc.bench.cli", "speed figures as ratios against a baseline measured in the same run"),

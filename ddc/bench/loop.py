@@ -135,31 +135,20 @@ def lockstep_rate(session: Any, endpoint: str, k: int, ticks: int) -> float:
 def write_mlp(path: pathlib.Path, hidden: int = 512, *, seed: int = 0, scale: float = 1.0,
               **meta: str) -> None:
     """A random 463 → hidden → hidden → 29 ELU MLP with the project's contract (plus ``meta``), for timing
-    and for exercising the ONNX path end to end."""
-    import onnx
-    from onnx import TensorProto, helper
-
+    and for exercising the ONNX path end to end (written by the one ONNX writer, `ddc.deploy.export`)."""
     from ddc.controller.contract import contract_metadata
     from ddc.controller.obs import ACTOR_LAYOUT
+    from ddc.deploy.export import Activation, Affine, Layer, write_onnx
 
     rng = np.random.default_rng(seed)
     dims = [ACTOR_LAYOUT.dim, hidden, hidden, 29]
-    nodes, inits, x = [], [], "obs"
+    layers: list[Layer] = []
     for i, (a, b) in enumerate(itertools.pairwise(dims)):
-        w = rng.normal(scale=scale / np.sqrt(a), size=(a, b)).astype(np.float32)
-        inits.append(helper.make_tensor(f"W{i}", TensorProto.FLOAT, w.shape, w.flatten().tolist()))
-        nodes.append(helper.make_node("MatMul", [x, f"W{i}"], [f"z{i}"]))
-        x = f"z{i}"
+        layers.append(Affine(rng.normal(scale=scale / np.sqrt(a), size=(a, b)).astype(np.float32)))
         if i < len(dims) - 2:
-            nodes.append(helper.make_node("Elu", [x], [f"h{i}"]))
-            x = f"h{i}"
-    nodes.append(helper.make_node("Tanh", [x], ["action"]))
-    graph = helper.make_graph(nodes, "actor",
-                              [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["batch", dims[0]])],
-                              [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", 29])], inits)
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    helper.set_model_props(model, contract_metadata(ACTOR_LAYOUT, **meta))
-    onnx.save(model, str(path))
+            layers.append(Activation("elu"))
+    layers.append(Activation("tanh"))
+    write_onnx(path, layers, in_dim=dims[0], out_dim=dims[-1], metadata=contract_metadata(ACTOR_LAYOUT, **meta))
 
 
 def controller_compute(policy: str) -> float:

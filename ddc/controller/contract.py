@@ -9,7 +9,7 @@ policy never runs silently.
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -100,6 +100,35 @@ def check_contract(meta: Mapping[str, str], layout: ObsLayout = ACTOR_LAYOUT, *,
             fields.append(key)
     if problems:
         raise ContractError(f"{source} does not match this controller:\n  " + "\n  ".join(problems), fields)
+
+
+def check_graph(
+    inputs: Sequence[tuple[str, Sequence[object]]],
+    outputs: Sequence[tuple[str, Sequence[object]]],
+    layout: ObsLayout = ACTOR_LAYOUT,
+    *,
+    source: str = "policy",
+) -> None:
+    """Raise `ContractError` unless the graph maps one ``(batch, obs_dim)`` input to one ``(batch, 29)`` output.
+
+    ``inputs`` / ``outputs`` are (name, shape) pairs as onnxruntime reports them; a symbolic or unknown
+    dimension (a string or None) is accepted only on the batch axis.
+    """
+
+    def shape_ok(shape: Sequence[object], width: int) -> bool:
+        return len(shape) == 2 and shape[1] == width and (not isinstance(shape[0], int) or shape[0] >= 1)
+
+    problems: list[str] = []
+    fields: list[str] = []
+    for what, got, width in (("input", inputs, layout.dim), ("output", outputs, ACTION_DIM)):
+        if len(got) != 1:
+            problems.append(f"graph {what}s: {len(got)}, expected 1")
+            fields.append(f"graph_{what}")
+        elif not shape_ok(list(got[0][1]), width):
+            problems.append(f"graph {what} {got[0][0]!r} has shape {list(got[0][1])}, expected [batch, {width}]")
+            fields.append(f"graph_{what}")
+    if problems:
+        raise ContractError(f"{source}: " + "; ".join(problems), fields)
 
 
 def _first_difference(names: list[object]) -> str:

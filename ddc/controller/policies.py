@@ -18,7 +18,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from ddc.controller.contract import check_contract
+from ddc.controller.contract import ContractError, check_contract, check_graph
 from ddc.controller.obs import Proprio
 from ddc.controller.reference import Reference
 from ddc.controller.safety import MotorTargets
@@ -120,9 +120,16 @@ class OnnxPolicy:
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
-        self.session = ort.InferenceSession(str(self.path), sess_options=opts, providers=["CPUExecutionProvider"])
+        try:
+            self.session = ort.InferenceSession(str(self.path), sess_options=opts,
+                                                providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own types for unreadable / invalid files
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ContractError(f"{self.path}: not a loadable ONNX model ({first[:200]})", ["file"]) from None
         meta = dict(self.session.get_modelmeta().custom_metadata_map)
         check_contract(meta, source=str(self.path))
+        check_graph([(i.name, i.shape) for i in self.session.get_inputs()],
+                    [(o.name, o.shape) for o in self.session.get_outputs()], source=str(self.path))
         self.metadata = meta
         self.name = self.path.stem
         self.input_name = self.session.get_inputs()[0].name

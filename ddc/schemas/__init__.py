@@ -9,7 +9,10 @@
 Importing does nothing beyond defining classes (no I/O; CRC tables are built on first use).
 """
 
-from ddc.schemas import score  # noqa: F401  (registers ScoreJob, ScoreLease, ScoreResult, ScoreHeartbeat)
+from ddc.schemas import (
+    score,  # noqa: F401  (registers ScoreJob, ScoreLease, ScoreResult, ScoreHeartbeat)
+    train,  # noqa: F401  (registers RolloutChunk, PolicyWeights)
+)
 from ddc.schemas.codec import decode, encode
 from ddc.schemas.crc import (
     LOWCMD_IMAGE_SIZE,

@@ -7,9 +7,7 @@ import pathlib
 
 import mujoco
 import numpy as np
-import onnx
 import pytest
-from onnx import TensorProto, helper, numpy_helper
 
 from ddc.controller.adapters import (
     LEGGED_GYM_LEG_ORDER,
@@ -22,6 +20,7 @@ from ddc.controller.adapters import (
 from ddc.controller.obs import Proprio
 from ddc.controller.policies import StepInput, load_policy
 from ddc.controller.reference import Reference
+from ddc.deploy.export import Affine, write_onnx
 from ddc.robot import g1, kinematics
 
 GRAVITY_Z = 3 + 2  # obs index of the projected gravity's z
@@ -29,17 +28,8 @@ PREV_ACTION = 3 + 3 + 12 + 12  # first obs index of the previous action
 
 
 def write_linear(path: pathlib.Path, w: np.ndarray, b: np.ndarray) -> pathlib.Path:
-    """``action = obs @ w + b`` as an ONNX graph with a dynamic batch axis."""
-    graph = helper.make_graph(
-        [helper.make_node("MatMul", ["obs", "w"], ["xw"]), helper.make_node("Add", ["xw", "b"], ["action"])],
-        "linear",
-        [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["K", w.shape[0]])],
-        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["K", w.shape[1]])],
-        initializer=[numpy_helper.from_array(w.astype(np.float32), "w"),
-                     numpy_helper.from_array(b.astype(np.float32), "b")],
-    )
-    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), str(path))
-    return path
+    """``action = obs @ w + b`` as an ONNX graph with a dynamic batch axis (through the one ONNX writer)."""
+    return write_onnx(path, [Affine(w, b)], in_dim=w.shape[0], out_dim=w.shape[1], batch_dim="K")
 
 
 def adapter_file(tmp_path: pathlib.Path, model: pathlib.Path, body: str | None = None) -> pathlib.Path:

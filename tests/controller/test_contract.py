@@ -6,30 +6,20 @@ import json
 import pathlib
 
 import numpy as np
-import onnx
 import pytest
-from onnx import TensorProto, helper
 
 from ddc.controller.contract import ContractError, check_contract, contract_metadata
 from ddc.controller.obs import ACTOR_LAYOUT, CRITIC_LAYOUT, ObsLayout
 from ddc.controller.policies import OnnxPolicy, load_policy
+from ddc.deploy.export import Activation, Affine, write_onnx
 from ddc.robot import g1
 
 
 def write_linear_policy(path: pathlib.Path, meta: dict[str, str], weight: np.ndarray | None = None) -> None:
-    """An ONNX actor ``tanh(obs @ W)`` with the given metadata."""
+    """An ONNX actor ``tanh(obs @ W)`` with the given metadata (through the one ONNX writer)."""
     rng = np.random.default_rng(0)
     w = rng.normal(scale=0.01, size=(ACTOR_LAYOUT.dim, g1.NUM_DOF)).astype(np.float32) if weight is None else weight
-    graph = helper.make_graph(
-        [helper.make_node("MatMul", ["obs", "W"], ["z"]), helper.make_node("Tanh", ["z"], ["action"])],
-        "actor",
-        [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["batch", ACTOR_LAYOUT.dim])],
-        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", g1.NUM_DOF])],
-        [helper.make_tensor("W", TensorProto.FLOAT, w.shape, w.flatten().tolist())],
-    )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    helper.set_model_props(model, meta)
-    onnx.save(model, str(path))
+    write_onnx(path, [Affine(w), Activation("tanh")], in_dim=w.shape[0], out_dim=w.shape[1], metadata=meta)
 
 
 def test_layouts_have_the_paper_dimensions() -> None:
@@ -80,3 +70,27 @@ def test_missing_policy_file_is_a_clear_error(tmp_path: pathlib.Path) -> None:
         OnnxPolicy(tmp_path / "nope.onnx")
     with pytest.raises(ValueError, match="unknown policy"):
         load_policy("no-such-builtin")
+
+
+@pytest.mark.parametrize(("in_dim", "out_dim", "field"), [(ACTOR_LAYOUT.dim - 1, g1.NUM_DOF, "graph_input"),
+                                                          (ACTOR_LAYOUT.dim, 12, "graph_output")])
+def test_wrong_graph_shape_is_refused_despite_good_metadata(tmp_path: pathlib.Path, in_dim: int, out_dim: int,
+                                                            field: str) -> None:
+    path = tmp_path / "shape.onnx"
+    w = np.zeros((in_dim, out_dim), np.float32)
+    write_linear_policy(path, contract_metadata(), weight=w)
+    with pytest.raises(ContractError) as err:
+        OnnxPolicy(path)
+    assert err.value.fields == [field]
+    assert f"[batch, {in_dim if field == 'graph_input' else out_dim}]" in str(err.value)
+    assert "\n" not in str(err.value)  # one line
+
+
+def test_corrupt_file_is_a_one_line_error(tmp_path: pathlib.Path) -> None:
+    path = tmp_path / "corrupt.onnx"
+    write_linear_policy(path, contract_metadata())
+    path.write_bytes(path.read_bytes()[: len(path.read_bytes()) // 3])
+    with pytest.raises(ContractError) as err:
+        OnnxPolicy(path)
+    assert err.value.fields == ["file"] and "not a loadable ONNX model" in str(err.value)
+    assert "\n" not in str(err.value)
