@@ -428,3 +428,20 @@ def mean_recent_return(run_dir: pathlib.Path, rows: int = 3) -> float:
     r = data["episode_return"]
     r = r[np.isfinite(r)]
     return float(r[-rows:].mean()) if r.size else math.nan
+
+
+def evaluate(learner: Learner, env_spec: str, *, num_envs: int = 16, seed: int = 12345) -> float:
+    """Mean undiscounted return of the deterministic actor over the first episode of ``num_envs`` fresh envs."""
+    env = make_env(env_spec, num_envs)
+    try:
+        obs, _ = env.reset(seed)
+        total = np.zeros(num_envs)
+        active = np.ones(num_envs, bool)
+        while active.any():
+            res = env.step(learner.act(obs, deterministic=True))
+            total += np.where(active, res.reward, 0.0)
+            active &= ~(res.terminated | res.truncated)
+            obs = res.obs
+        return float(total.mean())
+    finally:
+        env.close()

@@ -82,7 +82,8 @@ def test_wrong_graph_shape_is_refused_despite_good_metadata(tmp_path: pathlib.Pa
     with pytest.raises(ContractError) as err:
         OnnxPolicy(path)
     assert err.value.fields == [field]
-    assert f"[batch, {in_dim if field == 'graph_input' else out_dim}]" in str(err.value)
+    got, want = (in_dim, ACTOR_LAYOUT.dim) if field == "graph_input" else (out_dim, g1.NUM_DOF)
+    assert f"'batch', {got}]" in str(err.value) and f"expected [batch, {want}]" in str(err.value)
     assert "\n" not in str(err.value)  # one line
 
 
