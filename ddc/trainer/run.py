@@ -198,15 +198,20 @@ class _Loop:
     def done(self) -> bool:
         return self.state.learner.updates >= self.cfg.total_updates
 
+    MAX_OWED = 1000.0
+    """Owed updates beyond this are forgiven: when workers outpace the learner it runs flat out, and when they
+    stop it stops updating soon after instead of grinding through a backlog on stale data."""
+
     def owe(self, vector_steps: float) -> None:
         if self.state.learner.replay.size >= max(self.ready_at, 1):
-            self.owed += vector_steps * self.cfg.sac.updates_per_step
+            self.owed = min(self.owed + vector_steps * self.cfg.sac.updates_per_step, self.MAX_OWED)
 
-    def run_updates(self, limit: int | None = None) -> int:
-        """Do the owed updates (at most ``limit``); log / checkpoint / publish on their schedules."""
+    def run_updates(self, max_s: float | None = None) -> int:
+        """Do the owed updates (for at most ``max_s`` seconds); log / checkpoint / publish on their schedules."""
         n = 0
         learner = self.state.learner
-        while self.owed >= 1.0 and not self.done and (limit is None or n < limit):
+        t_end = None if max_s is None else time.monotonic() + max_s
+        while self.owed >= 1.0 and not self.done and (t_end is None or time.monotonic() < t_end):
             self.diag = learner.update()
             self.owed -= 1.0
             n += 1
@@ -214,7 +219,6 @@ class _Loop:
             if self.pbar is not None:
                 self.pbar.update(1)
             if self.publish is not None and u % self.cfg.rollout.publish_every == 0:
-                self.state.policy_version += 1
                 self.publish()
             if u % self.cfg.log_every == 0:
                 self.log_row()
@@ -243,7 +247,9 @@ class _Loop:
         self.state.last_row = row
         self.curves.append(row)
         if self.worker_snapshot is not None:
-            (self.state.run_dir / "workers.json").write_text(json.dumps(self.worker_snapshot(), indent=1))
+            path = self.state.run_dir / "workers.json"
+            path.with_suffix(".tmp").write_text(json.dumps(self.worker_snapshot(), indent=1))
+            path.with_suffix(".tmp").replace(path)  # atomic: readers never see half a file
         if self.pbar is not None:
             self.pbar.set_postfix(ret=f"{row['episode_return']:.3g}", ups=f"{row['updates_per_s']:.1f}",
                                   sps=f"{row['env_steps_per_s']:.0f}")
@@ -292,7 +298,14 @@ def _train_over_zenoh(loop: _Loop, stop: threading.Event, session: Any, endpoint
     server = RolloutServer(session, cfg.name)
     loop.worker_snapshot = server.snapshot
 
+    published = [-1]  # update count of the last published weights
+
     def publish() -> None:
+        # a new version whenever the weights changed since the last publication (a re-publish for a new
+        # worker of unchanged weights keeps the version)
+        if published[0] >= 0 and learner.updates != published[0]:
+            state.policy_version += 1
+        published[0] = learner.updates
         server.publish(weights_message(learner, state.policy_version))
 
     loop.publish = publish
@@ -323,8 +336,8 @@ def _train_over_zenoh(loop: _Loop, stop: threading.Event, session: Any, endpoint
                     log.warning("rejected a chunk from %s: %s", chunk.worker, exc)
                     continue
                 _ingest(loop, chunk)
-            # bounded burst, so new chunks and new workers are seen between updates
-            loop.run_updates(limit=max(1, cfg.rollout.publish_every))
+            # a bounded burst, so that new chunks and new workers are seen between updates
+            loop.run_updates(max_s=0.25)
             for i, p in enumerate(procs):
                 if p.poll() is not None and not stop.is_set() and not loop.done:
                     log.warning("local rollout worker %d exited (%s): restarting it", i, p.returncode)

@@ -174,7 +174,7 @@ class Learner:
         dev = self.device
 
         def t(x: npt.NDArray[Any], dim: int | None) -> torch.Tensor:
-            arr = torch.as_tensor(np.ascontiguousarray(x), device=dev).to(torch.float32)
+            arr = torch.from_numpy(np.array(x, dtype=np.float32)).to(dev)  # a copy: wire arrays are read-only
             return arr.reshape(-1, dim) if dim is not None else arr.reshape(-1)
 
         o, c = t(obs, self.obs_dim), t(critic_obs, self.critic_dim)
