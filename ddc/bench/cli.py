@@ -23,7 +23,19 @@ def main(argv: list[str] | None = None) -> int:
     sc.add_argument("--workers", type=int, default=2, help="scoring workers (sim + controller pairs)")
     sc.add_argument("--limit", type=int, default=0, help="only the first N test clips (0: all 90)")
     sc.add_argument("--motions", default="", help="motion-set folder (default: the built default set)")
+    tr = sub.add_parser("train", help="learner updates/s (cpu preset, paper nets) and env steps/s vs raw mj_step")
+    tr.add_argument("--env", default="", help="VecEnv factory MODULE:FACTORY (default: the G1 env if present, "
+                    "else the pendulum)")
+    tr.add_argument("--num-envs", type=int, default=32, help="envs K of the rollout measurement")
+    tr.add_argument("--seconds", type=float, default=3.0, help="length of the rollout measurement (s)")
+    tr.add_argument("--paper-batch", type=int, default=1024, help="batch of the paper-network update timing")
+    tr.add_argument("--loop-updates", type=int, default=30, help="updates of the rollout + learner measurement")
     args = parser.parse_args(argv)
+    if args.what == "train":
+        import ddc.bench.train as train
+
+        return train.main(env=args.env, num_envs=args.num_envs, seconds=args.seconds, paper_batch=args.paper_batch,
+                          loop_updates=args.loop_updates)
     if args.what == "score":
         import ddc.bench.score as score
 

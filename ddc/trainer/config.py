@@ -190,13 +190,16 @@ def paper_cfg(**overrides: Any) -> TrainCfg:
 def cpu_cfg(**overrides: Any) -> TrainCfg:
     """The laptop preset (the default): sized from update times measured on this 2-core CPU.
 
-    Measured (``ddc bench train``, torch 2.13 CPU, 2 threads): paper nets at batch 8192 take seconds per
-    update, which would leave no CPU for physics; 256 / 256 wide nets with 101 atoms at batch 512 take
-    tens of ms, so one update per vector step of 32 envs keeps learner and rollout on a par.
+    DESIGN §8's measurements (torch 2.13 CPU, 2 cores, machine idle): paper nets at batch 1024 ≈ 0.36 s per
+    update, 256-wide nets with 101 atoms at batch 256 ≈ 27 ms. ``ddc bench train`` here (machine shared, load
+    ≈ 16): paper nets at batch 1024 4.3 s, 256 / 256 wide with 101 atoms at batch 512 2.0 s — the same order
+    of ratio. So: 256 / 256 wide, 101 atoms, batch 256 (≈ 30 updates/s on an idle machine), one update per
+    vector step of 32 envs (≈ 1000 env steps/s, about what one core's G1 physics gives), a 65k-transition
+    replay (≈ 0.55 GB at the G1's dimensions).
     """
     cfg = TrainCfg(
         net=NetCfg(actor_width=256, critic_width=256, num_atoms=101),
-        sac=SacCfg(batch_size=512, updates_per_step=1.0, buffer_size=32 * 4096),
+        sac=SacCfg(batch_size=256, updates_per_step=1.0, buffer_size=32 * 2048),
         rollout=RolloutCfg(num_envs=32, chunk_steps=8, publish_every=20),
         total_updates=200_000,
         checkpoint_every=2000,

@@ -83,15 +83,18 @@ def test_workers_killed_and_joining_late(tmp_path: pathlib.Path) -> None:
             workers.append(p)
             return p
 
-        w1, w2 = worker("w1", 1), worker("w2", 2)
+        w1 = worker("w1", 1)
+        worker("w2", 2)
         _wait(lambda: all(_workers(run_dir).get(w, {}).get("chunks", 0) > 3 for w in ("w1", "w2")), 240,
               "chunks from both workers")
         assert kill_role(w1, signal.SIGKILL) == -signal.SIGKILL
         _wait(lambda: not _workers(run_dir).get("w1", {}).get("alive", True), 60, "w1's token to vanish")
         after_kill = _workers(run_dir)
         u0, w2_chunks = _updates(run_dir), after_kill["w2"]["chunks"]
-        _wait(lambda: _workers(run_dir).get("w2", {}).get("chunks", 0) > w2_chunks + 10 and _updates(run_dir) > u0 + 20, 240,
-              "training to go on with w2 alone")
+        def going_on() -> bool:
+            return _workers(run_dir).get("w2", {}).get("chunks", 0) > w2_chunks + 10 and _updates(run_dir) > u0 + 20
+
+        _wait(going_on, 240, "training to go on with w2 alone")
         assert _workers(run_dir)["w1"]["lost"] == 0  # only w1's unsent chunk was lost: no gaps in what arrived
 
         # a late worker: weights are published only at the start and on a new worker (publish_every is huge),

@@ -95,10 +95,11 @@ def _filled_learner(device: str, seed: int = 0) -> Learner:
                       action_bound="1.5"), obs_dim=6, critic_dim=9, action_dim=2, device=device, seed=seed)
     rng = np.random.default_rng(seed)
     n = 300
-    learner.observe(obs=rng.normal(size=(n, 6)).astype(np.float32), critic_obs=rng.normal(size=(n, 9)).astype(np.float32),
-                    action=rng.uniform(-1.5, 1.5, (n, 2)).astype(np.float32), reward=rng.normal(size=n).astype(np.float32),
-                    terminated=rng.random(n) < 0.1, next_obs=rng.normal(size=(n, 6)).astype(np.float32),
-                    next_critic_obs=rng.normal(size=(n, 9)).astype(np.float32))
+    def f32(*shape: int) -> np.ndarray:
+        return rng.normal(size=shape).astype(np.float32)
+
+    learner.observe(obs=f32(n, 6), critic_obs=f32(n, 9), action=rng.uniform(-1.5, 1.5, (n, 2)).astype(np.float32),
+                    reward=f32(n), terminated=rng.random(n) < 0.1, next_obs=f32(n, 6), next_critic_obs=f32(n, 9))
     return learner
 
 
