@@ -15,7 +15,7 @@ import dataclasses
 import json
 import pathlib
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 DEFAULT_ENV = "ddc.trainer.env:make_env"
 """The G1 training environment's factory (``MODULE:FACTORY`` returning a `VecEnv`)."""
@@ -162,6 +162,13 @@ class TrainCfg:
     """Stream the curves live to a Rerun viewer (spawned) as well."""
     progress: bool = True
     """Show a tqdm progress bar with ETA on stderr."""
+    probe_every: int = 0
+    """Every this many updates (checked at each logged row), export the actor and score it through the scorer
+    on ``probe_clips`` clips of ``probe_split`` (clean); Perfect goes to curves (``val_perfect``). 0: off."""
+    probe_clips: int = 3
+    """Clips of the validation probe."""
+    probe_split: Literal["train", "val", "test"] = "val"
+    """Split of the validation probe (select on val; report on test)."""
     net: NetCfg = field(default_factory=NetCfg)
     """Networks."""
     sac: SacCfg = field(default_factory=SacCfg)
@@ -172,6 +179,8 @@ class TrainCfg:
     def __post_init__(self) -> None:
         if not self.name or "/" in self.name:
             raise ValueError(f"run name must be a non-empty single path component, got {self.name!r}")
+        if self.probe_every < 0 or self.probe_clips < 1:
+            raise ValueError("probe_every >= 0 and probe_clips >= 1 are required")
         if self.total_updates < 0 or self.checkpoint_every < 1 or self.log_every < 1 or self.plot_every < 1:
             raise ValueError("total_updates >= 0 and checkpoint_every, log_every, plot_every >= 1 are required")
 

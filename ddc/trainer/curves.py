@@ -18,7 +18,7 @@ import numpy.typing as npt
 BASE_COLUMNS = (
     "update", "env_steps", "wall_s", "updates_per_s", "env_steps_per_s", "episodes", "episode_return",
     "episode_length", "critic_loss", "actor_loss", "alpha", "entropy", "q_mean", "policy_version",
-    "chunks_dropped",
+    "chunks_dropped", "val_perfect",
 )  # fmt: skip
 
 

@@ -59,6 +59,8 @@ class TrainState:
     chunks_used: int = 0
     last_row: dict[str, float] = dataclasses.field(default_factory=dict)
     mean_return: float = math.nan
+    extra: dict[str, float] = dataclasses.field(default_factory=dict)
+    """Values callbacks add to the next curves row (e.g. ``val_perfect``)."""
 
     def summary(self) -> str:
         return (f"ddc train {self.cfg.name}: {self.learner.updates} updates, {self.learner.env_steps} env steps, "
@@ -240,7 +242,10 @@ class _Loop:
             "chunks_dropped": float(self.state.chunks_dropped),
             **self.diag,
             **self.window.row(),
+            "val_perfect": math.nan,
+            **self.state.extra,
         }
+        self.state.extra = {}
         self.t_row, self.updates_row, self.steps_row = now, learner.updates, learner.env_steps
         if math.isfinite(row["episode_return"]):
             self.state.mean_return = row["episode_return"]
@@ -395,6 +400,10 @@ def run(cfg: TrainCfg, *, callbacks: Sequence[Callback] = (), stop: threading.Ev
         state.policy_version = int(payload["policy_version"])
         state.mean_return = float(payload["mean_return"])
         log.info("resumed %s at update %d", ckpt, learner.updates)
+    if cfg.probe_every > 0:
+        from ddc.trainer.probe import ValidationProbe
+
+        callbacks = [*callbacks, ValidationProbe(cfg.probe_every, clips=cfg.probe_clips, split=cfg.probe_split)]
     loop = _Loop(state, callbacks, None)
     try:
         if cfg.rollout.workers < 0:

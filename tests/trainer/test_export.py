@@ -78,3 +78,28 @@ def test_ddc_export_writes_a_checkpoints_actor(tmp_path: pathlib.Path) -> None:
     bad = subprocess.run([sys.executable, "-m", "ddc", "export", str(tmp_path / "nope.pt")], capture_output=True,
                          text=True, timeout=120)
     assert bad.returncode == 2 and "does not exist" in bad.stderr
+
+
+def test_validation_probe_exports_the_actor_and_records_perfect(tmp_path: pathlib.Path) -> None:
+    from ddc.trainer.config import TrainCfg
+    from ddc.trainer.probe import ValidationProbe
+    from ddc.trainer.run import TrainState
+
+    calls: list[tuple[str, str, int]] = []
+
+    def fake_score(onnx: pathlib.Path, split: str, clips: int, out: pathlib.Path) -> float:
+        load_policy(str(onnx))  # what the scorer's controller would load, contract and shapes checked
+        calls.append((onnx.name, split, clips))
+        return 40.0
+
+    learner = _g1_learner()
+    state = TrainState(cfg=TrainCfg(runs_dir=tmp_path, name="g"), learner=learner, run_dir=tmp_path / "g",
+                       mean_return=3.5)
+    probe = ValidationProbe(1000, clips=2, score=fake_score)
+    probe(state)
+    learner.updates += 10
+    probe(state)  # same period of 1000 updates: no second probe
+    assert calls == [("probe_000001234.onnx", "val", 2)]
+    assert state.extra == {"val_perfect": 40.0}
+    rows = (tmp_path / "g" / "probe" / "probe.csv").read_text().splitlines()
+    assert rows == ["update,env_steps,train_reward,val_perfect", "1234,0,3.5,40"]

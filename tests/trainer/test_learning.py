@@ -20,6 +20,7 @@ def test_pendulum_balance_is_learned_within_a_bounded_number_of_updates(tmp_path
     untrained = run(pendulum_cfg(tmp_path, name="untrained", total_updates=0)).learner
     assert evaluate(untrained, PENDULUM_ENV) < 50.0  # the task is not solved by the initial actor
     ret = evaluate(state.learner, PENDULUM_ENV)
+    print(f"pendulum balance: deterministic return {ret:.1f} after {UPDATES} updates")
     assert ret >= SOLVED_RETURN, f"deterministic return {ret:.1f} after {UPDATES} updates"
     # the run folder has what it promises
     run_dir = tmp_path / "pend"
