@@ -192,8 +192,12 @@ class TrainCfg:
 
 def paper_cfg(**overrides: Any) -> TrainCfg:
     """The paper's configuration (Appendix "Training Hyperparameters"): 8192 envs, batch 8192, 4 updates per
-    env step, 512 / 768 wide nets, 501 atoms on [-20, 20], replay 384 per env, 4e5 iterations."""
-    return dataclasses.replace(TrainCfg(device="cuda"), **overrides)
+    env step, 512 / 768 wide nets, 501 atoms on [-20, 20], replay 384 per env, 4e5 iterations, on CUDA.
+
+    Chunks of one vector step: 8192 envs x (463 + 593) floats is ~35 MB of observations per step already.
+    """
+    cfg = TrainCfg(device="cuda", rollout=RolloutCfg(chunk_steps=1))
+    return dataclasses.replace(cfg, **overrides)
 
 
 def cpu_cfg(**overrides: Any) -> TrainCfg:
