@@ -224,9 +224,10 @@ def run_worker(cfg: WorkerCfg, session: Any, stop: threading.Event | None = None
     lock = threading.Lock()
 
     def on_weights(msg: PolicyWeights) -> None:
+        # the latest arrival wins, even with a lower version: a learner resumed from an older checkpoint
+        # publishes lower versions than this worker has seen
         with lock:
-            if latest[0] is None or msg.version >= latest[0].version:
-                latest[0] = msg
+            latest[0] = msg
         got.set()
 
     def on_trainer(role: str, id: str, alive: bool) -> None:
@@ -250,6 +251,7 @@ def run_worker(cfg: WorkerCfg, session: Any, stop: threading.Event | None = None
             first = latest[0]
         assert first is not None
         actor = PolicyActor(first, seed=cfg.seed)
+        loaded = first
         stats.weights_received = 1
         print(f"worker {cfg.id}: got weights version {first.version} (update {first.update})", flush=True)
         obs, cobs = env.reset(cfg.seed)
@@ -258,8 +260,9 @@ def run_worker(cfg: WorkerCfg, session: Any, stop: threading.Event | None = None
         while not stop.is_set():
             with lock:
                 newest = latest[0]
-            if newest is not None and newest.version > actor.version:
+            if newest is not None and newest is not loaded:
                 actor.load(newest)
+                loaded = newest
                 stats.weights_received += 1
             version = actor.version
             for _ in range(cfg.chunk_steps):
