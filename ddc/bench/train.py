@@ -72,7 +72,8 @@ def env_rate(env_spec: str, num_envs: int, seconds: float) -> tuple[float, int]:
 
 
 def loop_rate(env_spec: str, num_envs: int, updates: int) -> tuple[float, float]:
-    """(env steps/s, updates/s) of the in-process training loop (cpu preset) on ``env_spec``."""
+    """(env steps/s, updates/s) of the in-process training loop (cpu preset) on ``env_spec``: the rates of the
+    second half of the updates (the run's second curves row), so start-up and replay warm-up are left out."""
     import tempfile
 
     from ddc.trainer.rollout import make_env
@@ -85,13 +86,11 @@ def loop_rate(env_spec: str, num_envs: int, updates: int) -> tuple[float, float]
         base = cpu_cfg()
         cfg = dataclasses.replace(
             base, runs_dir=__import__("pathlib").Path(tmp), name="bench", progress=False, total_updates=updates,
-            log_every=max(1, updates), checkpoint_every=max(1, updates), plot_every=10**6,
+            log_every=max(1, updates // 2), checkpoint_every=max(1, updates), plot_every=10**6,
             sac=dataclasses.replace(base.sac, learning_starts=1, action_bound=bound),
             rollout=dataclasses.replace(base.rollout, env=env_spec, num_envs=num_envs, workers=-1))
-        t0 = time.perf_counter()
         state = run(cfg)
-        dt = time.perf_counter() - t0
-    return state.learner.env_steps / dt, state.learner.updates / dt
+    return state.last_row["env_steps_per_s"], state.last_row["updates_per_s"]
 
 
 def _default_env() -> str:
