@@ -21,6 +21,8 @@ VERBS: dict[str, tuple[str, str]] = {
     "bridge": ("ddc.deploy.cli", "the real robot: its DDS rt/lowstate|rt/lowcmd to Zenoh and back"),
     "op": ("ddc.deploy.op_cli", "operator commands: start, stop, damp, estop, band-on/off (or keyboard)"),
     "view": ("ddc.scorer.viewer.cli", "live Rerun view of a robot stream"),
+    "train": ("ddc.trainer.cli", "FastSAC learner (`ddc train`) and rollout workers (`ddc train worker`)"),
+    "export": ("ddc.deploy.export_cli", "export a training checkpoint to an ONNX actor with the controller's contract"),
     "motions": ("ddc.motions.cli", "build, inspect and load the stratified single-leg motion set"),
     "score": ("ddc.scorer.cli", "score policies on the benchmark; checkpoint sweeps; distributed scoring"),
     "check": ("ddc.tools.check", "numerical self-checks (e.g. `ddc check com`)"),

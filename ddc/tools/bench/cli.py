@@ -60,10 +60,27 @@ class DdsBenchCfg:
     """Length of each latency run (s)."""
 
 
+@dataclass(frozen=True, kw_only=True)
+class TrainBenchCfg:
+    """Learner updates/s (cpu preset, paper nets) and env steps/s, as ratios to raw mj_step."""
+
+    env: Annotated[str, verbs.DOC_DEFAULT] = ""
+    """VecEnv factory MODULE:FACTORY (default: the G1 training env)."""
+    num_envs: int = 32
+    """Envs K of the rollout measurement."""
+    seconds: float = 3.0
+    """Length of the rollout measurement (s)."""
+    paper_batch: int = 1024
+    """Batch of the paper-network update timing."""
+    loop_updates: int = 30
+    """Updates of the rollout + learner measurement."""
+
+
 SUBCOMMANDS: dict[str, tuple[type, str]] = {
     "model": (ModelBenchCfg, "raw mj_step rate, dynamic-CoM, CRC, LowState encode/decode"),
     "loop": (LoopBenchCfg, "LowState→LowCmd latency over Zenoh; lockstep ticks/s for K envs"),
     "score": (ScoreBenchCfg, "wall time to score the test split vs its physics-only lower bound"),
+    "train": (TrainBenchCfg, "learner updates/s and env steps/s vs raw mj_step"),
     "dds": (DdsBenchCfg, "LowState→LowCmd latency through ddc bridge (DDS) vs the Zenoh path"),
 }
 
@@ -81,6 +98,11 @@ def main(argv: list[str]) -> int:
 
         return score.main(policy=cfg.policy, envs=cfg.envs, workers=cfg.workers, limit=cfg.limit,
                           motions=cfg.motions)
+    if what == "train":
+        import ddc.tools.bench.train as train
+
+        return train.main(env=cfg.env, num_envs=cfg.num_envs, seconds=cfg.seconds, paper_batch=cfg.paper_batch,
+                          loop_updates=cfg.loop_updates)
     if what == "dds":
         import ddc.tools.bench.dds as dds
 
