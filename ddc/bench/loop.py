@@ -166,7 +166,7 @@ def controller_compute(policy: str) -> float:
     """Seconds per controller step (validate + observation + policy + LowCmd) for one env, in process."""
     from ddc.controller.core import ControllerCore
     from ddc.controller.policies import load_policy
-    from ddc.controller.reference import Reference
+    from ddc.motions.reference import Reference
     from ddc.sim_worker.env import SimEnv
 
     env = SimEnv()

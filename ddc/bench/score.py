@@ -15,52 +15,41 @@ from ddc.bench.timing import table
 
 
 def tick_stages(policy: str, envs: int, motions: str = "", ticks: int = 60) -> dict[str, float]:
-    """Seconds per lockstep tick of each stage of the scoring path for ``envs`` envs, run in this process
-    (the same code the sim worker, the controller and the trial runner run, without Zenoh between them),
-    the robots playing the first test clip from its first frame."""
-    import numpy as np
-
+    """Seconds per lockstep tick of each stage of the scoring path for ``envs`` envs, run in this process:
+    the cores the sim worker and the controller run (`SimBatch`, `LockstepLoop`), with the codec between
+    them but no Zenoh, the robots playing the first test clip from its first frame."""
     from ddc.controller.config import ControlCfg
-    from ddc.controller.node import make_core
-    from ddc.controller.reference import resolve_reference
-    from ddc.schemas import codec, crc
+    from ddc.controller.loops import lockstep_loop
+    from ddc.motions.dataset import episode_data
+    from ddc.schemas import codec
     from ddc.schemas.messages import LowCmdBatch, LowStateBatch, SimTruthBatch
     from ddc.scorer.clips import split_clips
-    from ddc.scorer.runner import clip_episode
-    from ddc.sim_worker.config import SimCfg
-    from ddc.sim_worker.env import SimEnv, truth_rows
-    from ddc.sim_worker.node import env_cfg, lowstate_batch
+    from ddc.scorer.runner import episode_message
+    from ddc.sim_worker.batch import SimBatch
+    from ddc.sim_worker.config import SimCfg, env_cfg
 
     clip = split_clips("test", motions or None)[0].clip_id
-    ep, ref = clip_episode(clip, motions or None), resolve_reference(clip, motions or None)
-    sims = [SimEnv(env_cfg(SimCfg(mode="lockstep"))) for _ in range(envs)]
-    core = make_core(ControlCfg(mode="lockstep", policy=policy), envs)
-    for i, env in enumerate(sims):
-        env.reset(ep.init_qpos, ep.init_qvel)
-        core.on_lowstate(0.0, env.lowstate(), env=i)
-        core.start_episode(0.0, i, ref, skip_ramp=True)
+    ep = episode_data(clip, motions or None)
+    sims = SimBatch(env_cfg(SimCfg(mode="lockstep")), envs)
+    loop = lockstep_loop(ControlCfg(mode="lockstep", policy=policy, motions=motions))
+    for i in range(envs):
+        msg = episode_message(ep, env=i, seed=0, episode_id=f"bench#{i}")
+        sims.reset(i, msg.init_qpos, msg.init_qvel, episode_id=msg.episode_id)
+        loop.on_episode(msg)
     names = ("sim: state + truth messages", "controller: decode, policy, LowCmds", "sim: decode, apply, physics",
              "trial runner: decode truth")
     spent = dict.fromkeys(names, 0.0)
-    epochs = [0] * envs
-    for n in range(ticks):
-        now = 0.02 * (n + 1)
+    for _ in range(ticks):
         t0 = time.perf_counter()
-        truth = codec.encode(truth_rows(sims))
-        state = codec.encode(lowstate_batch(sims, epochs))
+        truth = codec.encode(sims.truth())
+        state = codec.encode(sims.lowstate())
         t1 = time.perf_counter()
-        batch = codec.decode(state, LowStateBatch)
-        states = batch.unbatch()
-        crc.crc_ok(batch)
-        for i, st in enumerate(states):
-            core.on_lowstate(now, st, env=i, crc_checked=True)
-        cmds = core.step(now, stamps=[np.asarray(st.reserve, np.uint32) for st in states], with_crc=False)
-        wire = codec.encode(crc.with_crc(LowCmdBatch.from_messages([c for c in cmds if c is not None])))
+        answer = loop.on_states(codec.decode(state, LowStateBatch))
+        if answer is None or answer.cmds is None:
+            raise RuntimeError("the controller core did not answer the bench's state batch")
+        wire = codec.encode(answer.cmds)
         t2 = time.perf_counter()
-        msg = codec.decode(wire, LowCmdBatch)
-        crc.crc_ok(msg)
-        for env, cmd in zip(sims, msg.unbatch()):
-            env.control_tick(cmd, crc_checked=True)
+        sims.step(codec.decode(wire, LowCmdBatch))
         t3 = time.perf_counter()
         codec.decode(truth, SimTruthBatch).unbatch()
         t4 = time.perf_counter()

@@ -77,8 +77,8 @@ import pinocchio as pin
 from ddc.controller.dyncom import DOUBLE_SUPPORT_BAND, SOLE_FRAMES
 from ddc.controller.estimator import EstimatorCfg, ProprioEstimator, cross3
 from ddc.controller.policies import StepInput
-from ddc.controller.reference import FPS, Reference
 from ddc.controller.safety import MotorTargets
+from ddc.motions.reference import FPS, Reference
 from ddc.robot import feet, g1, kinematics
 
 Array = npt.NDArray[np.float64]

@@ -18,8 +18,8 @@ import numpy.typing as npt
 from ddc.controller.noise import NoiseCfg, ObservationNoise
 from ddc.controller.obs import ObservationBuilder, Proprio
 from ddc.controller.policies import Policy, StepInput
-from ddc.controller.reference import Reference
 from ddc.controller.safety import Mode, MotorTargets, SafetyCfg, SafetyMachine
+from ddc.motions.reference import Reference
 from ddc.robot import g1
 from ddc.schemas import crc
 from ddc.schemas.build import lowcmd_from_targets
@@ -115,9 +115,6 @@ class ControllerCore:
         slot.safety.on_state(now, slot.proprio.q, slot.proprio.quat)
         return True
 
-    def on_undecodable(self) -> None:
-        self.drops.undecodable += 1
-
     def start_episode(self, now: float, env: int, reference: Reference, *, start_frame: int = 0,
                       episode_id: str = "", skip_ramp: bool = True, seed: int = 0) -> None:
         """A new episode: new reference, previous action cleared, policy (re)started."""
@@ -137,8 +134,31 @@ class ControllerCore:
         slot.safety.reset(now, skip_ramp=skip_ramp)
 
     def start(self, now: float) -> None:
+        """Operator ``start``: every env ramps to the default pose, then runs the policy."""
         for slot in self.slots:
             slot.safety.start(now)
+
+    def stop(self, now: float) -> None:
+        """Operator ``stop``: every env leaves the policy (see `SafetyMachine.stop`)."""
+        for slot in self.slots:
+            slot.safety.stop(now)
+
+    def mode(self, env: int = 0) -> Mode:
+        """The safety mode of env ``env``."""
+        return self.slots[env].safety.mode
+
+    def tick_safety(self, now: float, env: int = 0) -> Mode:
+        """Advance env ``env``'s safety machine to ``now`` (stale-state detection, ramp end) without a
+        control step; its mode then."""
+        return self.slots[env].safety.tick(now)
+
+    def faults(self, env: int = 0) -> dict[str, int]:
+        """Faults of env ``env`` so far, by kind."""
+        return dict(self.slots[env].safety.faults)
+
+    def transitions(self, env: int = 0) -> list[tuple[float, str, str]]:
+        """Mode transitions of env ``env`` so far: (time, from, to)."""
+        return list(self.slots[env].safety.transitions)
 
     # -- output ---------------------------------------------------------------------------------
     def step(self, now: float, *, run_policy: bool = True,
@@ -186,6 +206,3 @@ class ControllerCore:
 
     def modes(self) -> list[str]:
         return [slot.safety.mode.value for slot in self.slots]
-
-    def actions_of(self, env: int) -> npt.NDArray[np.float64]:
-        return self.slots[env].builder.prev_action

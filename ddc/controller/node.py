@@ -25,15 +25,11 @@ import numpy as np
 
 from ddc.controller.config import ControlCfg
 from ddc.controller.core import ControllerCore
-from ddc.controller.noise import noise_cfg
-from ddc.controller.policies import load_policy
-from ddc.controller.reference import Reference, resolve_reference
-from ddc.controller.safety import Mode, SafetyCfg
+from ddc.controller.loops import Answer, RealtimeLoop, control_status, lockstep_loop, make_core
+from ddc.motions.reference import resolve_reference
 from ddc.runtime.role import stop_event
 from ddc.runtime.topics import Node
-from ddc.schemas import crc
-from ddc.schemas.build import LOCKSTEP_EPOCH_WORD, lockstep_stamp
-from ddc.schemas.messages import ControlStatus, Episode, LowCmdBatch, LowState, LowStateBatch, Operator
+from ddc.schemas.messages import Episode, LowState, LowStateBatch, Operator
 
 log = logging.getLogger("ddc.control")
 
@@ -67,12 +63,6 @@ class ControlStats:
         )
 
 
-def make_core(cfg: ControlCfg, num_envs: int, reference: Reference | None = None) -> ControllerCore:
-    safety = SafetyCfg(ramp_time=cfg.ramp_time, stale_periods=cfg.stale_periods, max_tilt=cfg.max_tilt)
-    return ControllerCore(policy=load_policy(cfg.policy), num_envs=num_envs, safety_cfg=safety,
-                          reference=reference, noise=noise_cfg(cfg.noise) if cfg.protocol == "noisy" else None)
-
-
 def run(cfg: ControlCfg, session: Any, *, stop: threading.Event | None = None) -> ControlStats:
     """Run the loop on an open Zenoh session until ``stop``, ``cfg.duration`` or an operator shutdown."""
     stop = stop_event(stop)
@@ -85,197 +75,100 @@ def run(cfg: ControlCfg, session: Any, *, stop: threading.Event | None = None) -
         node.close()
 
 
-_FAULTS = ("stale_state", "tilt", "bad_action")
-
-
-def control_status(core: ControllerCore, stats: ControlStats, now: float, env: int = 0) -> ControlStatus:
-    """The status message of env ``env``."""
-    slot = core.slots[env]
-    sm = slot.safety
-    fault_time = next((t for t, _, to in reversed(sm.transitions) if to == "damping"), -1.0) if sm.fault else -1.0
-    d = core.drops
-    return ControlStatus(
-        time=float(now),
-        mode=sm.mode.value,
-        fault=sm.fault.value if sm.fault else "",
-        fault_time=float(fault_time),
-        last_state_time=-1.0 if sm.last_state_time is None else float(sm.last_state_time),
-        fault_counts=np.array([sm.faults.get(f, 0) for f in _FAULTS], np.int64),
-        state_drops=np.array([d.undecodable, d.crc, d.non_finite, d.bad_quaternion], np.int64),
-        states_received=stats.states_received,
-        commands_sent=core.commands_sent,
-        policy_steps=core.policy_steps,
-        frame=int(slot.frame),
-        episode_id=slot.episode_id,
-    )
-
-
 def _finish(stats: ControlStats, core: ControllerCore, node: Node, t0: float) -> ControlStats:
     stats.wall_time = time.perf_counter() - t0
     stats.commands_sent = core.commands_sent
     stats.policy_steps = core.policy_steps
     stats.state_drops = {k: v for k, v in vars(core.drops).items() if v}
     stats.undecodable = node.drop_counts
-    stats.faults = dict(core.slots[0].safety.faults)
-    stats.transitions = list(core.slots[0].safety.transitions)
+    stats.faults = core.faults(0)
+    stats.transitions = core.transitions(0)
     stats.final_mode = ",".join(core.modes())
     return stats
 
 
+def _drain(inbox: queue.SimpleQueue[Any], timeout: float) -> list[Any]:
+    """Everything in the inbox, waiting up to ``timeout`` for the first message."""
+    try:
+        batch = [inbox.get(timeout=timeout)]
+    except queue.Empty:
+        return []
+    while True:
+        try:
+            batch.append(inbox.get_nowait())
+        except queue.Empty:
+            return batch
+
+
 def _run_realtime(cfg: ControlCfg, node: Node, stop: threading.Event) -> ControlStats:
-    reference = resolve_reference(cfg.clip, cfg.motions or None)
-    core = make_core(cfg, 1, reference)
+    loop = RealtimeLoop(make_core(cfg, 1, resolve_reference(cfg.clip, cfg.motions or None)),
+                        lambda clip: resolve_reference(clip, cfg.motions or None), autostart=cfg.autostart)
+    core = loop.core
     stats = ControlStats(mode="realtime")
     inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
     node.subscribe("lowstate", inbox.put)
     node.subscribe("operator", inbox.put)
     node.subscribe("episode", inbox.put)
     node.declare_alive("control", cfg.robot_name)  # after subscribing: alive means listening
-    period = core.safety_cfg.control_period
     t0 = time.perf_counter()
-    last_policy = -np.inf
-    started = False
     next_report = cfg.report_every
     while not stop.is_set():
-        try:
-            first = inbox.get(timeout=0.002)
-        except queue.Empty:
-            first = None
-        # a realtime loop answers the newest state only: states that queued up while it was busy are
-        # superseded (counted), so a hiccup never turns into a growing backlog of latency
-        batch = [] if first is None else [first]
-        while True:
-            try:
-                batch.append(inbox.get_nowait())
-            except queue.Empty:
-                break
-        states = [m for m in batch if isinstance(m, LowState)]
-        stats.states_received += len(states)
-        stats.superseded += max(0, len(states) - 1)
-        msg: Any = states[-1] if states else None
+        batch = _drain(inbox, 0.002)
+        state = loop.on_states([m for m in batch if isinstance(m, LowState)])
         now = time.perf_counter() - t0
-        stamp = None
-        shutdown = False
-        for other in (m for m in batch if not isinstance(m, LowState)):
-            if isinstance(other, Operator):
-                if other.action == "start":
-                    core.start(now)
-                elif other.action == "stop":
-                    for slot in core.slots:
-                        slot.safety.stop(now)
-                elif other.action == "shutdown":
-                    shutdown = True
-            elif isinstance(other, Episode):
-                core.start_episode(now, 0, resolve_reference(other.clip_id, cfg.motions or None),
-                                   start_frame=other.start_frame, episode_id=other.episode_id, skip_ramp=False)
-        if shutdown:
+        if not loop.on_control(now, [m for m in batch if not isinstance(m, LowState)]):
             break
-        if isinstance(msg, LowState):
-            core.on_lowstate(now, msg)
-            stamp = lockstep_stamp(int(msg.tick), 0)
-        if cfg.autostart and not started and core.slots[0].safety.mode is Mode.HOLD:
-            core.start(now)
-            started = True
-        mode_before = core.slots[0].safety.mode
-        core.slots[0].safety.tick(now)
-        due = now - last_policy >= period - 1e-4
-        if isinstance(msg, LowState) or core.slots[0].safety.mode is not mode_before or due:
-            c0 = time.perf_counter()
-            cmds = core.step(now, run_policy=due, stamps=None if stamp is None else [stamp])
-            if due:
-                last_policy = now
-                stats.compute_us.append((time.perf_counter() - c0) * 1e6)
-                core.drops.undecodable = sum(node.drop_counts.values())
-                node.publish("control_status", control_status(core, stats, now))
-            if cmds[0] is not None:
-                node.publish("lowcmd", cmds[0])
+        out = loop.step(now, state)
+        if out.policy_ran:
+            stats.compute_us.append(out.compute_us)
+            core.drops.undecodable = sum(node.drop_counts.values())
+            node.publish("control_status", control_status(core, loop.states_received, now))
+        if out.cmd is not None:
+            node.publish("lowcmd", out.cmd)
         if cfg.report_every and now >= next_report:
             next_report += cfg.report_every
-            log.info("mode %s  states %d  commands %d  drops %s", core.modes()[0], stats.states_received,
+            log.info("mode %s  states %d  commands %d  drops %s", core.modes()[0], loop.states_received,
                      core.commands_sent, vars(core.drops))
         if cfg.duration and now >= cfg.duration:
             break
+    stats.states_received, stats.superseded = loop.states_received, loop.superseded
     return _finish(stats, core, node, t0)
 
 
 def _run_lockstep(cfg: ControlCfg, node: Node, stop: threading.Event) -> ControlStats:
+    loop = lockstep_loop(cfg)
     stats = ControlStats(mode="lockstep")
     inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
     node.subscribe("lowstate_batch", inbox.put)
     node.subscribe("episode", inbox.put)
     node.subscribe("operator", inbox.put)
     node.declare_alive("control", cfg.robot_name)  # after subscribing: alive means listening
-    core: ControllerCore | None = None
-    episodes_seen: dict[int, int] = {}
-    # (epoch it starts, episode) per env: an episode is applied with the first state of its epoch, never
-    # to a state of the episode before it (whose commands the sim worker drops as stale anyway)
-    pending_episodes: dict[int, list[tuple[int, Episode]]] = {}
-    waiting: LowStateBatch | None = None
     t0 = time.perf_counter()
-    sim_time = 0.0
 
-    def answer(batch: LowStateBatch) -> bool:
-        """Answer a state batch; False if an episode it depends on has not arrived yet."""
-        nonlocal core, sim_time
-        k = batch.k
-        if core is None or core.num_envs != k:
-            core = make_core(cfg, k)
-        epochs = batch.reserve[:, LOCKSTEP_EPOCH_WORD]
-        if any(int(epochs[i]) > episodes_seen.get(i, 0) for i in range(k)):
-            return False
-        states = batch.unbatch()
-        now = sim_time
-        crc_good = crc.crc_ok(batch)  # one vectorized CRC for the K states
-        for i, st in enumerate(states):
-            if crc_good[i]:
-                core.on_lowstate(now, st, env=i, crc_checked=True)
-            else:
-                core.drops.crc += 1
-        for env, queued in pending_episodes.items():
-            if env >= k:
-                continue
-            state_epoch = int(epochs[env])
-            due = [ep for epoch, ep in queued if epoch == state_epoch]
-            if due:
-                ep = due[-1]
-                core.start_episode(now, env, resolve_reference(ep.clip_id, cfg.motions or None),
-                                   start_frame=ep.start_frame, episode_id=ep.episode_id, skip_ramp=True,
-                                   seed=int(ep.seed))
-            queued[:] = [(epoch, ep) for epoch, ep in queued if epoch > state_epoch]
-        c0 = time.perf_counter()
-        cmds = core.step(now, stamps=[np.asarray(st.reserve, np.uint32) for st in states], with_crc=False)
-        stats.compute_us.append((time.perf_counter() - c0) * 1e6)
-        sim_time += core.safety_cfg.control_period
-        core.drops.undecodable = sum(node.drop_counts.values())
-        node.publish("control_status", control_status(core, stats, now))
-        if all(c is not None for c in cmds):
-            batch_out = LowCmdBatch.from_messages([c for c in cmds if c is not None])
-            node.publish("lowcmd_batch", crc.with_crc(batch_out))
-        return True
+    def publish(answer: Answer | None) -> None:
+        if answer is None or loop.core is None:
+            return
+        loop.core.drops.undecodable = sum(node.drop_counts.values())
+        node.publish("control_status", control_status(loop.core, stats.states_received, answer.now))
+        if answer.cmds is not None:
+            node.publish("lowcmd_batch", answer.cmds)
 
     while not stop.is_set():
         try:
             msg = inbox.get(timeout=0.1)
         except queue.Empty:
-            if cfg.duration and time.perf_counter() - t0 >= cfg.duration:
-                break
-            continue
+            msg = None
         if isinstance(msg, Episode):
-            episodes_seen[msg.env] = episodes_seen.get(msg.env, 0) + 1
-            pending_episodes.setdefault(msg.env, []).append((episodes_seen[msg.env], msg))
-            if waiting is not None and answer(waiting):
-                waiting = None
+            publish(loop.on_episode(msg))
         elif isinstance(msg, LowStateBatch):
             stats.states_received += 1
-            waiting = None if answer(msg) else msg
+            publish(loop.on_states(msg))
         elif isinstance(msg, Operator):
             if msg.action == "shutdown":
                 break
-            if msg.action == "reset" and core is not None:  # the worker resets every env: a new epoch
-                for i in range(core.num_envs):
-                    episodes_seen[i] = episodes_seen.get(i, 0) + 1
+            if msg.action == "reset":
+                loop.on_reset_all()
         if cfg.duration and time.perf_counter() - t0 >= cfg.duration:
             break
-    if core is None:
-        core = make_core(cfg, 1)
-    return _finish(stats, core, node, t0)
+    stats.compute_us = loop.compute_us
+    return _finish(stats, loop.core or make_core(cfg, 1), node, t0)

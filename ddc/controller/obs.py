@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from ddc.controller.reference import FUTURE_OFFSETS, Reference
+from ddc.motions.reference import FUTURE_OFFSETS, Reference
 from ddc.robot import g1
 
 GRAVITY = 9.81

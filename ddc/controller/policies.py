@@ -20,8 +20,8 @@ import numpy.typing as npt
 
 from ddc.controller.contract import check_contract
 from ddc.controller.obs import Proprio
-from ddc.controller.reference import Reference
 from ddc.controller.safety import MotorTargets
+from ddc.motions.reference import Reference
 from ddc.robot import g1
 
 

@@ -2,7 +2,9 @@
 
 - `clip`: the clip format (npz, v1), `load_clip`, `Clip` (derived quantities by forward kinematics),
   `MotionError`;
-- `dataset`: `build` (cached), `MotionSet` / `open_motion_set`, `reference_for_clip`, `episode_data`;
+- `dataset`: `build` (cached), `MotionSet` / `open_motion_set`, `reference_for_clip`, `episode_data` (the one
+  episode type, `ClipEpisode`);
+- `reference`: `Reference`, what a controller tracks (`Clip.reference()`), and `resolve_reference`;
 - `ams`: `load_ams` for AMS-format pickles (resampled to 50 Hz);
 - `splits`: the leak-free 720 / 90 / 90 split;
 - `classes`: the 3 × 3 pose classes and their bin edges;
@@ -21,8 +23,17 @@ if TYPE_CHECKING:  # the real names for the type checker; at run time `__getattr
     from ddc.motions.classes import CLASS_NAMES, classify
     from ddc.motions.clip import Clip, Derived, FrameReference, MotionError, load_clip
     from ddc.motions.config import GeneratorCfg, MotionsCfg
-    from ddc.motions.dataset import ClipEntry, MotionSet, build, episode_data, open_motion_set, reference_for_clip
+    from ddc.motions.dataset import (
+        ClipEntry,
+        ClipEpisode,
+        MotionSet,
+        build,
+        episode_data,
+        open_motion_set,
+        reference_for_clip,
+    )
     from ddc.motions.generator import generate_clip
+    from ddc.motions.reference import Reference, resolve_reference
     from ddc.motions.splits import assign_splits
 
 _EXPORTS = {
@@ -32,6 +43,9 @@ _EXPORTS = {
     "MotionError": "ddc.motions.clip",
     "load_clip": "ddc.motions.clip",
     "ClipEntry": "ddc.motions.dataset",
+    "ClipEpisode": "ddc.motions.dataset",
+    "Reference": "ddc.motions.reference",
+    "resolve_reference": "ddc.motions.reference",
     "MotionSet": "ddc.motions.dataset",
     "build": "ddc.motions.dataset",
     "open_motion_set": "ddc.motions.dataset",
@@ -50,22 +64,24 @@ __all__ = [
     "CLASS_NAMES",
     "Clip",
     "ClipEntry",
+    "ClipEpisode",
     "Derived",
     "FrameReference",
     "GeneratorCfg",
     "MotionError",
     "MotionSet",
     "MotionsCfg",
+    "Reference",
     "assign_splits",
     "build",
     "classify",
     "episode_data",
-    "episode_for_clip",
     "generate_clip",
     "load_ams",
     "load_clip",
     "open_motion_set",
     "reference_for_clip",
+    "resolve_reference",
 ]
 
 
@@ -73,10 +89,3 @@ def __getattr__(name: str) -> Any:
     if name in _EXPORTS:
         return getattr(importlib.import_module(_EXPORTS[name]), name)
     raise AttributeError(f"module 'ddc.motions' has no attribute {name!r}")
-
-
-def episode_for_clip(clip_id: str, motions_dir: str | None = None) -> Any:
-    """The scorer's `EpisodeData` of a clip (`dataset.episode_data`)."""
-    from ddc.motions.dataset import episode_data
-
-    return episode_data(clip_id, motions_dir)

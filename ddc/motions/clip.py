@@ -35,6 +35,7 @@ from typing import Any, Literal, overload
 import numpy as np
 import numpy.typing as npt
 
+from ddc.motions.reference import Reference
 from ddc.robot import g1
 
 Array = npt.NDArray[np.float64]
@@ -134,13 +135,13 @@ class Clip:
         return derive(self)
 
     @overload
-    def reference(self, frame: None = None) -> Any: ...
+    def reference(self, frame: None = None) -> Reference: ...
 
     @overload
     def reference(self, frame: int) -> FrameReference: ...
 
-    def reference(self, frame: int | None = None) -> Any:
-        """With no frame, the controller's `ddc.controller.reference.Reference` of the whole clip; with
+    def reference(self, frame: int | None = None) -> Reference | FrameReference:
+        """With no frame, the `Reference` of the whole clip (what a controller tracks); with
         ``frame``, the `FrameReference` of that frame (clamped to the clip: the motion holds its first /
         last frame beyond the ends, as a look-ahead needs)."""
         if frame is not None:
@@ -148,8 +149,6 @@ class Clip:
             return FrameReference(joint_pos=self.joint_pos[k].copy(), joint_vel=self.derived.joint_vel[k].copy(),
                                   root_quat=self.root_quat[k].copy(), support=self.support[k].astype(np.float64),
                                   root_pos=self.root_pos[k].copy())
-        from ddc.controller.reference import Reference
-
         return Reference(joint_pos=self.joint_pos.copy(), joint_vel=self.derived.joint_vel.copy(),
                          root_quat=self.root_quat.copy(), root_pos=self.root_pos.copy(),
                          support=self.support.astype(np.float64), clip_id=self.clip_id, ss_window=self.ss_window)

@@ -21,13 +21,15 @@ import pathlib
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
+import numpy.typing as npt
 
 from ddc.motions import classes
 from ddc.motions.clip import Clip, MotionError, clip_from_pinocchio, load_clip
-from ddc.motions.config import GENERATOR_VERSION, GeneratorCfg, MotionsCfg, cache_root
+from ddc.motions.config import GENERATOR_VERSION, GeneratorCfg, MotionsCfg
+from ddc.motions.reference import Reference
 from ddc.motions.splits import assign_splits
 
 MANIFEST = "manifest.json"
@@ -236,30 +238,38 @@ def open_motion_set(path: str | pathlib.Path | None = None, *, build_missing: bo
     return _open_cached(str(pathlib.Path(path).resolve()))
 
 
-def reference_for_clip(clip_id: str, motions_dir: str | None = None) -> Any:
-    """The controller's `Reference` of a clip (the one loader every role uses)."""
+def reference_for_clip(clip_id: str, motions_dir: str | None = None) -> Reference:
+    """The `Reference` of a clip that a controller tracks (the one loader every role uses)."""
     return open_motion_set(motions_dir).clip(clip_id).reference()
 
 
 @dataclass(frozen=True)
-class EpisodeData:
-    """What an episode needs of a clip: initial state and the reference keypoints."""
+class ClipEpisode:
+    """What an episode needs of a clip: its initial state, support side and the reference keypoints
+    (the one episode type: the scorer's trials, ``ddc bench`` and the trainer use it)."""
 
     clip_id: str
     clip_class: str
-    support_side: str
-    init_qpos: Any
-    init_qvel: Any
-    ref_keypoint_pos: Any
+    """Pose class, e.g. ``P1F2``."""
+    support_side: Literal["left", "right"]
+    init_qpos: npt.NDArray[np.float64]
+    """(36,) MuJoCo qpos of the clip's first frame."""
+    init_qvel: npt.NDArray[np.float64]
+    """(35,) MuJoCo qvel of the clip's first frame."""
+    ref_keypoint_pos: npt.NDArray[np.float64]
+    """(T, 12, 3) reference keypoints, world frame."""
     ss_window: tuple[int, int]
+    """[start, end) frames of the single-support window."""
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.ref_keypoint_pos.shape[0])
 
 
-def episode_data(clip_id: str, motions_dir: str | None = None) -> EpisodeData:
+def episode_data(clip_id: str, motions_dir: str | None = None) -> ClipEpisode:
+    """The `ClipEpisode` of a clip of the motion set at ``motions_dir`` (default: the built set)."""
     clip = open_motion_set(motions_dir).clip(clip_id)
-    return EpisodeData(clip_id=clip_id, clip_class=clip.clip_class, support_side=clip.side, init_qpos=clip.qpos(0),
-                       init_qvel=clip.qvel(0), ref_keypoint_pos=clip.derived.keypoint_pos,
-                       ss_window=clip.ss_window)
-
-
-def cache_dir() -> pathlib.Path:
-    return cache_root() / "motions"
+    return ClipEpisode(clip_id=clip_id, clip_class=clip.clip_class, support_side=clip.side,
+                       init_qpos=np.asarray(clip.qpos(0), np.float64), init_qvel=np.asarray(clip.qvel(0), np.float64),
+                       ref_keypoint_pos=np.asarray(clip.derived.keypoint_pos, np.float64),
+                       ss_window=(int(clip.ss_window[0]), int(clip.ss_window[1])))

@@ -27,6 +27,15 @@ NUM_DOF = 29
 NUM_MOTORS = 35
 """Motor slots in the unitree_hg LowCmd / LowState messages (29–34 unused)."""
 
+CONTROL_PERIOD = 0.02
+"""Control period (s): the policy's 50 Hz tick, one frame of a motion clip, one lockstep tick."""
+CONTROL_HZ = 50
+"""Control (and motion-clip) rate, 1 / `CONTROL_PERIOD`."""
+PHYSICS_PERIOD = 0.005
+"""Physics timestep of the lockstep plant (s): 4 MuJoCo steps per control tick."""
+GRAVITY = 9.81
+"""Gravitational acceleration (m/s²), the plant's and every model's."""
+
 JOINT_NAMES: tuple[str, ...] = (
     "left_hip_pitch_joint",
     "left_hip_roll_joint",

@@ -25,46 +25,19 @@ import tempfile
 import threading
 import time
 import uuid
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-import numpy.typing as npt
-
+from ddc.robot.g1 import CONTROL_PERIOD, PHYSICS_PERIOD
 from ddc.scorer.trial import Trial
+
+if TYPE_CHECKING:
+    from ddc.motions.dataset import ClipEpisode
+    from ddc.schemas.messages import Episode
 
 PROTOCOL_SEEDS: dict[str, tuple[int, ...]] = {"clean": (0,), "noisy": tuple(range(10))}
 """The benchmark's protocols: clean K = 1 (deterministic), noisy K = 10 (seeds 0–9)."""
-
-
-@dataclass(frozen=True)
-class ClipEpisode:
-    """What a trial needs from a clip (made by `clip_episode` from the motion set)."""
-
-    clip_id: str
-    clip_class: str
-    support_side: Literal["left", "right"]
-    init_qpos: npt.NDArray[np.float64]
-    init_qvel: npt.NDArray[np.float64]
-    ref_keypoint_pos: npt.NDArray[np.float64]
-    """(T, 12, 3) reference keypoints, world frame."""
-    ss_window: tuple[int, int]
-    """[start, end) frames of the single-support window."""
-
-    @property
-    def num_frames(self) -> int:
-        return int(self.ref_keypoint_pos.shape[0])
-
-
-def clip_episode(clip_id: str, motions_dir: str | None = None) -> ClipEpisode:
-    """The episode data of a clip, through the one loader every role uses."""
-    from ddc.motions import episode_for_clip
-
-    e = episode_for_clip(clip_id, motions_dir)
-    return ClipEpisode(clip_id=e.clip_id, clip_class=e.clip_class, support_side=e.support_side,
-                       init_qpos=np.asarray(e.init_qpos, np.float64), init_qvel=np.asarray(e.init_qvel, np.float64),
-                       ref_keypoint_pos=np.asarray(e.ref_keypoint_pos, np.float64), ss_window=tuple(e.ss_window))
 
 
 def nominal_base_height() -> float:
@@ -82,7 +55,7 @@ def config_hash(protocol: str, num_envs: int, extra: dict[str, Any] | None = Non
     from ddc.scorer.metrics import DEFAULT_CFG
 
     payload = {"protocol": protocol, "noise": vars(noise_cfg(noise)) if protocol == "noisy" else None,
-               "metrics": vars(DEFAULT_CFG), "dt": 0.02, "physics_dt": 0.005, **(extra or {})}
+               "metrics": vars(DEFAULT_CFG), "dt": CONTROL_PERIOD, "physics_dt": PHYSICS_PERIOD, **(extra or {})}
     del num_envs  # batch size does not change results (see module docstring)
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -120,11 +93,59 @@ class _Collect:
             return all(len(self.truths[e]) >= self.frames[e] for e in self.want)
 
 
+def episode_message(ep: ClipEpisode, *, env: int, seed: int, episode_id: str) -> Episode:
+    """The `Episode` message that starts clip ``ep`` from its first frame in env ``env``."""
+    from ddc.schemas.messages import Episode
+
+    return Episode(episode_id=episode_id, clip_id=ep.clip_id, seed=int(seed), support_side=ep.support_side,
+                   start_frame=0, init_qpos=ep.init_qpos, init_qvel=ep.init_qvel, env=env)
+
+
+class LocalPair:
+    """The lockstep sim core and the controller core in this process, wired as the two processes are over
+    Zenoh (the same `SimBatch` and `LockstepLoop` the nodes drive, fed the same messages): a trial's result
+    is the same as through the processes, without process start-up or Zenoh hops."""
+
+    def __init__(self, policy: str, protocol: str, num_envs: int, motions_dir: str | None = None,
+                 noise: Sequence[str] = ()) -> None:
+        from ddc.controller.config import ControlCfg
+        from ddc.controller.loops import lockstep_loop
+        from ddc.sim_worker.batch import SimBatch
+        from ddc.sim_worker.config import SimCfg, env_cfg
+
+        cfg = ControlCfg(mode="lockstep", policy=policy, protocol=protocol,  # type: ignore[arg-type]
+                         noise=tuple(noise), motions=motions_dir or "")
+        self.sims = SimBatch(env_cfg(SimCfg(mode="lockstep", num_envs=num_envs)), num_envs)
+        self.loop = lockstep_loop(cfg)
+
+    def play(self, episodes: Sequence[Episode], on_truth: Callable[[Any], None], done: Callable[[], bool]) -> None:
+        """Start ``episodes`` (one per env) and step the pair, truth batches to ``on_truth``, until ``done``."""
+        from ddc.runtime.lockstep import Verdict
+
+        due = False
+        for ep in episodes:  # the sim worker's and the controller's subscriptions, in turn
+            due = self.sims.reset(ep.env, ep.init_qpos, ep.init_qvel, episode_id=ep.episode_id) or due
+            self.loop.on_episode(ep)
+        while due and not done():
+            on_truth(self.sims.truth())  # truth first, as the sim worker publishes it
+            answer = self.loop.on_states(self.sims.lowstate())
+            if answer is None or answer.cmds is None:
+                raise RuntimeError("the controller core did not answer a state batch")
+            due = self.sims.step(answer.cmds) is Verdict.APPLY
+        if not done():
+            raise RuntimeError("the in-process pair stopped before its episodes finished")
+
+    def close(self) -> None:
+        self.sims.close()
+
+
 class TrialRunner:
-    """One lockstep sim worker + one controller process for a (policy, protocol), K envs."""
+    """One lockstep sim worker + one controller process for a (policy, protocol), K envs (or, with
+    ``in_process``, the same two cores in this process: `LocalPair`)."""
 
     def __init__(self, policy: str, protocol: str = "clean", *, num_envs: int = 8, endpoint: str | None = None,
-                 motions_dir: str | None = None, timeout_s: float = 600.0, noise: Sequence[str] = ()) -> None:
+                 motions_dir: str | None = None, timeout_s: float = 600.0, noise: Sequence[str] = (),
+                 in_process: bool = False) -> None:
         if protocol not in PROTOCOL_SEEDS:
             raise ValueError(f"unknown protocol {protocol!r}: expected one of {sorted(PROTOCOL_SEEDS)}")
         self.policy = policy
@@ -143,6 +164,8 @@ class TrialRunner:
         self._collect = _Collect()
         self._episodes = 0
         self._clips: dict[str, ClipEpisode] = {}
+        self.in_process = in_process
+        self._local: LocalPair | None = None
 
     # -- lifetime -------------------------------------------------------------------------------
     def __enter__(self) -> TrialRunner:
@@ -163,6 +186,9 @@ class TrialRunner:
         ]
 
     def start(self) -> None:
+        if self.in_process:
+            self._local = LocalPair(self.policy, self.protocol, self.num_envs, self.motions_dir, self.noise)
+            return
         from ddc.runtime.session import ZenohCfg, free_tcp_endpoint, open_session, start_router, wait_for_endpoint
         from ddc.runtime.spawn import spawn_role
         from ddc.runtime.topics import Node, list_alive
@@ -197,6 +223,9 @@ class TrialRunner:
                 raise RuntimeError(f"{name} process for {self.policy} exited with {proc.returncode}:\n{err}")
 
     def close(self) -> None:
+        if self._local is not None:
+            self._local.close()
+            self._local = None
         if self._node is not None:
             from ddc.schemas.messages import Operator
 
@@ -226,7 +255,9 @@ class TrialRunner:
     # -- trials ---------------------------------------------------------------------------------
     def episode(self, clip_id: str) -> ClipEpisode:
         if clip_id not in self._clips:
-            self._clips[clip_id] = clip_episode(clip_id, self.motions_dir)
+            from ddc.motions.dataset import episode_data
+
+            self._clips[clip_id] = episode_data(clip_id, self.motions_dir)
         return self._clips[clip_id]
 
     def run(self, jobs: Sequence[tuple[str, int]]) -> list[Trial]:
@@ -237,9 +268,7 @@ class TrialRunner:
         return out
 
     def _run_batch(self, jobs: Sequence[tuple[str, int]]) -> list[Trial]:
-        from ddc.schemas.messages import Episode
-
-        assert self._node is not None and 0 < len(jobs) <= self.num_envs
+        assert (self._node is not None or self._local is not None) and 0 < len(jobs) <= self.num_envs
         padded = list(jobs) + [jobs[-1]] * (self.num_envs - len(jobs))  # every env gets an episode
         eps = [self.episode(c) for c, _ in padded]
         c = self._collect
@@ -250,17 +279,20 @@ class TrialRunner:
                 c.want[env] = f"{clip_id}#{seed}#{self._episodes}"
                 c.frames[env] = ep.num_frames
                 c.truths[env] = {}
-        for env, ((_, seed), ep) in enumerate(zip(padded, eps)):
-            self._node.publish("episode", Episode(
-                episode_id=c.want[env], clip_id=ep.clip_id, seed=int(seed), support_side=ep.support_side,
-                start_frame=0, init_qpos=ep.init_qpos, init_qvel=ep.init_qvel, env=env))
+        msgs = [episode_message(ep, env=env, seed=seed, episode_id=c.want[env])
+                for env, ((_, seed), ep) in enumerate(zip(padded, eps))]
+        if self._local is not None:
+            self._local.play(msgs, c, c.done)
+        else:
+            for msg in msgs:
+                self._node.publish("episode", msg)
 
-        def finished() -> bool:
-            self._check_procs()
-            return c.done()
+            def finished() -> bool:
+                self._check_procs()
+                return c.done()
 
-        if not _wait(finished, self.timeout_s, poll=0.02):
-            raise RuntimeError(f"trials {list(jobs)} did not finish within {self.timeout_s:.0f} s")
+            if not _wait(finished, self.timeout_s, poll=0.02):
+                raise RuntimeError(f"trials {list(jobs)} did not finish within {self.timeout_s:.0f} s")
         height = nominal_base_height()
         trials = []
         for env, ((clip_id, seed), ep) in enumerate(zip(jobs, eps)):
@@ -285,15 +317,17 @@ class TrialExecutor:
     """The scoring workers' executor: runs batches of `ScoreJob`s through `TrialRunner`s (one per
     (policy, protocol), kept alive across batches) and returns one JSON-able result per job."""
 
-    def __init__(self, num_envs: int = 8, motions_dir: str | None = None) -> None:
+    def __init__(self, num_envs: int = 8, motions_dir: str | None = None, in_process: bool = False) -> None:
         self.num_envs = num_envs
         self.motions_dir = motions_dir or None
+        self.in_process = in_process
         self.runners: dict[tuple[str, str, tuple[str, ...]], TrialRunner] = {}
 
     def runner(self, policy: str, protocol: str, noise: tuple[str, ...] = ()) -> TrialRunner:
         key = (policy, protocol, noise)
         if key not in self.runners:
-            r = TrialRunner(policy, protocol, num_envs=self.num_envs, motions_dir=self.motions_dir, noise=noise)
+            r = TrialRunner(policy, protocol, num_envs=self.num_envs, motions_dir=self.motions_dir, noise=noise,
+                            in_process=self.in_process)
             r.start()
             self.runners[key] = r
         return self.runners[key]
@@ -322,6 +356,7 @@ class TrialExecutor:
         self.runners.clear()
 
 
-def make_executor(num_envs: int = 8, motions_dir: str | None = None) -> TrialExecutor:
-    """Factory for ``ddc score worker --executor ddc.scorer.runner:make_executor``."""
-    return TrialExecutor(num_envs=num_envs, motions_dir=motions_dir)
+def make_executor(num_envs: int = 8, motions_dir: str | None = None, in_process: bool = False) -> TrialExecutor:
+    """Factory for ``ddc score worker --executor ddc.scorer.runner:make_executor`` (``in_process``: run the
+    sim and controller cores in the worker's process, `LocalPair`, instead of two role processes)."""
+    return TrialExecutor(num_envs=num_envs, motions_dir=motions_dir, in_process=in_process)

@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
+
+from ddc.robot.g1 import CONTROL_PERIOD, PHYSICS_PERIOD
+
+if TYPE_CHECKING:
+    from ddc.sim_worker.env import EnvCfg
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -51,3 +56,19 @@ class SimCfg:
     @property
     def robot_name(self) -> str:
         return self.robot or ("g1" if self.mode == "realtime" else "sim0")
+
+
+def env_cfg(cfg: SimCfg) -> EnvCfg:
+    """The config of each env of a worker: realtime physics at ``physics_hz``, lockstep at the fixed
+    physics period (4 steps per 20 ms control tick)."""
+    from ddc.robot.plant import PlantCfg
+    from ddc.sim_worker.env import BandCfg, EnvCfg
+
+    timestep = 1.0 / cfg.physics_hz if cfg.mode == "realtime" else PHYSICS_PERIOD
+    decimation = max(1, round(CONTROL_PERIOD / timestep))
+    return EnvCfg(
+        plant=PlantCfg(timestep=timestep, self_collision=cfg.self_collision, visual_meshes=False),
+        decimation=decimation,
+        command_timeout=cfg.command_timeout,
+        band=BandCfg(enabled=cfg.band, stiffness=cfg.band_stiffness, damping=cfg.band_damping),
+    )

@@ -166,16 +166,22 @@ class SimEnv:
         if not checked and not self.check_lowcmd(cmd):
             return False
         n = g1.NUM_DOF
-        values = [np.asarray(a[:n], dtype=np.float64) for a in (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau)]
-        q, dq, kp, kd, tau = values
-        enabled = np.asarray(cmd.mode[:n]) == 1
+        q, dq, kp, kd, tau = (np.asarray(a[:n], dtype=np.float64) for a in (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau))
+        self.apply_targets(q, dq, kp, kd, tau, enabled=np.asarray(cmd.mode[:n]) == 1)
+        return True
+
+    def apply_targets(self, q: npt.NDArray[np.float64], dq: npt.NDArray[np.float64], kp: npt.NDArray[np.float64],
+                      kd: npt.NDArray[np.float64], tau: npt.NDArray[np.float64], *,
+                      enabled: npt.NDArray[np.bool_] | None = None) -> None:
+        """Apply (29,) joint targets through the motor model (what a valid LowCmd does; no checks):
+        ``tau = clip(tau + kp (q − q_meas) + kd (dq − dq_meas))`` on the ``enabled`` motors (default all)."""
+        enabled = np.ones(g1.NUM_DOF, dtype=bool) if enabled is None else enabled
         self._enabled = enabled
         plant.set_motor_command(self.model, self.data, self.index, q=q * enabled, dq=dq * enabled,
                                 kp=kp * enabled, kd=kd * enabled, tau=tau * enabled)
         self.commands_applied += 1
         self.last_cmd_time = self.data.time
         self.damping = False
-        return True
 
     def _set_damping(self) -> None:
         z = np.zeros(g1.NUM_DOF)

@@ -26,34 +26,15 @@ from typing import Any
 
 import numpy as np
 
-from ddc.robot.plant import PlantCfg
+from ddc.runtime.lockstep import Verdict
 from ddc.runtime.role import stop_event
 from ddc.runtime.topics import Node
-from ddc.schemas import crc
-from ddc.schemas.build import LOCKSTEP_EPOCH_WORD, LOCKSTEP_TICK_WORD, lockstep_stamp
-from ddc.schemas.messages import (
-    Episode,
-    LowCmd,
-    LowCmdBatch,
-    LowStateBatch,
-    Operator,
-    SimStatus,
-)
-from ddc.sim_worker.config import SimCfg
-from ddc.sim_worker.env import BandCfg, EnvCfg, SimEnv, lowstate_rows, truth_rows
+from ddc.schemas.messages import Episode, LowCmd, LowCmdBatch, Operator, SimStatus
+from ddc.sim_worker.batch import SimBatch
+from ddc.sim_worker.config import SimCfg, env_cfg
+from ddc.sim_worker.env import SimEnv
 
 log = logging.getLogger("ddc.sim")
-
-
-def env_cfg(cfg: SimCfg) -> EnvCfg:
-    timestep = 1.0 / cfg.physics_hz if cfg.mode == "realtime" else 0.005
-    decimation = max(1, round(0.02 / timestep))
-    return EnvCfg(
-        plant=PlantCfg(timestep=timestep, self_collision=cfg.self_collision, visual_meshes=False),
-        decimation=decimation,
-        command_timeout=cfg.command_timeout,
-        band=BandCfg(enabled=cfg.band, stiffness=cfg.band_stiffness, damping=cfg.band_damping),
-    )
 
 
 @dataclass
@@ -87,10 +68,6 @@ class SimStats:
         )
 
 
-def _reset_env(env: SimEnv, ep: Episode) -> None:
-    env.reset(ep.init_qpos, ep.init_qvel, episode_id=ep.episode_id)
-
-
 def run(cfg: SimCfg, session: Any, *, stop: threading.Event | None = None) -> SimStats:
     """Run the worker on an open Zenoh session until ``stop``, ``cfg.duration`` or a shutdown."""
     stop = stop_event(stop)
@@ -103,56 +80,110 @@ def run(cfg: SimCfg, session: Any, *, stop: threading.Event | None = None) -> Si
         node.close()
 
 
+# -- realtime ---------------------------------------------------------------------------------------
+
+
+class _Latest:
+    """The newest valid LowCmd, checked on arrival (so a bad one is counted even if a good one follows
+    within the same physics step); the physics loop takes it."""
+
+    def __init__(self, env: SimEnv, stats: SimStats) -> None:
+        self.env, self.stats = env, stats
+        self._cmd: LowCmd | None = None
+        self._lock = threading.Lock()
+
+    def __call__(self, cmd: LowCmd) -> None:
+        self.stats.commands_received += 1
+        if self.env.check_lowcmd(cmd):
+            with self._lock:
+                self._cmd = cmd
+
+    def take(self) -> LowCmd | None:
+        with self._lock:
+            cmd, self._cmd = self._cmd, None
+        return cmd
+
+
+def _realtime_control(env: SimEnv, msg: Episode | Operator, stats: SimStats) -> bool:
+    """Handle an episode or operator message; False on shutdown."""
+    if isinstance(msg, Episode):
+        env.reset(msg.init_qpos, msg.init_qvel, episode_id=msg.episode_id)
+        stats.episodes += 1
+    elif msg.action in ("band_on", "band_off"):
+        env.set_band(msg.action == "band_on")
+        log.info("band %s", "on" if env.band_on else "off")
+    elif msg.action == "reset":
+        env.reset()
+    elif msg.action == "shutdown":
+        return False
+    return True
+
+
+def _sim_status(env: SimEnv, wall: float, rtf: float) -> SimStatus:
+    d = env.drops
+    return SimStatus(sim_time=float(env.data.time), wall_time=float(wall), real_time_factor=float(rtf),
+                     commands_applied=env.commands_applied,
+                     drops=np.array([d.crc, d.mode_machine, d.malformed], np.int64),
+                     damping=bool(env.damping), band=bool(env.band_on))
+
+
+@dataclass
+class _Clock:
+    """Paces physics steps to the wall clock and says when the status and report lines are due."""
+
+    dt: float
+    report_every: float
+    t0: float = field(default_factory=time.perf_counter)
+    next_status: float = 1.0
+    status_mark: tuple[float, float] = (0.0, 0.0)
+    next_report: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.next_report = self.report_every
+
+    def pace(self, step: int, stats: SimStats) -> float:
+        """Sleep until physics step ``step`` is due; the wall time (s) since the start."""
+        wall = time.perf_counter() - self.t0
+        target = step * self.dt
+        if target > wall:
+            time.sleep(target - wall)
+        elif wall - target > 5 * self.dt:
+            stats.late_steps += 1
+        return wall
+
+    def status_due(self, wall: float, sim: float) -> float | None:
+        """The real-time factor since the last status, when one is due (every wall second)."""
+        if wall < self.next_status:
+            return None
+        self.next_status += 1.0
+        rtf = (sim - self.status_mark[1]) / max(wall - self.status_mark[0], 1e-9)
+        self.status_mark = (wall, sim)
+        return rtf
+
+    def report_due(self, wall: float) -> bool:
+        if not self.report_every or wall < self.next_report:
+            return False
+        self.next_report += self.report_every
+        return True
+
+
 def _run_realtime(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
     env = SimEnv(env_cfg(cfg))
     stats = SimStats(mode="realtime")
-    latest: list[LowCmd | None] = [None]
+    latest = _Latest(env, stats)
     inbox: queue.SimpleQueue[Episode | Operator] = queue.SimpleQueue()
-    lock = threading.Lock()
-
-    def on_cmd(cmd: LowCmd) -> None:
-        # every command is checked on arrival, so a bad one is counted even if a good one follows
-        # within the same physics step; only the latest valid one is applied
-        stats.commands_received += 1
-        if env.check_lowcmd(cmd):
-            with lock:
-                latest[0] = cmd
-
-    node.subscribe("lowcmd", on_cmd)
+    node.subscribe("lowcmd", latest)
     node.subscribe("episode", inbox.put)
     node.subscribe("operator", inbox.put)
     node.declare_alive("sim", cfg.robot_name)  # after subscribing: alive means listening
-
-    def publish_status(wall: float, rtf: float) -> None:
-        d = env.drops
-        node.publish("sim_status", SimStatus(
-            sim_time=float(env.data.time), wall_time=float(wall), real_time_factor=float(rtf),
-            commands_applied=env.commands_applied, drops=np.array([d.crc, d.mode_machine, d.malformed], np.int64),
-            damping=bool(env.damping), band=bool(env.band_on)))
-
-    dt = env.model.opt.timestep
-    next_status = 1.0
-    status_mark = (0.0, 0.0)
+    clock = _Clock(dt=env.model.opt.timestep, report_every=cfg.report_every)
     state_every = max(1, round(cfg.physics_hz / cfg.state_hz))
-    tick_every = env.cfg.decimation
-    t0 = time.perf_counter()
-    next_report = cfg.report_every
     step = 0
     while not stop.is_set():
         while not inbox.empty():
-            msg = inbox.get()
-            if isinstance(msg, Episode):
-                _reset_env(env, msg)
-                stats.episodes += 1
-            elif msg.action in ("band_on", "band_off"):
-                env.set_band(msg.action == "band_on")
-                log.info("band %s", "on" if env.band_on else "off")
-            elif msg.action == "reset":
-                env.reset()
-            elif msg.action == "shutdown":
+            if not _realtime_control(env, inbox.get(), stats):
                 stop.set()
-        with lock:
-            cmd, latest[0] = latest[0], None
+        cmd = latest.take()
         if cmd is not None:
             env.apply_lowcmd(cmd, checked=True)
         env.step(1, check_timeout=True)
@@ -160,30 +191,22 @@ def _run_realtime(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
         if step % state_every == 0:
             node.publish("lowstate", env.lowstate())
             stats.states_published += 1
-        if step % tick_every == 0:
+        if step % env.cfg.decimation == 0:
             env.tick += 1
             node.publish("truth", env.truth())
-        wall = time.perf_counter() - t0
-        target = step * dt
-        if target > wall:
-            time.sleep(target - wall)
-        elif wall - target > 5 * dt:
-            stats.late_steps += 1
-        if wall >= next_status:
-            next_status += 1.0
-            rtf_now = (target - status_mark[1]) / max(wall - status_mark[0], 1e-9)
-            status_mark = (wall, target)
-            publish_status(wall, rtf_now)
-        if cfg.report_every and wall >= next_report:
-            next_report += cfg.report_every
-            log.info("rtf %.3f  states %d  commands %d/%d  drops %s  band %s", target / max(wall, 1e-9),
+        wall = clock.pace(step, stats)
+        rtf_now = clock.status_due(wall, step * clock.dt)
+        if rtf_now is not None:
+            node.publish("sim_status", _sim_status(env, wall, rtf_now))
+        if clock.report_due(wall):
+            log.info("rtf %.3f  states %d  commands %d/%d  drops %s  band %s", step * clock.dt / max(wall, 1e-9),
                      stats.states_published, env.commands_applied, stats.commands_received,
                      dataclasses.asdict(env.drops), "on" if env.band_on else "off")
         if cfg.duration and wall >= cfg.duration:
             break
-    stats.wall_time = time.perf_counter() - t0
-    stats.sim_time = step * dt
-    publish_status(stats.wall_time, stats.real_time_factor if stats.wall_time else 0.0)
+    stats.wall_time = time.perf_counter() - clock.t0
+    stats.sim_time = step * clock.dt
+    node.publish("sim_status", _sim_status(env, stats.wall_time, stats.real_time_factor if stats.wall_time else 0.0))
     stats.physics_steps = step
     stats.commands_applied = env.commands_applied
     stats.drops = dataclasses.asdict(env.drops)
@@ -191,15 +214,42 @@ def _run_realtime(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
     return stats
 
 
-def lowstate_batch(envs: list[SimEnv], epochs: list[int]) -> LowStateBatch:
-    """The K envs' stamped LowStates as one batch, CRCs computed for the whole batch at once."""
-    return crc.with_crc(lowstate_rows(envs, [lockstep_stamp(env.tick, epoch) for env, epoch in zip(envs, epochs)]))
+# -- lockstep ---------------------------------------------------------------------------------------
+
+
+def _lockstep_message(sims: SimBatch, msg: Any, stats: SimStats) -> bool | None:
+    """Feed one message to the batch: True when the K states are due, None on shutdown."""
+    if isinstance(msg, Episode):
+        if msg.env >= sims.num_envs:
+            log.warning("episode %s for env %d, but this worker has %d envs", msg.episode_id, msg.env,
+                        sims.num_envs)
+            return False
+        stats.episodes += 1
+        # batch-synchronous: the first states go out once every env has its new episode
+        return sims.reset(msg.env, msg.init_qpos, msg.init_qvel, episode_id=msg.episode_id)
+    if isinstance(msg, Operator):
+        if msg.action == "shutdown":
+            return None
+        if msg.action == "reset":
+            sims.reset_all()
+            return True
+        if msg.action in ("band_on", "band_off"):
+            sims.set_band(msg.action == "band_on")
+        return False
+    if isinstance(msg, LowCmdBatch):
+        stats.commands_received += 1
+        verdict = sims.step(msg)
+        if verdict is Verdict.APPLY:
+            stats.commands_applied += 1
+            stats.physics_steps += sims.cfg.decimation * sims.num_envs
+        elif verdict is Verdict.STALE:
+            stats.commands_stale += 1
+        return verdict is Verdict.APPLY
+    return False
 
 
 def _run_lockstep(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
-    envs = [SimEnv(env_cfg(cfg)) for _ in range(cfg.num_envs)]
-    epochs = [0] * cfg.num_envs
-    pending_resets: set[int] = set()
+    sims = SimBatch(env_cfg(cfg), cfg.num_envs)
     stats = SimStats(mode="lockstep")
     inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
     node.subscribe("lowcmd_batch", inbox.put)
@@ -207,77 +257,27 @@ def _run_lockstep(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
     node.subscribe("operator", inbox.put)
     node.declare_alive("sim", cfg.robot_name)  # after subscribing: alive means listening
     t0 = time.perf_counter()
-
-    def publish_state() -> None:
-        # truth first: a scorer holds tick n's truth before the controller can answer tick n
-        node.publish("truth_batch", truth_rows(envs))
-        node.publish("lowstate_batch", lowstate_batch(envs, epochs))
-        stats.states_published += 1
-
     while not stop.is_set():
         try:
             msg = inbox.get(timeout=0.1)
         except queue.Empty:
-            if cfg.duration and time.perf_counter() - t0 >= cfg.duration:
-                break
-            continue
-        if isinstance(msg, Episode):
-            if msg.env >= len(envs):
-                log.warning("episode %s for env %d, but this worker has %d envs", msg.episode_id, msg.env,
-                            len(envs))
-                continue
-            _reset_env(envs[msg.env], msg)
-            epochs[msg.env] += 1
-            stats.episodes += 1
-            # episodes are batch-synchronous: the first state goes out once every env has its new episode,
-            # so the controller never answers a batch in which some env is still in its old episode
-            pending_resets.add(msg.env)
-            if len(pending_resets) == len(envs):
-                pending_resets.clear()
-                publish_state()
-        elif isinstance(msg, Operator):
-            if msg.action == "shutdown":
-                break
-            if msg.action == "reset":
-                for i, env in enumerate(envs):
-                    env.reset()
-                    epochs[i] += 1
-                pending_resets.clear()
-                publish_state()
-            elif msg.action in ("band_on", "band_off"):
-                for env in envs:
-                    env.set_band(msg.action == "band_on")
-        elif isinstance(msg, LowCmdBatch):
-            stats.commands_received += 1
-            if msg.k != len(envs):
-                stats.drops["batch_size"] = stats.drops.get("batch_size", 0) + 1
-                continue
-            ticks = msg.reserve[:, LOCKSTEP_TICK_WORD]
-            msg_epochs = msg.reserve[:, LOCKSTEP_EPOCH_WORD]
-            if any(int(t) != e.tick or int(ep) != cur for t, ep, e, cur in zip(ticks, msg_epochs, envs, epochs)):
-                stats.commands_stale += 1
-                continue
-            crc_good = crc.crc_ok(msg)  # one vectorized CRC for the K commands
-            for env, cmd, good in zip(envs, msg.unbatch(), crc_good):
-                if not good:
-                    env.drops.crc += 1
-                    env.control_tick(None)
-                else:
-                    env.control_tick(cmd, crc_checked=True)
-            stats.commands_applied += 1
-            stats.physics_steps += envs[0].cfg.decimation * len(envs)
-            publish_state()
+            msg = None
+        due = _lockstep_message(sims, msg, stats) if msg is not None else False
+        if due is None:
+            break
+        if due:
+            # truth first: a scorer holds tick n's truth before the controller can answer tick n
+            node.publish("truth_batch", sims.truth())
+            node.publish("lowstate_batch", sims.lowstate())
+            stats.states_published += 1
         if cfg.duration and time.perf_counter() - t0 >= cfg.duration:
             break
+    sims.close()
     stats.wall_time = time.perf_counter() - t0
-    stats.sim_time = sum(e.data.time for e in envs) / len(envs)
-    drops: dict[str, int] = dict(stats.drops)
-    for e in envs:
-        for k, v in dataclasses.asdict(e.drops).items():
-            drops[k] = drops.get(k, 0) + v
-    stats.drops = drops
+    stats.sim_time = sims.sim_time()
+    stats.drops = sims.drops()
     stats.undecodable = node.drop_counts
     return stats
 
 
-__all__ = ["SimStats", "env_cfg", "lowstate_batch", "run"]
+__all__ = ["SimStats", "run"]

@@ -21,7 +21,7 @@ from ddc.controller.adapters import (
 )
 from ddc.controller.obs import Proprio
 from ddc.controller.policies import StepInput, load_policy
-from ddc.controller.reference import Reference
+from ddc.motions.reference import Reference
 from ddc.robot import g1, kinematics
 
 GRAVITY_Z = 3 + 2  # obs index of the projected gravity's z

@@ -29,8 +29,8 @@ from ddc.controller.core import ControllerCore
 from ddc.controller.noise import NoiseCfg
 from ddc.controller.obs import Proprio
 from ddc.controller.policies import HoldPolicy, Policy, StepInput
-from ddc.controller.reference import Reference
 from ddc.controller.safety import tilt_of
+from ddc.motions.reference import Reference
 from ddc.robot import feet, g1, kinematics, plant
 from ddc.schemas.messages import SimTruth
 from ddc.sim_worker.env import SimEnv

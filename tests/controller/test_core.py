@@ -6,8 +6,8 @@ import numpy as np
 
 from ddc.controller.core import ControllerCore
 from ddc.controller.policies import HoldPolicy, PlaybackPolicy
-from ddc.controller.reference import Reference
 from ddc.controller.safety import SafetyCfg
+from ddc.motions.reference import Reference
 from ddc.robot import g1
 from ddc.schemas import crc
 from ddc.schemas.build import lockstep_stamp

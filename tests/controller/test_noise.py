@@ -57,7 +57,7 @@ def test_measured_state_is_not_modified() -> None:
 
 def test_overrides_make_the_ablation_configs_and_bad_ones_are_named() -> None:
     from ddc.controller.config import ControlCfg
-    from ddc.controller.node import make_core
+    from ddc.controller.loops import make_core
     from ddc.controller.noise import noise_cfg
 
     assert noise_cfg(()) == NoiseCfg()

@@ -87,7 +87,7 @@ def test_split_rule_on_the_full_size() -> None:
 
 
 def test_reference_and_episode_data(small_set: pathlib.Path) -> None:
-    from ddc.motions import episode_for_clip, reference_for_clip
+    from ddc.motions import episode_data, reference_for_clip
 
     ms = open_motion_set(small_set)
     cid = ms.split("test")[0].clip_id
@@ -95,7 +95,7 @@ def test_reference_and_episode_data(small_set: pathlib.Path) -> None:
     clip = ms.clip(cid)
     np.testing.assert_array_equal(ref.joint_pos, clip.joint_pos)
     np.testing.assert_allclose(ref.joint_vel[10], (clip.joint_pos[11] - clip.joint_pos[9]) * 25.0)
-    ep = episode_for_clip(cid, str(small_set))
+    ep = episode_data(cid, str(small_set))
     assert ep.ref_keypoint_pos.shape == (249, 12, 3)
     np.testing.assert_allclose(ep.init_qpos[3:7], clip.root_quat[0])
     assert ep.ref_keypoint_pos[0, 0, 2] == pytest.approx(clip.root_pos[0, 2])  # keypoint 0 is the pelvis

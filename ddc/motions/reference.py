@@ -21,7 +21,8 @@ from ddc.robot import g1
 
 FUTURE_OFFSETS: tuple[int, ...] = (1, 2, 4, 8, 16)
 """Control ticks ahead of the current frame sampled by the observation's future window."""
-FPS = 50
+FPS = g1.CONTROL_HZ
+"""Frames per second of a reference (the control rate)."""
 
 
 @dataclass(frozen=True)

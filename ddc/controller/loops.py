@@ -1,0 +1,214 @@
+"""The controller's two loops as pure cores around `ControllerCore` — messages in, messages out, no Zenoh.
+
+- `LockstepLoop`: a `LowStateBatch` of a lockstep sim worker in, one stamped `LowCmdBatch` out; the
+  episode/epoch bookkeeping is the controller side of the lockstep protocol (`runtime.lockstep.ControlSync`):
+  a batch waits for the episodes it depends on, and each episode starts with the first state of its epoch.
+  Time is the simulated time (one control period per answered batch), so a run is deterministic.
+- `RealtimeLoop`: the robot's loop — each `LowState` answered at once with a `LowCmd`, the policy at the
+  control rate and the commands in between repeating its targets, operator start / stop, new episodes,
+  and ``autostart``. Time is the caller's clock.
+
+The Zenoh node (`controller.node`) only moves messages between these and its topics.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ddc.controller.config import ControlCfg
+from ddc.controller.core import ControllerCore
+from ddc.controller.noise import noise_cfg
+from ddc.controller.policies import load_policy
+from ddc.controller.safety import Mode, SafetyCfg
+from ddc.motions.reference import Reference, resolve_reference
+from ddc.runtime.lockstep import ControlSync
+from ddc.schemas import crc
+from ddc.schemas.build import LOCKSTEP_EPOCH_WORD, lockstep_stamp
+from ddc.schemas.messages import ControlStatus, Episode, LowCmd, LowCmdBatch, LowState, LowStateBatch, Operator
+
+__all__ = ["Answer", "LockstepLoop", "RealtimeLoop", "control_status", "lockstep_loop", "make_core"]
+
+_FAULTS = ("stale_state", "tilt", "bad_action")
+
+
+def make_core(cfg: ControlCfg, num_envs: int, reference: Reference | None = None) -> ControllerCore:
+    """The controller core a config describes, for ``num_envs`` envs."""
+    safety = SafetyCfg(ramp_time=cfg.ramp_time, stale_periods=cfg.stale_periods, max_tilt=cfg.max_tilt)
+    return ControllerCore(policy=load_policy(cfg.policy), num_envs=num_envs, safety_cfg=safety,
+                          reference=reference, noise=noise_cfg(cfg.noise) if cfg.protocol == "noisy" else None)
+
+
+def lockstep_loop(cfg: ControlCfg) -> LockstepLoop:
+    """The lockstep core a config describes (its K is taken from the first state batch)."""
+    return LockstepLoop(lambda k: make_core(cfg, k), lambda clip: resolve_reference(clip, cfg.motions or None))
+
+
+def control_status(core: ControllerCore, states_received: int, now: float, env: int = 0) -> ControlStatus:
+    """The status message of env ``env``."""
+    slot = core.slots[env]
+    sm = slot.safety
+    fault_time = next((t for t, _, to in reversed(sm.transitions) if to == "damping"), -1.0) if sm.fault else -1.0
+    d = core.drops
+    return ControlStatus(
+        time=float(now),
+        mode=sm.mode.value,
+        fault=sm.fault.value if sm.fault else "",
+        fault_time=float(fault_time),
+        last_state_time=-1.0 if sm.last_state_time is None else float(sm.last_state_time),
+        fault_counts=np.array([sm.faults.get(f, 0) for f in _FAULTS], np.int64),
+        state_drops=np.array([d.undecodable, d.crc, d.non_finite, d.bad_quaternion], np.int64),
+        states_received=states_received,
+        commands_sent=core.commands_sent,
+        policy_steps=core.policy_steps,
+        frame=int(slot.frame),
+        episode_id=slot.episode_id,
+    )
+
+
+@dataclass(frozen=True)
+class Answer:
+    """The controller's answer to one lockstep state batch."""
+
+    now: float
+    """Simulated time of the answered states (s)."""
+    cmds: LowCmdBatch | None
+    """The stamped commands, CRCs set; None when some env had nothing to send (no mode machine yet)."""
+
+
+class LockstepLoop:
+    """LowStateBatch → stamped LowCmdBatch for a lockstep sim worker's K envs."""
+
+    def __init__(self, make_core: Callable[[int], ControllerCore], resolve: Callable[[str], Reference]) -> None:
+        """Args:
+            make_core: a fresh core for K envs (called on the first batch, and if K changes).
+            resolve: the reference of an episode's clip id.
+        """
+        self._make_core = make_core
+        self._resolve = resolve
+        self.core: ControllerCore | None = None
+        self.sync: ControlSync[LowStateBatch, Episode] = ControlSync()
+        self.sim_time = 0.0
+        self.compute_us: list[float] = []
+        """Per answered batch: the core's compute time (µs)."""
+
+    def on_episode(self, ep: Episode) -> Answer | None:
+        """A new episode for env ``ep.env``; the answer to a held batch it releases, if any."""
+        self.sync.on_episode(ep.env, ep)
+        held = self.sync.release()
+        return None if held is None else self._answer(held)
+
+    def on_reset_all(self) -> None:
+        """The worker reset every env (operator ``reset``): a new epoch each."""
+        if self.core is not None:
+            self.sync.on_reset_all(self.core.num_envs)
+
+    def on_states(self, batch: LowStateBatch) -> Answer | None:
+        """A state batch; its answer, or None if it waits for an episode."""
+        if self.core is None or self.core.num_envs != batch.k:
+            self.core = self._make_core(batch.k)
+        if not self.sync.offer(batch, batch.reserve[:, LOCKSTEP_EPOCH_WORD]):
+            return None
+        return self._answer(batch)
+
+    def _answer(self, batch: LowStateBatch) -> Answer:
+        core = self.core
+        assert core is not None
+        states = batch.unbatch()
+        now = self.sim_time
+        crc_good = crc.crc_ok(batch)  # one vectorized CRC for the K states
+        for i, st in enumerate(states):
+            if crc_good[i]:
+                core.on_lowstate(now, st, env=i, crc_checked=True)
+            else:
+                core.drops.crc += 1
+        for env, ep in self.sync.take(batch.reserve[:, LOCKSTEP_EPOCH_WORD]):
+            core.start_episode(now, env, self._resolve(ep.clip_id), start_frame=ep.start_frame,
+                               episode_id=ep.episode_id, skip_ramp=True, seed=int(ep.seed))
+        c0 = time.perf_counter()
+        cmds = core.step(now, stamps=[np.asarray(st.reserve, np.uint32) for st in states], with_crc=False)
+        self.compute_us.append((time.perf_counter() - c0) * 1e6)
+        self.sim_time += core.safety_cfg.control_period
+        out = [c for c in cmds if c is not None]
+        return Answer(now=now, cmds=crc.with_crc(LowCmdBatch.from_messages(out)) if len(out) == len(cmds) else None)
+
+
+@dataclass
+class RealtimeOut:
+    """What one wake-up of the realtime loop sends."""
+
+    cmd: LowCmd | None = None
+    """The command to publish (None: nothing may be sent now)."""
+    policy_ran: bool = False
+    """The policy stepped this wake-up (the control rate): publish a status then."""
+    compute_us: float = 0.0
+    """The core's compute time of a policy step (µs)."""
+
+
+@dataclass
+class RealtimeLoop:
+    """One robot's LowState → LowCmd loop: every state answered, the policy at the control rate."""
+
+    core: ControllerCore
+    resolve: Callable[[str], Reference]
+    """The reference of an episode's clip id."""
+    autostart: bool = False
+    """Start the policy as soon as the ramp ends (otherwise on an operator ``start``)."""
+    last_policy: float = -np.inf
+    started: bool = False
+    superseded: int = 0
+    """States skipped because a newer one had arrived before the loop got to them."""
+    states_received: int = 0
+    _period: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        self._period = self.core.safety_cfg.control_period
+
+    def on_control(self, now: float, msgs: Sequence[Operator | Episode]) -> bool:
+        """Operator and episode messages, in order; False if one of them was a shutdown."""
+        keep_going = True
+        for msg in msgs:
+            if isinstance(msg, Operator):
+                if msg.action == "start":
+                    self.core.start(now)
+                elif msg.action == "stop":
+                    self.core.stop(now)
+                elif msg.action == "shutdown":
+                    keep_going = False
+            elif isinstance(msg, Episode):
+                self.core.start_episode(now, 0, self.resolve(msg.clip_id), start_frame=msg.start_frame,
+                                        episode_id=msg.episode_id, skip_ramp=False)
+        return keep_going
+
+    def on_states(self, states: Sequence[LowState]) -> LowState | None:
+        """The states that queued up since the last wake-up: only the newest is answered (the others are
+        superseded and counted), so a hiccup never turns into a growing backlog of latency."""
+        self.states_received += len(states)
+        self.superseded += max(0, len(states) - 1)
+        return states[-1] if states else None
+
+    def step(self, now: float, state: LowState | None) -> RealtimeOut:
+        """One wake-up at ``now``, with the newest state (or None when none came)."""
+        core = self.core
+        stamp = None
+        if state is not None:
+            core.on_lowstate(now, state)
+            stamp = lockstep_stamp(int(state.tick), 0)  # echoed: lets `ddc bench loop` pair commands with states
+        if self.autostart and not self.started and core.mode() is Mode.HOLD:
+            core.start(now)
+            self.started = True
+        mode_before = core.mode()
+        core.tick_safety(now)
+        due = now - self.last_policy >= self._period - 1e-4
+        if state is None and core.mode() is mode_before and not due:
+            return RealtimeOut()
+        c0 = time.perf_counter()
+        cmds = core.step(now, run_policy=due, stamps=None if stamp is None else [stamp])
+        out = RealtimeOut(cmd=cmds[0], policy_ran=due)
+        if due:
+            self.last_policy = now
+            out.compute_us = (time.perf_counter() - c0) * 1e6
+        return out
