@@ -32,7 +32,6 @@ if TYPE_CHECKING:
 
 Array = npt.NDArray[np.float64]
 Stance = Literal["left", "right", "double"]
-GRAVITY = 9.81
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -74,10 +73,11 @@ def equivalence_errors(samples: int, seed: int) -> dict[str, float]:
 
     from ddc.controller import dyncom
     from ddc.robot import g1, kinematics, plant
+    from ddc.scorer import simcom
 
     model = plant.build_model()
     data = mujoco.MjData(model)
-    index = dyncom.SimComIndex.of(model)
+    index = simcom.SimComIndex.of(model)
     onboard = dyncom.DynamicCom()
     rng = np.random.default_rng(seed)
     worst = dict.fromkeys(_COMPARED, 0.0)
@@ -87,10 +87,10 @@ def equivalence_errors(samples: int, seed: int) -> dict[str, float]:
         data.qvel[0:3] = rng.normal(scale=1.0, size=3)
         data.qvel[3:6] = rng.normal(scale=2.0, size=3)
         data.qvel[6:] = rng.normal(scale=2.0, size=g1.NUM_DOF)
-        dyncom.refresh_kinematics(model, data)
+        simcom.refresh_kinematics(model, data)
         mask = masks[i % len(masks)]
-        a = onboard.compute(*dyncom.onboard_inputs(data), support_weights=mask)
-        b = dyncom.dyncom_from_sim(model, data, mask, index=index)
+        a = onboard.compute(*simcom.onboard_inputs(data), support_weights=mask)
+        b = simcom.dyncom_from_sim(model, data, mask, index=index)
         for name in _COMPARED:
             worst[name] = max(worst[name], float(np.abs(getattr(a, name) - getattr(b, name)).max()))
     return worst
@@ -217,8 +217,8 @@ def balance_poses(cfg: ComCheckCfg, rng: np.random.Generator) -> list[BalancePos
     ``cfg.velocity_draws`` times with small joint velocities (support foot still)."""
     import mujoco
 
-    from ddc.controller import dyncom
     from ddc.robot import g1, plant
+    from ddc.scorer import simcom
 
     model = plant.build_model()
     data = mujoco.MjData(model)
@@ -231,7 +231,7 @@ def balance_poses(cfg: ComCheckCfg, rng: np.random.Generator) -> list[BalancePos
         stance: Literal["left", "right"] = "left" if i % 2 == 0 else "right"
         for _ in range(100):
             data.qpos[:] = place_on_foot(single_leg_joints(rng, stance), stance)
-            dyncom.refresh_kinematics(model, data)
+            simcom.refresh_kinematics(model, data)
             if _valid_single_leg(model, data, stance):
                 shapes.append(("single-leg", stance, np.array(data.qpos)))
                 break
@@ -305,27 +305,28 @@ def proxy_frames(poses: Sequence[BalancePose]) -> ProxyFrames:
     import mujoco
 
     from ddc.controller import dyncom
-    from ddc.robot import plant
+    from ddc.robot import g1, plant
+    from ddc.scorer import simcom
 
     model = plant.build_model()
     data = mujoco.MjData(model)
-    index = dyncom.SimComIndex.of(model)
+    index = simcom.SimComIndex.of(model)
     onboard = dyncom.DynamicCom()
     com_err, xcom_err, offsets, picked = [], [], [], []
     for pose in poses:
         data.qpos[:] = pose.qpos
         data.qvel[:] = pose.qvel
-        dyncom.refresh_kinematics(model, data)
-        c, cdot = dyncom.true_com(model, data)
-        p, pdot = dyncom.proxy_com(model, data, index)
+        simcom.refresh_kinematics(model, data)
+        c, cdot = simcom.true_com(model, data)
+        p, pdot = simcom.proxy_com(model, data, index)
         R = data.xmat[index.root_body].reshape(3, 3)
         to_heading = dyncom.heading_tilt(R) @ R.T  # R_yawᵀ: world → heading frame
-        omega0 = math.sqrt(GRAVITY / c[2])  # the floor is z = 0; the same height for both
+        omega0 = math.sqrt(g1.GRAVITY / c[2])  # the floor is z = 0; the same height for both
         xi, xi_proxy = c[:2] + cdot[:2] / omega0, p[:2] + pdot[:2] / omega0
         com_err.append(np.linalg.norm(p - c))
         xcom_err.append(np.linalg.norm(xi_proxy - xi))
         offsets.append((to_heading @ (p - c))[:2])
-        picked.append(onboard.compute(*dyncom.onboard_inputs(data)).support_mode)
+        picked.append(onboard.compute(*simcom.onboard_inputs(data)).support_mode)
     return ProxyFrames(com_error=np.array(com_err), xcom_error=np.array(xcom_err),
                        heading_offset=np.array(offsets).reshape(-1, 2), picked=tuple(picked))
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from ddc.bench.model import mj_step_rate
 from ddc.bench.timing import per_call_seconds, table
+from ddc.robot.g1 import CONTROL_PERIOD
 from ddc.runtime.spawn import spawn_role, stop_role
 
 
@@ -177,7 +178,7 @@ def controller_compute(policy: str) -> float:
     t = [0.0]
 
     def step() -> None:
-        t[0] += 0.02
+        t[0] += CONTROL_PERIOD
         core.on_lowstate(t[0], st)
         core.step(t[0])
 
@@ -222,7 +223,7 @@ def main(*, seconds: float = 5.0, ticks: int = 300, envs: tuple[int, ...] = (1, 
     rows += [
         ("controller compute, hold", f"{comp_hold * 1e6:.0f} µs/tick", "validate + safety + LowCmd + CRC"),
         ("controller compute, ONNX 512×512", f"{comp_onnx * 1e6:.0f} µs/tick",
-         f"+ 463-d observation (dynamic-CoM) + MLP; {comp_onnx / 0.02 * 100:.1f} % of the 20 ms period"),
+         f"+ 463-d observation (dynamic-CoM) + MLP; {comp_onnx / CONTROL_PERIOD * 100:.1f} % of the 20 ms period"),
     ]
     print(table(rows, "ddc bench loop — real processes over real Zenoh on loopback (this machine, one run)"))
     return 0

@@ -74,12 +74,13 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from ddc.controller.dyncom import DOUBLE_SUPPORT_BAND, SOLE_FRAMES
+from ddc.controller.dyncom import DOUBLE_SUPPORT_BAND
 from ddc.controller.estimator import EstimatorCfg, ProprioEstimator, cross3
 from ddc.controller.policies import StepInput
 from ddc.controller.safety import MotorTargets
 from ddc.motions.reference import FPS, Reference
 from ddc.robot import feet, g1, kinematics
+from ddc.robot.rotations import quat_wxyz_to_matrix
 
 Array = npt.NDArray[np.float64]
 
@@ -202,7 +203,7 @@ class BalanceCfg:
     """Within 0.5 s after the reference's single support, a sole this much (m) or more above the other
     (though within `support_band`) has not landed yet and gets no load (a swing foot hovering 2 cm up
     would otherwise be handed half the weight)."""
-    gravity: float = 9.81
+    gravity: float = g1.GRAVITY
     """Gravitational acceleration (m/s²)."""
 
     def __post_init__(self) -> None:
@@ -252,14 +253,7 @@ def balance_model() -> tuple[pin.Model, tuple[int, int]]:
     """A copy of the G1 pinocchio model (true inertias) with an operational frame at each sole centre,
     and those frames' ids (left, right). Cached; do not mutate."""
     model = pin.Model(kinematics.pin_model())
-    sole = pin.SE3(np.eye(3), np.array(feet.SOLE_CENTER_FOOT, dtype=np.float64))
-    ids = []
-    for body, name in zip(g1.FOOT_BODIES, SOLE_FRAMES):
-        parent = model.getFrameId(body, pin.FrameType.BODY)
-        frame = model.frames[parent]
-        ids.append(model.addFrame(pin.Frame(name, frame.parentJoint, parent, frame.placement * sole,
-                                            pin.FrameType.OP_FRAME)))
-    return model, (int(ids[0]), int(ids[1]))
+    return model, kinematics.add_sole_frames(model)
 
 
 class ContactWrenches(NamedTuple):
@@ -302,7 +296,7 @@ def static_contact_torques(
     w = np.asarray(weights, dtype=np.float64)
     pos = np.stack([data.oMf[f].translation for f in soles])
     s = w @ pos
-    R = _quat_matrix(np.asarray(imu_quat, dtype=np.float64))
+    R = quat_wxyz_to_matrix(np.asarray(imu_quat, dtype=np.float64))
     net = _net_wrench(tau_full[:_NB], R, s)
     lam = _split_wrench(net, s, pos, w)
     J = [pin.getFrameJacobian(model, data, f, _LWA) for f in soles]
@@ -318,10 +312,6 @@ def _pin_q(q: Array, quat_wxyz: Array) -> Array:
     qp[6] = quat_wxyz[0] / n
     qp[7:] = q
     return qp
-
-
-def _quat_matrix(quat_wxyz: Array) -> Array:
-    return kinematics.quat_wxyz_to_matrix(quat_wxyz / math.sqrt(float(quat_wxyz @ quat_wxyz)))
 
 
 @functools.cache
@@ -451,7 +441,7 @@ def dcm_preview(cmp: Array, omega: Array, dt: float) -> Array:
     return xi
 
 
-def reference_table(reference: Reference, *, gravity: float = 9.81, cop_margin: float = 0.0,
+def reference_table(reference: Reference, *, gravity: float = g1.GRAVITY, cop_margin: float = 0.0,
                     momentum_preview: bool = True, momentum_cap: float = 0.03) -> ReferenceTable:
     """Precompute a clip's CoM and capture-point targets and joint accelerations (≈ 60 µs per frame).
 
@@ -643,7 +633,7 @@ class BalanceController:
         dq = np.asarray(step.proprio.dq, dtype=np.float64)
         gyro = np.asarray(step.proprio.gyro, dtype=np.float64)
         quat = np.asarray(step.proprio.quat, dtype=np.float64)
-        R_imu = _quat_matrix(quat)
+        R_imu = quat_wxyz_to_matrix(quat)
 
         # 1. support phase: reference flags cross-checked with the gravity-aligned lower-sole rule (the up
         # axis of the IMU, or of the estimator where the IMU is found to wander: 1° over the 24 cm between

@@ -6,15 +6,16 @@ support mask (tests/controller/test_dyncom.py, ``ddc check com``):
 - `DynamicCom.compute` — **on board**: joint encoders, the gyro and the IMU quaternion only.
   ``rᴮ = d_c − d_s`` and ``ṙᴮ = ωᴮ × (d_c − d_s) + (J_c − J_s) q̇``; the base linear velocity never
   appears (it cancels in the relative formulation).
-- `dyncom_from_sim` — **in the simulator**: MuJoCo's per-body world positions and world velocities of
-  the body origins (true base velocity included), ``rᵂ = c̃ − s``, ``ṙᵂ = dc̃/dt − ds/dt``, rotated into
-  the base frame with the true base rotation.
+- `scorer.simcom.dyncom_from_sim` — **in the simulator** (simulator-side code, not here: the deployable
+  controller never imports it): MuJoCo's per-body world positions and world velocities of the body
+  origins (true base velocity included), ``rᵂ = c̃ − s``, ``ṙᵂ = dc̃/dt − ds/dt``, rotated into the base
+  frame with the true base rotation.
 
 Conventions every consumer must follow:
 
 - **CoM proxy** ``c̃``: the mass-weighted URDF link *origins* over all links of
   `kinematics.link_frames` with `kinematics.link_masses` (not the link CoMs: the deployable proxy).
-  Metrics use the true CoM (`true_com`), never the proxy.
+  Metrics use the true CoM (`scorer.simcom.true_com`), never the proxy.
 - **Foot point**: the sole centre, `feet.SOLE_CENTER_FOOT` in each ``*_ankle_roll_link`` frame (the
   centre of the foot's support polygon on the floor). The support centre is
   ``d_s = w_L d_sole,L + w_R d_sole,R`` with ``w_L + w_R = 1``.
@@ -31,8 +32,7 @@ Conventions every consumer must follow:
   the lower foot supports; if the two are within `DOUBLE_SUPPORT_BAND` (3 cm), double support with
   fixed weights 0.5/0.5. A caller that knows the contact mask passes ``support_weights`` instead.
 
-Everything here is plain arrays: no Zenoh, and no MuJoCo at import (the simulator-side functions import
-it when called).
+Everything here is plain arrays and pinocchio: no Zenoh, no MuJoCo.
 """
 
 from __future__ import annotations
@@ -41,18 +41,13 @@ import dataclasses
 import functools
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Literal, NamedTuple
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from ddc.robot import feet, g1, kinematics
-
-if TYPE_CHECKING:
-    import mujoco
-
-    from ddc.robot.plant import PlantIndex
+from ddc.robot import kinematics
 
 Array = npt.NDArray[np.float64]
 SupportMode = Literal["left", "right", "double"]
@@ -61,8 +56,6 @@ VecLike = Sequence[float] | npt.NDArray[np.floating]
 
 DOUBLE_SUPPORT_BAND = 0.03
 """Feet whose sole centres are within this gravity-aligned height difference (m) are both in support."""
-SOLE_FRAMES = ("left_sole_center", "right_sole_center")
-"""Names of the operational frames `DynamicCom` adds to its pinocchio models at the sole centres."""
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _LEFT = np.array([1.0, 0.0])
@@ -112,7 +105,8 @@ def support_from_heights(foot_height: VecLike) -> tuple[Array, SupportMode]:
     return (_LEFT, "left") if h_left < h_right else (_RIGHT, "right")
 
 
-def _support_override(weights: VecLike) -> tuple[Array, SupportMode]:
+def support_override(weights: VecLike) -> tuple[Array, SupportMode]:
+    """Support weights given by a caller that knows the contact mask, checked, and their mode."""
     w = np.array(weights, dtype=np.float64)  # a copy: the result must not alias the caller's array
     if w.shape != (2,) or w[0] < 0.0 or w[1] < 0.0 or abs(w[0] + w[1] - 1.0) > 1e-9:
         raise ValueError(f"support_weights must be 2 non-negative weights summing to 1, got {weights!r}")
@@ -138,7 +132,7 @@ def heading_tilt(R: Array) -> Array:
     return np.array(((cx, sx, 0.0), (-sx, cx, 0.0), (0.0, 0.0, 1.0))) @ R
 
 
-def _cross_rows(a: Array, b: Array) -> Array:
+def cross_rows(a: Array, b: Array) -> Array:
     """Row-wise cross product of (n, 3) arrays (np.cross has ~15 µs of fixed overhead)."""
     out = np.empty_like(b)
     out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
@@ -164,14 +158,7 @@ def _proxy_model() -> tuple[pin.Model, tuple[int, int]]:
             per_joint[frame.parentJoint] = per_joint[frame.parentJoint] + point
     for j, inertia in enumerate(per_joint):
         model.inertias[j] = inertia
-    sole = pin.SE3(np.eye(3), np.array(feet.SOLE_CENTER_FOOT, dtype=np.float64))
-    ids = []
-    for body, name in zip(g1.FOOT_BODIES, SOLE_FRAMES):
-        parent = model.getFrameId(body, pin.FrameType.BODY)
-        frame = model.frames[parent]
-        ids.append(model.addFrame(pin.Frame(name, frame.parentJoint, parent, frame.placement * sole,
-                                            pin.FrameType.OP_FRAME)))
-    return model, (ids[0], ids[1])
+    return model, kinematics.add_sole_frames(model)
 
 
 @functools.cache
@@ -232,7 +219,7 @@ class DynamicCom:
         if support_weights is None:
             weights, mode = support_from_heights(foot_height)
         else:
-            weights, mode = _support_override(support_weights)
+            weights, mode = support_override(support_weights)
 
         if mode == "left":
             d_s = d_l
@@ -247,7 +234,7 @@ class DynamicCom:
                    + w_r * pin.getFrameVelocity(model, data, self._right, _LWA).linear)
         r_b = d_c - d_s
         rdot_b = v_c - v_s
-        return _result(r_b, rdot_b, R_tilt, weights, mode, d_c, foot_height)
+        return dyncom_result(r_b, rdot_b, R_tilt, weights, mode, d_c, foot_height)
 
     def jacobians(self, q: npt.ArrayLike) -> tuple[Array, Array]:
         """Base-frame Jacobians w.r.t. the 29 joint velocities.
@@ -269,7 +256,7 @@ class DynamicCom:
         return J_c, J_s
 
 
-def _result(
+def dyncom_result(
     r_b: Array,
     rdot_b: Array,
     R_tilt: Array,
@@ -284,169 +271,3 @@ def _result(
     return DynComResult(r_b=r_b, rdot_b=rdot_b, r_h=r_h, rdot_h=rdot_h, obs=obs,
                         support_weights=weights, support_mode=mode, proxy_com_b=proxy_com_b,
                         foot_height=foot_height)
-
-
-# --------------------------------------------------------------------------------------------------
-# Simulator side (MuJoCo imported lazily)
-
-
-@dataclasses.dataclass(frozen=True)
-class SimComIndex:
-    """Body addresses in a compiled plant for the simulator-side computation, resolved by name once."""
-
-    link_bodies: npt.NDArray[np.int64]
-    """MuJoCo body of each link of `kinematics.link_frames`."""
-    link_masses: Array
-    """URDF mass of each of those links (the proxy's weights; the same as the on-board ones)."""
-    root_body: int
-    """The pelvis (base) body."""
-    foot_bodies: tuple[int, int]
-    """The (left, right) ankle-roll bodies that carry the sole centres."""
-
-    @classmethod
-    def of(cls, model: mujoco.MjModel) -> SimComIndex:
-        import mujoco
-
-        def body(name: str) -> int:
-            bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
-            if bid < 0:
-                raise ValueError(f"model lacks body {name!r}")
-            return int(bid)
-
-        return cls(
-            link_bodies=np.array([body(n) for n in kinematics.link_frames()], dtype=np.int64),
-            link_masses=np.array(kinematics.link_masses()),
-            root_body=body(g1.ROOT_BODY),
-            foot_bodies=(body(g1.FOOT_BODIES[0]), body(g1.FOOT_BODIES[1])),
-        )
-
-
-def refresh_kinematics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
-    """Recompute what the simulator-side functions read (``xpos``, ``xmat``, ``subtree_com``, ``cvel``)
-    from ``qpos``/``qvel`` — a cheaper alternative to ``mj_forward``.
-
-    After ``mj_step`` these fields still describe the state *before* the step; call this (or
-    ``mj_forward``) before `dyncom_from_sim`, `proxy_com` or `true_com`.
-    """
-    import mujoco
-
-    mujoco.mj_kinematics(model, data)
-    mujoco.mj_comPos(model, data)
-    mujoco.mj_comVel(model, data)
-
-
-def _point_velocity(data: mujoco.MjData, model: mujoco.MjModel, bodies: npt.ArrayLike,
-                    points: Array) -> Array:
-    """World linear velocity of world points rigidly attached to ``bodies``.
-
-    ``cvel`` holds each body's (angular, linear) velocity with the linear part taken at the CoM of its
-    kinematic tree (``subtree_com[body_rootid]``), so shift it: ``v_p = v + ω × (p − subtree_com)``.
-    At a body origin this equals ``mj_objectVelocity(mjOBJ_XBODY, flg_local=0)`` (``mjOBJ_BODY`` would
-    give the velocity at the body's CoM instead).
-    """
-    bodies = np.asarray(bodies, dtype=np.int64)
-    cvel = data.cvel[bodies]
-    lever = points - data.subtree_com[model.body_rootid[bodies]]
-    return np.asarray(cvel[:, 3:] + _cross_rows(cvel[:, :3], lever))
-
-
-def _sole_centres(data: mujoco.MjData, index: SimComIndex) -> Array:
-    feet_ = list(index.foot_bodies)
-    rot = data.xmat[feet_].reshape(2, 3, 3)
-    return np.asarray(data.xpos[feet_] + rot @ np.asarray(feet.SOLE_CENTER_FOOT))
-
-
-def proxy_com(model: mujoco.MjModel, data: mujoco.MjData,
-              index: SimComIndex | None = None) -> tuple[Array, Array]:
-    """World position and velocity of the CoM proxy (mass-weighted link origins) from the simulator.
-
-    Reads ``xpos`` and ``cvel``: see `refresh_kinematics`.
-    """
-    index = index or SimComIndex.of(model)
-    m = index.link_masses
-    pos = data.xpos[index.link_bodies]
-    vel = _point_velocity(data, model, index.link_bodies, pos)
-    M = m.sum()
-    return m @ pos / M, m @ vel / M
-
-
-def true_com(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[Array, Array]:
-    """World position and velocity of the true whole-body CoM (MuJoCo's mass-weighted link CoMs).
-
-    The one all balance metrics use. Reads ``subtree_com`` and ``cvel`` (see `refresh_kinematics`) and
-    runs ``mj_subtreeVel`` (which writes only the ``subtree_*`` velocity fields).
-    """
-    import mujoco
-
-    root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, g1.ROOT_BODY)
-    mujoco.mj_subtreeVel(model, data)
-    return np.array(data.subtree_com[root]), np.array(data.subtree_linvel[root])
-
-
-def dyncom_from_sim(
-    model: mujoco.MjModel,
-    data: mujoco.MjData,
-    support_weights: VecLike | None = None,
-    *,
-    index: SimComIndex | None = None,
-) -> DynComResult:
-    """The simulator value of the dynamic-CoM state: engine body positions and world velocities.
-
-    ``rᵂ = c̃ − s`` and ``ṙᵂ = dc̃/dt − ds/dt`` from the per-body world positions and origin velocities
-    (the true base velocity included), rotated into the base frame with the true base rotation (and
-    into H as on board). Reads ``xpos``, ``xmat``, ``subtree_com``, ``cvel``: see `refresh_kinematics`.
-
-    Args:
-        model: the compiled plant.
-        data: its state, kinematics up to date.
-        support_weights: (left, right) contact weights; None applies the same gravity-aligned support
-            rule as on board, to the simulator's geometry.
-        index: precomputed body addresses (`SimComIndex.of(model)`), to skip the name look-ups.
-
-    Returns:
-        A `DynComResult` with the same meaning as `DynamicCom.compute`'s.
-    """
-    index = index or SimComIndex.of(model)
-    c_w, cdot_w = proxy_com(model, data, index)
-    soles = _sole_centres(data, index)
-    sole_vel = _point_velocity(data, model, list(index.foot_bodies), soles)
-    base = index.root_body
-    p_b = np.array(data.xpos[base])
-    R = np.array(data.xmat[base]).reshape(3, 3)
-    foot_height = soles[:, 2] - p_b[2]
-    weights, mode = (
-        support_from_heights(foot_height) if support_weights is None else _support_override(support_weights)
-    )
-    s_w = weights @ soles
-    sdot_w = weights @ sole_vel
-    r_b = R.T @ (c_w - s_w)
-    rdot_b = R.T @ (cdot_w - sdot_w)
-    return _result(r_b, rdot_b, heading_tilt(R), weights, mode, R.T @ (c_w - p_b), foot_height)
-
-
-class OnboardInputs(NamedTuple):
-    """What the robot's LowState gives `DynamicCom.compute`."""
-
-    q: Array
-    """(29,) joint positions."""
-    dq: Array
-    """(29,) joint velocities."""
-    gyro: Array
-    """(3,) base angular velocity in the pelvis/IMU frame."""
-    imu_quat: Array
-    """(4,) base orientation, w x y z."""
-
-
-def onboard_inputs(data: mujoco.MjData, index: PlantIndex | None = None) -> OnboardInputs:
-    """The on-board inputs from a MuJoCo state, as the sim worker fills LowState (noise-free).
-
-    The IMU frame is aligned with the pelvis, so the gyro is the free joint's angular velocity
-    ``qvel[3:6]`` (MuJoCo gives it in the body frame) and the IMU quaternion is ``qpos[3:7]``.
-    """
-    qpos, qvel = data.qpos, data.qvel
-    if index is None:
-        q, dq = qpos[7:7 + g1.NUM_DOF], qvel[6:6 + g1.NUM_DOF]
-    else:
-        q, dq = qpos[index.qpos_adr], qvel[index.dof_adr]
-    return OnboardInputs(q=np.array(q), dq=np.array(dq), gyro=np.array(qvel[3:6]),
-                         imu_quat=np.array(qpos[3:7]))

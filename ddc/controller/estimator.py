@@ -50,6 +50,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from ddc.robot import g1
+
 Array = npt.NDArray[np.float64]
 
 
@@ -57,7 +59,7 @@ Array = npt.NDArray[np.float64]
 class EstimatorCfg:
     """Models and tuning of `ProprioEstimator` (SI units, per-axis standard deviations)."""
 
-    dt: float = 0.02
+    dt: float = g1.CONTROL_PERIOD
     """Control period (s)."""
     fd_velocity_std: float = 0.05
     """Error (rad/s) of the encoder difference ``Δq/Δt`` taken as the current joint velocity (it is the mean

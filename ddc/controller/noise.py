@@ -23,13 +23,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ddc.controller.obs import Proprio
+from ddc.robot import g1
 
 
 @dataclass(frozen=True, kw_only=True)
 class NoiseCfg:
     """Magnitudes of the noisy protocol."""
 
-    dt: float = 0.02
+    dt: float = g1.CONTROL_PERIOD
     """Control period (s) the processes are stepped at."""
     orientation_std: float = 0.025
     """Stationary standard deviation of the OU IMU-orientation error, per axis (rad)."""

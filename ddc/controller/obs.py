@@ -32,8 +32,8 @@ import numpy.typing as npt
 
 from ddc.motions.reference import FUTURE_OFFSETS, Reference
 from ddc.robot import g1
+from ddc.robot.rotations import quat_wxyz_to_matrix
 
-GRAVITY = 9.81
 NUM_FUTURE = len(FUTURE_OFFSETS)
 
 
@@ -97,19 +97,6 @@ CRITIC_LAYOUT = ObsLayout(
 )
 """Critic: the 459 shared terms + privileged state (134) = 593."""
 assert ACTOR_LAYOUT.dim == 463 and CRITIC_LAYOUT.dim == 593
-
-
-def quat_to_matrix(quat: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    """Rotation matrix of a quaternion w, x, y, z (normalized here)."""
-    q = np.asarray(quat, dtype=np.float64)
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def yaw_of(R: npt.NDArray[np.float64]) -> float:
@@ -190,8 +177,8 @@ class ObservationBuilder:
         if reference is not None:
             self.reference = reference
         self.prev_action = np.zeros(g1.NUM_DOF)
-        robot_yaw = yaw_of(quat_to_matrix(proprio.quat))
-        ref_yaw = yaw_of(quat_to_matrix(self.reference.root_quat[self.reference.clamp(frame)]))
+        robot_yaw = yaw_of(quat_wxyz_to_matrix(proprio.quat))
+        ref_yaw = yaw_of(quat_wxyz_to_matrix(self.reference.root_quat[self.reference.clamp(frame)]))
         self.yaw_offset = robot_yaw - ref_yaw
 
     def record_action(self, action: npt.ArrayLike) -> None:
@@ -200,7 +187,7 @@ class ObservationBuilder:
     def _shared(self, proprio: Proprio, frame: int, R: npt.NDArray[np.float64]) -> list[npt.NDArray[np.float64]]:
         ref = self.reference
         f = ref.clamp(frame)
-        R_ref = rot_z(self.yaw_offset) @ quat_to_matrix(ref.root_quat[f])
+        R_ref = rot_z(self.yaw_offset) @ quat_wxyz_to_matrix(ref.root_quat[f])
         future = [ref.clamp(frame + k) for k in FUTURE_OFFSETS]
         fut_cmd = np.concatenate(
             [np.concatenate([ref.joint_pos[k] - g1.DEFAULT_POSE, ref.joint_vel[k]]) for k in future]
@@ -221,7 +208,7 @@ class ObservationBuilder:
 
     def actor(self, proprio: Proprio, frame: int) -> npt.NDArray[np.float32]:
         """The 463-d actor observation at reference ``frame``."""
-        R = quat_to_matrix(proprio.quat)
+        R = quat_wxyz_to_matrix(proprio.quat)
         dyn = self.dyncom.compute(proprio.q, proprio.dq, proprio.gyro, proprio.quat)  # type: ignore[attr-defined]
         parts = [np.asarray(dyn.obs, dtype=np.float64), *self._shared(proprio, frame, R)]
         out = np.concatenate(parts).astype(np.float32)
@@ -230,19 +217,19 @@ class ObservationBuilder:
 
     def critic(self, proprio: Proprio, frame: int, priv: Privileged) -> npt.NDArray[np.float32]:
         """The 593-d critic observation at reference ``frame`` (needs the sim's privileged state)."""
-        R = quat_to_matrix(priv.base_quat)
+        R = quat_wxyz_to_matrix(priv.base_quat)
         Rh = rot_z(yaw_of(R))
-        omega0 = np.sqrt(GRAVITY / max(float(priv.com_pos[2] - priv.support_center[2]), 0.05))
+        omega0 = np.sqrt(g1.GRAVITY / max(float(priv.com_pos[2] - priv.support_center[2]), 0.05))
         xcom = priv.com_pos + priv.com_vel / omega0
         xcom_rel = (Rh.T @ (xcom - priv.support_center))[:2]
         body_pos_b = (priv.body_pos - priv.base_pos) @ R
-        body_R = np.stack([R.T @ quat_to_matrix(qb) for qb in priv.body_quat])
+        body_R = np.stack([R.T @ quat_wxyz_to_matrix(qb) for qb in priv.body_quat])
         f = self.reference.clamp(frame)
         R_ref_world = rot_z(self.yaw_offset)
         ref_pos = R_ref_world @ self.reference.root_pos[f]
         ref_pos_b = R.T @ (ref_pos - priv.base_pos)
         parts = [
-            *self._shared(proprio, frame, quat_to_matrix(proprio.quat)),
+            *self._shared(proprio, frame, quat_wxyz_to_matrix(proprio.quat)),
             xcom_rel,
             R.T @ priv.base_lin_vel,
             body_pos_b.reshape(-1),

@@ -48,7 +48,7 @@ class Fault(enum.Enum):
 class SafetyCfg:
     """Thresholds of the safety state machine."""
 
-    control_period: float = 0.02
+    control_period: float = g1.CONTROL_PERIOD
     """Policy period (s); 50 Hz."""
     stale_periods: int = 3
     """Damping after this many control periods without a valid LowState."""

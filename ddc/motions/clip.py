@@ -266,7 +266,8 @@ def derive(clip: Clip) -> Derived:
     """Joint and root velocities by central differences, bodies and CoM by forward kinematics."""
     import pinocchio as pin
 
-    from ddc.robot.kinematics import mj_to_pin_q, quat_wxyz_to_matrix
+    from ddc.robot.kinematics import mj_to_pin_q
+    from ddc.robot.rotations import quat_wxyz_to_matrix
 
     model, kp_ids, cb_ids, _ = _fk_frames()
     data = model.createData()
@@ -275,7 +276,7 @@ def derive(clip: Clip) -> Derived:
     lin = np.gradient(clip.root_pos, dt, axis=0)
     T = clip.num_frames
     ang = np.zeros((T, 3))
-    rots = np.stack([quat_wxyz_to_matrix(q) for q in clip.root_quat])
+    rots = np.stack([quat_wxyz_to_matrix(q, normalize=False) for q in clip.root_quat])
     for k in range(T):
         a, b = max(k - 1, 0), min(k + 1, T - 1)
         dR = rots[a].T @ rots[b]  # body-frame rotation from frame a to b

@@ -18,7 +18,8 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from ddc.robot import assets, g1
+from ddc.robot import assets, feet, g1
+from ddc.robot.rotations import quat_wxyz_to_matrix
 
 
 @functools.cache
@@ -31,18 +32,28 @@ def pin_model() -> pin.Model:
     return model
 
 
+SOLE_FRAMES = ("left_sole_center", "right_sole_center")
+"""Names of the operational frames `add_sole_frames` adds at the sole centres (left, right)."""
+
+
+def add_sole_frames(model: pin.Model) -> tuple[int, int]:
+    """Add an operational frame at each sole centre (`feet.SOLE_CENTER_FOOT` in the ankle-roll link) to
+    ``model`` (a copy of `pin_model`, changed in place); their frame ids (left, right)."""
+    sole = pin.SE3(np.eye(3), np.array(feet.SOLE_CENTER_FOOT, dtype=np.float64))
+    ids = []
+    for body, name in zip(g1.FOOT_BODIES, SOLE_FRAMES):
+        parent = model.getFrameId(body, pin.FrameType.BODY)
+        frame = model.frames[parent]
+        ids.append(int(model.addFrame(pin.Frame(name, frame.parentJoint, parent, frame.placement * sole,
+                                                pin.FrameType.OP_FRAME))))
+    return ids[0], ids[1]
+
+
 @functools.cache
 def link_frames() -> tuple[str, ...]:
     """Names of the URDF links (pinocchio BODY frames), in pinocchio frame order."""
     model = pin_model()
     return tuple(f.name for f in model.frames if f.type == pin.FrameType.BODY)
-
-
-@functools.cache
-def link_frame_ids() -> npt.NDArray[np.int64]:
-    """pinocchio frame id of each name in `link_frames`."""
-    model = pin_model()
-    return np.array([model.getFrameId(n, pin.FrameType.BODY) for n in link_frames()], dtype=np.int64)
 
 
 @functools.cache
@@ -83,22 +94,10 @@ def pin_to_mj_q(q: npt.ArrayLike) -> npt.NDArray[np.float64]:
     return qpos
 
 
-def quat_wxyz_to_matrix(quat: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    """Rotation matrix of a unit quaternion given as w, x, y, z."""
-    w, x, y, z = np.asarray(quat, dtype=np.float64)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def mj_to_pin_v(qpos: npt.ArrayLike, qvel: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """MuJoCo qvel (base linear velocity in world) → pinocchio v (base linear velocity in body)."""
     qvel = np.asarray(qvel, dtype=np.float64)
-    R = quat_wxyz_to_matrix(np.asarray(qpos)[3:7])
+    R = quat_wxyz_to_matrix(np.asarray(qpos)[3:7], normalize=False)
     v = qvel.copy()
     v[0:3] = R.T @ qvel[0:3]
     return v
@@ -108,7 +107,7 @@ def pin_to_mj_v(q: npt.ArrayLike, v: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """pinocchio v → MuJoCo qvel."""
     v = np.asarray(v, dtype=np.float64)
     qpos = pin_to_mj_q(q)
-    R = quat_wxyz_to_matrix(qpos[3:7])
+    R = quat_wxyz_to_matrix(qpos[3:7], normalize=False)
     qvel = v.copy()
     qvel[0:3] = R @ v[0:3]
     return qvel

@@ -34,6 +34,8 @@ import numpy as np
 import numpy.typing as npt
 
 from ddc.robot import feet
+from ddc.robot.g1 import GRAVITY
+from ddc.robot.rotations import quat_wxyz_to_matrix
 from ddc.scorer.trial import Trial
 
 __all__ = [
@@ -57,7 +59,6 @@ __all__ = [
     "keypoint_errors",
     "margin_of_stability",
     "mean_keypoint_error",
-    "quat_wxyz_to_matrices",
     "score_trial",
     "signed_distance_2d",
     "stance_heading",
@@ -86,7 +87,7 @@ BoolArray = npt.NDArray[np.bool_]
 class MetricCfg:
     """The constants of the evaluation, fixed for every method (paper, "Thresholds and windows")."""
 
-    gravity: float = 9.81
+    gravity: float = GRAVITY
     """Gravitational acceleration g, m/s² (contact threshold and ω₀ = √(g/h))."""
     contact_force_fraction: float = 0.05
     """A foot is in contact when its vertical ground-reaction force exceeds this fraction of m·g."""
@@ -137,30 +138,8 @@ class Tier(enum.StrEnum):
 # --------------------------------------------------------------------------------------------------
 
 
-def quat_wxyz_to_matrices(quat: npt.ArrayLike) -> Array:
-    """Rotation matrices (..., 3, 3) of quaternions (..., 4) given as w, x, y, z (normalized first).
-
-    The vectorized twin of `ddc.robot.kinematics.quat_wxyz_to_matrix`, kept here so scoring needs
-    neither pinocchio nor a Python loop over ticks.
-    """
-    q = np.asarray(quat, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    R = np.empty((*q.shape[:-1], 3, 3))
-    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    R[..., 0, 1] = 2 * (x * y - w * z)
-    R[..., 0, 2] = 2 * (x * z + w * y)
-    R[..., 1, 0] = 2 * (x * y + w * z)
-    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    R[..., 1, 2] = 2 * (y * z - w * x)
-    R[..., 2, 0] = 2 * (x * z - w * y)
-    R[..., 2, 1] = 2 * (y * z + w * x)
-    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
-
-
 def _stance_rotations(trial: Trial) -> Array:
-    return quat_wxyz_to_matrices(trial.foot_quat[:, trial.stance])
+    return quat_wxyz_to_matrix(trial.foot_quat[:, trial.stance])
 
 
 def support_polygons_3d(trial: Trial) -> Array:
@@ -285,7 +264,7 @@ def foot_contact(trial: Trial, cfg: MetricCfg = DEFAULT_CFG) -> BoolArray:
 
 def base_tilt(trial: Trial) -> Array:
     """(T,) base tilt: the angle between the pelvis z axis and the world vertical, rad."""
-    R = quat_wxyz_to_matrices(trial.base_quat)
+    R = quat_wxyz_to_matrix(trial.base_quat)
     return np.arccos(np.clip(R[:, 2, 2], -1.0, 1.0))
 
 

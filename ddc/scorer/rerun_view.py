@@ -74,12 +74,11 @@ import rerun.blueprint as rrb
 
 from ddc.controller.dyncom import DynamicCom, DynComResult
 from ddc.robot import feet, g1, plant
-from ddc.robot.kinematics import quat_wxyz_to_matrix
+from ddc.robot.rotations import quat_wxyz_to_matrix
 from ddc.schemas.messages import LowCmd, LowState, SimTruth
 
 Array = npt.NDArray[np.float64]
 
-GRAVITY = 9.81
 """Gravitational acceleration (m/s²) used for ω₀ and the contact threshold."""
 CONTACT_FRACTION = 0.05
 """A foot is in contact when its vertical force exceeds this fraction of the robot's weight (DESIGN §7)."""
@@ -168,7 +167,7 @@ class LoggerCfg:
     """Draw the 12 tracking keypoints."""
     batch_rows: int = 1
     """Messages buffered before fixed-size rows are sent with send_columns; 1 logs every message at once."""
-    control_period: float = 0.02
+    control_period: float = g1.CONTROL_PERIOD
     """Control period (s): turns a LowState's clock into the ``tick`` timeline."""
 
     def __post_init__(self) -> None:
@@ -184,7 +183,7 @@ class LoggerCfg:
 # --------------------------------------------------------------------------------------------------
 
 
-def capture_point(com_pos: npt.ArrayLike, com_vel: npt.ArrayLike, g: float = GRAVITY) -> Array:
+def capture_point(com_pos: npt.ArrayLike, com_vel: npt.ArrayLike, g: float = g1.GRAVITY) -> Array:
     """Horizontal capture point (extrapolated CoM) ξ = c + ċ/ω₀ with ω₀ = √(g/h), h the CoM height.
 
     Args:
@@ -204,7 +203,7 @@ def capture_point(com_pos: npt.ArrayLike, com_vel: npt.ArrayLike, g: float = GRA
     return c[:2] + v[:2] / omega0
 
 
-def contact_mask(foot_force_z: npt.ArrayLike, mass: float, g: float = GRAVITY) -> npt.NDArray[np.bool_]:
+def contact_mask(foot_force_z: npt.ArrayLike, mass: float, g: float = g1.GRAVITY) -> npt.NDArray[np.bool_]:
     """(left, right) feet in contact: vertical force above `CONTACT_FRACTION` of the weight ``m g``."""
     return np.asarray(foot_force_z, dtype=np.float64) > CONTACT_FRACTION * mass * g
 
@@ -213,7 +212,8 @@ def foot_polygons(foot_pos: npt.ArrayLike, foot_quat: npt.ArrayLike) -> Array:
     """(2, 4, 3) sole polygons (CCW, world) of the (left, right) feet from their ankle-roll poses."""
     pos = np.asarray(foot_pos, dtype=np.float64)
     quat = np.asarray(foot_quat, dtype=np.float64)
-    return np.stack([feet.support_polygon_world(pos[i], quat_wxyz_to_matrix(quat[i])) for i in range(2)])
+    return np.stack([feet.support_polygon_world(pos[i], quat_wxyz_to_matrix(quat[i], normalize=False))
+                     for i in range(2)])
 
 
 def support_polygon(polygons: Array, in_contact: npt.ArrayLike) -> Array:
@@ -303,7 +303,7 @@ def body_meshes(model: mujoco.MjModel, group: int = 1) -> list[BodyMesh]:
         f0, nf = int(model.mesh_faceadr[mid]), int(model.mesh_facenum[mid])
         verts = np.asarray(model.mesh_vert[v0 : v0 + nv], dtype=np.float64)
         faces = np.asarray(model.mesh_face[f0 : f0 + nf], dtype=np.int64)
-        R = quat_wxyz_to_matrix(model.geom_quat[gid])
+        R = quat_wxyz_to_matrix(model.geom_quat[gid], normalize=False)
         verts = model.geom_pos[gid] + verts @ R.T
         matid = int(model.geom_matid[gid])
         rgba = model.mat_rgba[matid] if matid >= 0 else model.geom_rgba[gid]

@@ -19,18 +19,16 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import numpy.typing as npt
 
+from ddc.robot.g1 import CONTROL_PERIOD
 from ddc.schemas.messages import NQ, NUM_KEYPOINTS, NV
 
 if TYPE_CHECKING:
     from ddc.schemas.messages import SimTruth
 
-__all__ = ["ARRAY_FIELDS", "CONTROL_DT", "SupportSide", "Trial"]
+__all__ = ["ARRAY_FIELDS", "SupportSide", "Trial"]
 
 SupportSide = Literal["left", "right"]
 """The stance leg of a clip's single-support phase."""
-
-CONTROL_DT = 0.02
-"""Control period of the benchmark (50 Hz), s."""
 
 Array = npt.NDArray[np.float64]
 
@@ -90,7 +88,7 @@ class Trial:
     """Whole-body mass m, kg (sets the contact threshold 0.05·m·g)."""
     nominal_base_height: float
     """Pelvis height of the nominal stand, m (a fall is a base height below half of it)."""
-    dt: float = CONTROL_DT
+    dt: float = CONTROL_PERIOD
     """Control period, s."""
     clip_id: str = ""
     """Motion clip id."""
@@ -183,7 +181,7 @@ class Trial:
         ss_window: tuple[int, int],
         nominal_base_height: float,
         mass: float | None = None,
-        dt: float = CONTROL_DT,
+        dt: float = CONTROL_PERIOD,
         clip_id: str = "",
         seed: int = 0,
         policy: str = "",

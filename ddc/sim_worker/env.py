@@ -31,7 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ddc.robot import g1, plant
-from ddc.robot.kinematics import quat_wxyz_to_matrix
+from ddc.robot.rotations import quat_wxyz_to_matrix
 from ddc.schemas import crc
 from ddc.schemas.build import lowcmd_from_targets
 from ddc.schemas.messages import LowCmd, LowState, LowStateBatch, SimTruth, SimTruthBatch
@@ -262,7 +262,7 @@ class SimEnv:
         ``episode_id`` is a list until the batch is made)."""
         m, d = self.model, self.data
         mujoco.mj_subtreeVel(m, d)
-        R = quat_wxyz_to_matrix(d.qpos[3:7])
+        R = quat_wxyz_to_matrix(d.qpos[3:7], normalize=False)
         touch = self.index.foot_touch_adr
         names = self._names
         rows["sim_time"][i] = d.time

@@ -32,6 +32,7 @@ from ddc.controller.policies import HoldPolicy, Policy, StepInput
 from ddc.controller.safety import tilt_of
 from ddc.motions.reference import Reference
 from ddc.robot import feet, g1, kinematics, plant
+from ddc.robot.rotations import quat_wxyz_to_matrix
 from ddc.schemas.messages import SimTruth
 from ddc.sim_worker.env import SimEnv
 
@@ -74,7 +75,7 @@ def _fallen(tr: SimTruth) -> bool:
 
 def _com_margin(tr: SimTruth, foot: int) -> float:
     """Signed distance (m) of the true CoM's ground projection to a foot's support polygon."""
-    poly = feet.support_polygon_world(tr.foot_pos[foot], kinematics.quat_wxyz_to_matrix(tr.foot_quat[foot]))
+    poly = feet.support_polygon_world(tr.foot_pos[foot], quat_wxyz_to_matrix(tr.foot_quat[foot]))
     return feet.signed_distance_to_polygon(tr.com_pos[:2], poly[:, :2])
 
 
@@ -181,7 +182,7 @@ def test_feedforward_balances_gravity(weights: tuple[float, float]) -> None:
     md = mujoco.MjData(mj)
     md.qpos[:] = np.r_[0.0, 0.0, 0.8, quat, q]
     mujoco.mj_forward(mj, md)
-    R = kinematics.quat_wxyz_to_matrix(quat)
+    R = quat_wxyz_to_matrix(quat)
     np.testing.assert_allclose(md.qfrc_bias[6:], g[6:], atol=1e-6)
     np.testing.assert_allclose(md.qfrc_bias[0:3], R @ g[0:3], atol=1e-6)
     np.testing.assert_allclose(md.qfrc_bias[3:6], g[3:6], atol=1e-6)

@@ -11,6 +11,7 @@ import pytest
 
 from ddc.controller import dyncom
 from ddc.robot import feet, g1, kinematics, plant
+from ddc.scorer import simcom
 
 MASKS: dict[str, tuple[float, float]] = {"left": (1.0, 0.0), "right": (0.0, 1.0), "double": (0.5, 0.5)}
 FIELDS = ("r_b", "rdot_b", "r_h", "rdot_h", "obs", "proxy_com_b", "foot_height", "support_weights")
@@ -22,8 +23,8 @@ def model() -> mujoco.MjModel:
 
 
 @pytest.fixture(scope="module")
-def index(model: mujoco.MjModel) -> dyncom.SimComIndex:
-    return dyncom.SimComIndex.of(model)
+def index(model: mujoco.MjModel) -> simcom.SimComIndex:
+    return simcom.SimComIndex.of(model)
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +58,7 @@ def test_module_imports_neither_mujoco_nor_zenoh() -> None:
 
 
 def test_onboard_equals_sim_over_random_states(
-    model: mujoco.MjModel, index: dyncom.SimComIndex, dyn: dyncom.DynamicCom
+    model: mujoco.MjModel, index: simcom.SimComIndex, dyn: dyncom.DynamicCom
 ) -> None:
     """(a) 1200 random states × a fixed support mask: on-board == simulator to ≤ 1e-6."""
     rng = np.random.default_rng(0)
@@ -65,10 +66,10 @@ def test_onboard_equals_sim_over_random_states(
     worst = {mode: 0.0 for mode in MASKS}
     for i in range(1200):
         _random_state(rng, data)
-        dyncom.refresh_kinematics(model, data)
+        simcom.refresh_kinematics(model, data)
         mode = tuple(MASKS)[i % 3]
-        onboard = dyn.compute(*dyncom.onboard_inputs(data), support_weights=MASKS[mode])
-        sim = dyncom.dyncom_from_sim(model, data, MASKS[mode], index=index)
+        onboard = dyn.compute(*simcom.onboard_inputs(data), support_weights=MASKS[mode])
+        sim = simcom.dyncom_from_sim(model, data, MASKS[mode], index=index)
         assert onboard.support_mode == sim.support_mode == mode
         worst[mode] = max(worst[mode], _max_diff(onboard, sim))
         # the observation is the xy of the heading-frame pair
@@ -77,7 +78,7 @@ def test_onboard_equals_sim_over_random_states(
 
 
 def test_onboard_equals_sim_with_the_support_rule(
-    model: mujoco.MjModel, index: dyncom.SimComIndex, dyn: dyncom.DynamicCom
+    model: mujoco.MjModel, index: simcom.SimComIndex, dyn: dyncom.DynamicCom
 ) -> None:
     """Without a mask both sides apply the same gravity-aligned rule and pick the same feet."""
     rng = np.random.default_rng(1)
@@ -85,9 +86,9 @@ def test_onboard_equals_sim_with_the_support_rule(
     modes = set()
     for _ in range(200):
         _random_state(rng, data)
-        dyncom.refresh_kinematics(model, data)
-        onboard = dyn.compute(*dyncom.onboard_inputs(data))
-        sim = dyncom.dyncom_from_sim(model, data, index=index)
+        simcom.refresh_kinematics(model, data)
+        onboard = dyn.compute(*simcom.onboard_inputs(data))
+        sim = simcom.dyncom_from_sim(model, data, index=index)
         assert onboard.support_mode == sim.support_mode
         assert _max_diff(onboard, sim) <= 1e-6
         modes.add(onboard.support_mode)
@@ -95,7 +96,7 @@ def test_onboard_equals_sim_with_the_support_rule(
 
 
 def test_sim_value_ignores_base_linear_velocity_position_and_yaw(
-    model: mujoco.MjModel, index: dyncom.SimComIndex, dyn: dyncom.DynamicCom
+    model: mujoco.MjModel, index: simcom.SimComIndex, dyn: dyncom.DynamicCom
 ) -> None:
     """(b) The physics claim: the simulator value does not change with the base linear velocity or the
     base position, although every body's velocity does; the heading-frame pair ignores yaw too."""
@@ -104,16 +105,16 @@ def test_sim_value_ignores_base_linear_velocity_position_and_yaw(
     for i in range(30):
         mask = MASKS[tuple(MASKS)[i % 3]]
         _random_state(rng, data)
-        dyncom.refresh_kinematics(model, data)
-        ref = dyncom.dyncom_from_sim(model, data, mask, index=index)
-        _, proxy_vel = dyncom.proxy_com(model, data, index)
+        simcom.refresh_kinematics(model, data)
+        ref = simcom.dyncom_from_sim(model, data, mask, index=index)
+        _, proxy_vel = simcom.proxy_com(model, data, index)
 
         data.qvel[0:3] = rng.normal(scale=3.0, size=3)
         data.qpos[0:3] = rng.uniform(-5.0, 5.0, size=3)
-        dyncom.refresh_kinematics(model, data)
-        moved = dyncom.dyncom_from_sim(model, data, mask, index=index)
+        simcom.refresh_kinematics(model, data)
+        moved = simcom.dyncom_from_sim(model, data, mask, index=index)
         assert _max_diff(ref, moved) <= 1e-12
-        _, proxy_vel_moved = dyncom.proxy_com(model, data, index)
+        _, proxy_vel_moved = simcom.proxy_com(model, data, index)
         assert np.abs(proxy_vel_moved - proxy_vel).max() > 0.1  # the cancellation is not vacuous
 
         # yaw the whole robot about world z: base-frame and heading-frame values are unchanged
@@ -122,10 +123,10 @@ def test_sim_value_ignores_base_linear_velocity_position_and_yaw(
         quat = np.empty(4)
         mujoco.mju_mulQuat(quat, turn, data.qpos[3:7])
         data.qpos[3:7] = quat
-        dyncom.refresh_kinematics(model, data)
-        yawed = dyncom.dyncom_from_sim(model, data, mask, index=index)
+        simcom.refresh_kinematics(model, data)
+        yawed = simcom.dyncom_from_sim(model, data, mask, index=index)
         assert _max_diff(ref, yawed) <= 1e-12
-        assert _max_diff(ref, dyn.compute(*dyncom.onboard_inputs(data), support_weights=mask)) <= 1e-9
+        assert _max_diff(ref, dyn.compute(*simcom.onboard_inputs(data), support_weights=mask)) <= 1e-9
 
 
 def test_onboard_inputs_match_the_imu_sensors(model: mujoco.MjModel) -> None:
@@ -136,28 +137,28 @@ def test_onboard_inputs_match_the_imu_sensors(model: mujoco.MjModel) -> None:
     for _ in range(5):
         _random_state(rng, data)
         mujoco.mj_forward(model, data)
-        inputs = dyncom.onboard_inputs(data, idx)
+        inputs = simcom.onboard_inputs(data, idx)
         np.testing.assert_allclose(data.sensordata[idx.imu_gyro_adr:idx.imu_gyro_adr + 3], inputs.gyro,
                                    atol=1e-12)
         sensor_quat = data.sensordata[idx.imu_quat_adr:idx.imu_quat_adr + 4]
         assert abs(abs(sensor_quat @ inputs.imu_quat) - 1.0) < 1e-12
-        np.testing.assert_array_equal(inputs.q, dyncom.onboard_inputs(data).q)
+        np.testing.assert_array_equal(inputs.q, simcom.onboard_inputs(data).q)
 
 
 def test_sim_point_velocities_match_mj_object_velocity(
-    model: mujoco.MjModel, index: dyncom.SimComIndex
+    model: mujoco.MjModel, index: simcom.SimComIndex
 ) -> None:
     """The cvel shift to body origins equals MuJoCo's own per-body origin velocity."""
     rng = np.random.default_rng(4)
     data = mujoco.MjData(model)
     _random_state(rng, data)
-    dyncom.refresh_kinematics(model, data)
+    simcom.refresh_kinematics(model, data)
     vel = np.zeros(6)
     expected = np.zeros(3)
     for body, mass in zip(index.link_bodies, index.link_masses):
         mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_XBODY, int(body), vel, 0)
         expected += mass * vel[3:]
-    _, proxy_vel = dyncom.proxy_com(model, data, index)
+    _, proxy_vel = simcom.proxy_com(model, data, index)
     np.testing.assert_allclose(proxy_vel, expected / index.link_masses.sum(), atol=1e-12)
 
 
@@ -258,9 +259,9 @@ def _roll_to_height_difference(model: mujoco.MjModel, qpos: np.ndarray, target: 
 def _classify(model: mujoco.MjModel, dyn: dyncom.DynamicCom, qpos: np.ndarray) -> dyncom.DynComResult:
     data = mujoco.MjData(model)
     data.qpos[:] = qpos
-    dyncom.refresh_kinematics(model, data)
-    res = dyn.compute(*dyncom.onboard_inputs(data))
-    sim = dyncom.dyncom_from_sim(model, data)
+    simcom.refresh_kinematics(model, data)
+    res = dyn.compute(*simcom.onboard_inputs(data))
+    sim = simcom.dyncom_from_sim(model, data)
     assert sim.support_mode == res.support_mode
     z = _sole_world(model, data)[:, 2] - data.xpos[plant.plant_index().root_body][2]
     np.testing.assert_allclose(res.foot_height, z, atol=1e-12)
@@ -311,7 +312,7 @@ def test_support_rule_uses_gravity_not_the_base_frame(model: mujoco.MjModel, dyn
 
 
 def test_proxy_is_link_origins_and_centimetres_from_the_true_com(
-    model: mujoco.MjModel, index: dyncom.SimComIndex, dyn: dyncom.DynamicCom
+    model: mujoco.MjModel, index: simcom.SimComIndex, dyn: dyncom.DynamicCom
 ) -> None:
     """(d) The proxy is the mass-weighted link origins — centimetres from the true CoM, never equal."""
     data = mujoco.MjData(model)
@@ -323,9 +324,9 @@ def test_proxy_is_link_origins_and_centimetres_from_the_true_com(
     for k, qpos in enumerate(states):
         data.qpos[:] = qpos
         data.qvel[:] = 0.0
-        dyncom.refresh_kinematics(model, data)
-        proxy, _ = dyncom.proxy_com(model, data, index)
-        com, _ = dyncom.true_com(model, data)
+        simcom.refresh_kinematics(model, data)
+        proxy, _ = simcom.proxy_com(model, data, index)
+        com, _ = simcom.true_com(model, data)
         origins = index.link_masses @ data.xpos[index.link_bodies] / index.link_masses.sum()
         np.testing.assert_allclose(proxy, origins, atol=1e-12)
         link_coms = index.link_masses @ data.xipos[index.link_bodies] / index.link_masses.sum()
@@ -336,7 +337,7 @@ def test_proxy_is_link_origins_and_centimetres_from_the_true_com(
             R = data.xmat[index.root_body].reshape(3, 3)
             d = R.T @ (proxy - com)
             assert abs(d[1]) < 0.01
-        res = dyn.compute(*dyncom.onboard_inputs(data))
+        res = dyn.compute(*simcom.onboard_inputs(data))
         R = data.xmat[index.root_body].reshape(3, 3)
         np.testing.assert_allclose(R @ res.proxy_com_b + data.xpos[index.root_body], proxy, atol=1e-12)
 
@@ -345,7 +346,7 @@ def test_proxy_is_link_origins_and_centimetres_from_the_true_com(
 
 
 def test_velocity_is_the_time_derivative_of_the_world_offset(
-    model: mujoco.MjModel, index: dyncom.SimComIndex, dyn: dyncom.DynamicCom
+    model: mujoco.MjModel, index: simcom.SimComIndex, dyn: dyncom.DynamicCom
 ) -> None:
     """(e) ṙᵂ ≈ (rᵂ(t + dt) − rᵂ(t − dt)) / 2dt along ``mj_integratePos``, for both computations."""
     rng = np.random.default_rng(7)
@@ -355,10 +356,10 @@ def test_velocity_is_the_time_derivative_of_the_world_offset(
     def world_offset(qpos: np.ndarray, mask: tuple[float, float]) -> tuple[np.ndarray, ...]:
         """(rᵂ, ṙᵂ) of the simulator value and of the on-board reconstruction at ``qpos``."""
         data.qpos[:] = qpos
-        dyncom.refresh_kinematics(model, data)
+        simcom.refresh_kinematics(model, data)
         R = data.xmat[index.root_body].reshape(3, 3)
-        sim = dyncom.dyncom_from_sim(model, data, mask, index=index)
-        onboard = dyn.compute(*dyncom.onboard_inputs(data), support_weights=mask)
+        sim = simcom.dyncom_from_sim(model, data, mask, index=index)
+        onboard = dyn.compute(*simcom.onboard_inputs(data), support_weights=mask)
         return R @ sim.r_b, R @ sim.rdot_b, R @ onboard.r_b, R @ onboard.rdot_b
 
     for i in range(24):

@@ -25,7 +25,8 @@ from ddc.controller.estimator import (
 )
 from ddc.controller.noise import NoiseCfg, ObservationNoise
 from ddc.controller.obs import Proprio
-from ddc.robot import g1, kinematics
+from ddc.robot import g1
+from ddc.robot.rotations import quat_wxyz_to_matrix
 
 DT = 0.02
 AXIS = np.array([0.6, 0.8, 0.0])  # the base sways about this horizontal axis
@@ -67,7 +68,7 @@ def test_helpers() -> None:
     m = RunningMedian(3)
     assert [m.push(v) for v in (5.0, 1.0, 3.0, 100.0)] == [5.0, 5.0, 3.0, 3.0]
     quat = np.array([0.9, 0.1, -0.3, 0.2]) / np.linalg.norm([0.9, 0.1, -0.3, 0.2])
-    np.testing.assert_allclose(_quat(kinematics.quat_wxyz_to_matrix(quat)), quat, atol=1e-12)
+    np.testing.assert_allclose(_quat(quat_wxyz_to_matrix(quat)), quat, atol=1e-12)
     with pytest.raises(ValueError):
         EstimatorCfg(sole_tilt_std=0.0)
     with pytest.raises(ValueError):
@@ -82,7 +83,7 @@ def test_exact_sensors_pass_through_unchanged() -> None:
     normals = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
     for p, _ in motion(150):
         dq = est.joint_velocity(p.q, p.dq)
-        R_imu = kinematics.quat_wxyz_to_matrix(p.quat)
+        R_imu = quat_wxyz_to_matrix(p.quat)
         R, gyro = est.attitude(R_imu, p.gyro, (True, True), normals)
         xi = est.capture_point(np.array([0.01, -0.02]), 3.8, np.array([0.5, 0.5]), np.zeros((2, 2)), double=True)
         est.command(np.array([0.0, 0.0]), np.array([160.0, 160.0]), np.array([True, True]))
@@ -134,7 +135,7 @@ def test_imu_noise_level_is_measured(orientation_std: float, level: float) -> No
     levels = []
     for p, _ in motion(400):
         seen = noise(p)
-        f.update(seen.gyro, kinematics.quat_wxyz_to_matrix(seen.quat), None)
+        f.update(seen.gyro, quat_wxyz_to_matrix(seen.quat), None)
         levels.append(f.level)
     assert np.mean(levels[100:]) == pytest.approx(level, abs=0.2)
 
@@ -148,8 +149,8 @@ def test_a_flat_sole_corrects_the_wandering_imu_and_the_gyro_bias() -> None:
     for p, R in motion(600):
         seen = noise(p)
         up_true = R[2]
-        u = f.update(seen.gyro, kinematics.quat_wxyz_to_matrix(seen.quat), up_true.copy())
-        imu_err.append(np.linalg.norm(np.cross(kinematics.quat_wxyz_to_matrix(seen.quat)[2], up_true)))
+        u = f.update(seen.gyro, quat_wxyz_to_matrix(seen.quat), up_true.copy())
+        imu_err.append(np.linalg.norm(np.cross(quat_wxyz_to_matrix(seen.quat)[2], up_true)))
         est_err.append(np.linalg.norm(np.cross(u, up_true)))
         perp = np.eye(3) - np.outer(up_true, up_true)  # the bias about the vertical does not tilt
         raw_bias.append(perp @ (seen.gyro - p.gyro))
@@ -189,7 +190,7 @@ def test_reset_forgets_the_episode() -> None:
     for p, _ in motion(60):
         seen = noise(p)
         est.joint_velocity(seen.q, seen.dq)
-        est.attitude(kinematics.quat_wxyz_to_matrix(seen.quat), seen.gyro, (True, True), np.tile([0.0, 0, 1], (2, 1)))
+        est.attitude(quat_wxyz_to_matrix(seen.quat), seen.gyro, (True, True), np.tile([0.0, 0, 1], (2, 1)))
     assert est.velocity.trust < 0.5 and est.tilt.level > 0.5
     est.reset()
     fresh = ProprioEstimator()

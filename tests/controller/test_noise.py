@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from ddc.controller.noise import NoiseCfg, ObservationNoise
-from ddc.controller.obs import Proprio, projected_gravity, quat_to_matrix
+from ddc.controller.obs import Proprio, projected_gravity
 from ddc.robot import g1
+from ddc.robot.rotations import quat_wxyz_to_matrix
 
 
 def proprio(dq: float = 0.0) -> Proprio:
@@ -35,7 +36,7 @@ def test_orientation_error_is_correlated_with_the_stated_spread() -> None:
     tilts, gravities = [], []
     for _ in range(20000):
         p = n(proprio())
-        R = quat_to_matrix(p.quat)
+        R = quat_wxyz_to_matrix(p.quat)
         gravities.append(projected_gravity(R))
         tilts.append(n.orientation.copy())
     e = np.asarray(tilts)

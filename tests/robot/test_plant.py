@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from ddc.robot import feet, g1, kinematics, plant
+from ddc.robot import feet, g1, kinematics, plant, rotations
 
 
 @pytest.fixture(scope="module")
@@ -134,7 +134,7 @@ def test_support_polygon_geometry() -> None:
     assert np.ptp(poly[:, 0]) == pytest.approx(0.17)
     assert feet.signed_distance_to_polygon(feet.SOLE_CENTER_FOOT, poly) == pytest.approx(0.0275, abs=1e-3)
     assert feet.signed_distance_to_polygon([0.3, 0.0], poly) == pytest.approx(-0.18)
-    R = kinematics.quat_wxyz_to_matrix([np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])  # 90° yaw
+    R = rotations.quat_wxyz_to_matrix([np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])  # 90° yaw
     world = feet.support_polygon_world([1.0, 2.0, 0.035], R)
     np.testing.assert_allclose(world[0], [1.0 - 0.025, 2.0 - 0.05, 0.0], atol=1e-12)
     hull = feet.convex_hull_xy(np.vstack([poly, poly + [0.0, 0.2, 0.0]]))

@@ -15,7 +15,8 @@ import numpy as np
 import numpy.typing as npt
 
 from ddc.robot import feet
-from ddc.scorer.trial import CONTROL_DT, Trial
+from ddc.robot.g1 import CONTROL_PERIOD
+from ddc.scorer.trial import Trial
 
 MASS = 35.0
 """Mass of the synthetic robot, kg."""
@@ -104,7 +105,7 @@ def standing_fields(
         "ss_window": window if window is not None else (0, T),
         "mass": MASS,
         "nominal_base_height": NOMINAL_BASE_HEIGHT,
-        "dt": CONTROL_DT,
+        "dt": CONTROL_PERIOD,
         "clip_id": "synthetic",
         "seed": 0,
         "policy": "scripted",

@@ -53,13 +53,20 @@ def test_cfg_defaults_are_the_papers() -> None:
         MetricCfg(contact_force_fraction=1.5)
 
 
-def test_vectorized_quaternions_match_kinematics() -> None:
-    from ddc.robot.kinematics import quat_wxyz_to_matrix
+def test_batched_quaternions_match_mujoco_and_the_single_path() -> None:
+    import mujoco
 
-    q = np.random.default_rng(1).normal(size=(20, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    want = np.stack([quat_wxyz_to_matrix(x) for x in q])
-    np.testing.assert_allclose(M.quat_wxyz_to_matrices(q), want, atol=1e-12)
+    from ddc.robot.rotations import quat_wxyz_to_matrix
+
+    q = np.random.default_rng(1).normal(size=(20, 4)) * 3.0  # not unit: normalized first
+    want = np.zeros((20, 9))
+    for x, out in zip(q, want):
+        mujoco.mju_quat2Mat(out, x / np.linalg.norm(x))
+    batched = quat_wxyz_to_matrix(q.reshape(4, 5, 4)).reshape(20, 3, 3)
+    np.testing.assert_allclose(batched, want.reshape(20, 3, 3), atol=1e-12)
+    np.testing.assert_array_equal(batched, np.stack([quat_wxyz_to_matrix(x) for x in q]))
+    with pytest.raises(ValueError, match="4 components"):
+        quat_wxyz_to_matrix(np.zeros(3))
 
 
 # ---------------------------------------------------------------------------------------------- margins
