@@ -81,16 +81,6 @@ def card_text(ms: MotionSet) -> str:
     return "\n".join(lines)
 
 
-def _skeleton_edges() -> list[tuple[str, str]]:
-    from xml.etree import ElementTree
-
-    from ddc.robot import assets
-
-    root = ElementTree.fromstring(assets.urdf_text())
-    return [(j.find("parent").attrib["link"], j.find("child").attrib["link"])  # type: ignore[union-attr]
-            for j in root.iter("joint") if j.find("parent") is not None]
-
-
 _LEG_LINKS = ("hip_pitch_link", "hip_roll_link", "hip_yaw_link", "knee_link", "ankle_pitch_link", "ankle_roll_link")
 
 

@@ -18,7 +18,7 @@ Rules (thresholds in `GeneratorCfg`):
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -69,9 +69,6 @@ class ClipMeasures:
     """Flags read double → single (the stored window) → double support."""
     worst: str = ""
     """Diagnostics: where the floor, velocity and acceleration extremes occur (body/joint @ frame)."""
-
-    def as_dict(self) -> dict[str, float | int | str | bool]:
-        return {k: (float(v) if isinstance(v, np.floating) else v) for k, v in asdict(self).items()}
 
 
 def violations(m: ClipMeasures, cfg: GeneratorCfg) -> list[str]:

@@ -21,7 +21,6 @@ The compiled model is cached per `PlantCfg` (building parses ~30 STL meshes, abo
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from dataclasses import dataclass
 from typing import Literal
@@ -285,8 +284,3 @@ def stand_qpos(joints: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
     qpos = default_qpos(_stand_height(tuple(float(x) for x in j)))
     qpos[7:] = j
     return qpos
-
-
-def with_changes(cfg: PlantCfg, **changes: object) -> PlantCfg:
-    """A variant of ``cfg`` (house style: variants via `dataclasses.replace`)."""
-    return dataclasses.replace(cfg, **changes)  # type: ignore[arg-type]
