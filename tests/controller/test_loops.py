@@ -1,0 +1,145 @@
+"""The controller's loop cores on their own (no Zenoh): `LockstepLoop` against the sim core `SimBatch`
+in this process, and `RealtimeLoop` on a clock the test drives."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ddc.controller.config import ControlCfg
+from ddc.controller.loops import LockstepLoop, RealtimeLoop, make_core
+from ddc.controller.safety import Mode
+from ddc.motions.reference import Reference
+from ddc.robot import g1, plant
+from ddc.runtime.lockstep import Verdict
+from ddc.schemas.messages import NV, Episode, Operator
+from ddc.sim_worker.batch import SimBatch
+from ddc.sim_worker.env import SimEnv
+
+
+def bend(frames: int = 30) -> Reference:
+    """A hold reference whose left knee bends over the clip (so playback moves the robot)."""
+    ref = Reference.hold(frames=frames)
+    jp = ref.joint_pos.copy()
+    jp[:, 3] += np.linspace(0.0, 0.5, frames)
+    return Reference(joint_pos=jp, joint_vel=ref.joint_vel, root_quat=ref.root_quat, root_pos=ref.root_pos,
+                     support=ref.support, clip_id="bend")
+
+
+REFS = {"bend": bend(), "hold": Reference.hold()}
+
+
+def loop(policy: str = "playback") -> LockstepLoop:
+    cfg = ControlCfg(mode="lockstep", policy=policy)
+    return LockstepLoop(lambda k: make_core(cfg, k), REFS.__getitem__)
+
+
+def episode(env: int, clip: str = "bend", x: float = 0.0, name: str = "") -> Episode:
+    qpos = plant.stand_qpos()
+    qpos[0] = x
+    return Episode(episode_id=name or f"{clip}@{env}", clip_id=clip, seed=0, support_side="left", start_frame=0,
+                   init_qpos=qpos, init_qvel=np.zeros(NV), env=env)
+
+
+def play(sims: SimBatch, ctl: LockstepLoop, ticks: int, *, episodes_first: bool = True,
+         eps: list[Episode] | None = None) -> list[np.ndarray]:
+    """Start an episode in each env and step the pair ``ticks`` times; each env's qpos after every tick."""
+    eps = eps or [episode(i, x=0.2 * i) for i in range(sims.num_envs)]
+    for ep in eps:
+        sims.reset(ep.env, ep.init_qpos, ep.init_qvel, episode_id=ep.episode_id)
+    if episodes_first:
+        for ep in eps:
+            assert ctl.on_episode(ep) is None
+        answer = ctl.on_states(sims.lowstate())
+    else:  # the states overtake the episodes: the batch waits, the last episode releases it
+        assert ctl.on_states(sims.lowstate()) is None
+        answer = None
+        for ep in eps:
+            answer = ctl.on_episode(ep) or answer
+    out = []
+    for _ in range(ticks):
+        assert answer is not None and answer.cmds is not None
+        assert sims.step(answer.cmds) is Verdict.APPLY
+        out.append(np.stack([e.data.qpos.copy() for e in sims.envs]))
+        answer = ctl.on_states(sims.lowstate())
+    return out
+
+
+def test_k1_and_k3_give_env_0_the_same_trajectory() -> None:
+    one = play(SimBatch(num_envs=1), loop(), 12)
+    three = play(SimBatch(num_envs=3), loop(), 12)
+    for a, b in zip(one, three):
+        np.testing.assert_array_equal(a[0], b[0])
+    assert three[-1][0, 7 + 3] - three[0][0, 7 + 3] > 0.01  # the left knee follows the bend
+
+
+def test_the_order_of_episodes_and_states_does_not_matter() -> None:
+    first = play(SimBatch(num_envs=2), loop(), 8, episodes_first=True)
+    later = play(SimBatch(num_envs=2), loop(), 8, episodes_first=False)
+    for a, b in zip(first, later):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_commands_echo_the_stamps_and_time_is_simulated() -> None:
+    sims, ctl = SimBatch(num_envs=2), loop()
+    play(sims, ctl, 3)
+    answer = ctl.on_states(sims.lowstate())
+    assert answer is not None and answer.cmds is not None
+    assert list(answer.cmds.reserve[:, 0]) == [3, 3] and list(answer.cmds.reserve[:, 1]) == [1, 1]
+    assert answer.now == pytest.approx(4 * g1.CONTROL_PERIOD)
+    assert ctl.core is not None and ctl.core.modes() == ["policy", "policy"]
+
+
+def test_a_second_round_of_episodes_starts_every_env_afresh() -> None:
+    sims, ctl = SimBatch(num_envs=2), loop()
+    play(sims, ctl, 5)
+    again = play(sims, ctl, 5, eps=[episode(i, x=0.2 * i, name=f"again{i}") for i in range(2)])
+    fresh = play(SimBatch(num_envs=2), loop(), 5)
+    for a, b in zip(again, fresh):
+        np.testing.assert_array_equal(a, b)  # nothing of the first episode leaks into the second
+    assert ctl.core is not None and [s.episode_id for s in ctl.core.slots] == ["again0", "again1"]
+
+
+def test_a_stale_answer_after_a_reset_is_refused_by_the_sim() -> None:
+    sims, ctl = SimBatch(num_envs=1), loop()
+    play(sims, ctl, 2)
+    answer = ctl.on_states(sims.lowstate())
+    sims.reset(0, plant.stand_qpos())  # the scorer started a new episode before that answer arrived
+    assert answer is not None and answer.cmds is not None
+    assert sims.step(answer.cmds) is Verdict.STALE
+
+
+# -- realtime --------------------------------------------------------------------------------------
+
+def test_realtime_autostart_policy_and_stale_damping() -> None:
+    env = SimEnv()
+    core = make_core(ControlCfg(policy="hold", ramp_time=0.1), 1)
+    rt = RealtimeLoop(core, REFS.__getitem__, autostart=True)
+    now = 0.0
+    out = rt.step(now, rt.on_states([env.lowstate()]))
+    assert out.cmd is not None and out.policy_ran
+    for _ in range(20):  # 0.2 s of 500 Hz states: the ramp ends, autostart starts the policy
+        now += 0.01
+        out = rt.step(now, rt.on_states([env.lowstate(), env.lowstate()]))
+    assert core.mode() is Mode.POLICY and rt.superseded == 20 and rt.states_received == 41
+    quiet = rt.step(now + 0.001, None)  # no state, nothing due: nothing sent
+    assert quiet.cmd is None and not quiet.policy_ran
+    late = now + 3 * g1.CONTROL_PERIOD + 0.002  # three silent control periods
+    out = rt.step(late, None)
+    assert core.mode() is Mode.DAMPING and out.cmd is not None and core.faults() == {"stale_state": 1}
+    assert np.all(out.cmd.kp[: g1.NUM_DOF] == 0)
+
+
+def test_realtime_operator_messages() -> None:
+    core = make_core(ControlCfg(policy="hold", ramp_time=0.0), 1)
+    rt = RealtimeLoop(core, REFS.__getitem__)
+    env = SimEnv()
+    rt.step(0.0, env.lowstate())
+    assert core.mode() is Mode.HOLD  # no autostart: waits for the operator
+    assert rt.on_control(0.01, [Operator(action="start", source="test")])
+    rt.step(0.02, env.lowstate())
+    assert core.mode() is Mode.POLICY
+    assert rt.on_control(0.03, [episode(0, "bend")])
+    assert core.slots[0].reference.clip_id == "bend"
+    assert not rt.on_control(0.04, [Operator(action="stop", source="test"), Operator(action="shutdown", source="t")])
+    assert core.mode() is not Mode.POLICY
