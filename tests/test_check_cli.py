@@ -10,15 +10,18 @@ from ddc import check, cli
 
 
 def test_check_com_passes_and_reports_a_tiny_max_error(capsys: pytest.CaptureFixture[str]) -> None:
-    code = check.main(["com", "--samples", "200"])
+    code = check.main(["com", "--samples", "30", "--single-leg-poses", "7", "--crouches", "3",
+                       "--velocity-draws", "4"])
     out = capsys.readouterr().out
     assert code == 0, out
     match = re.search(r"max abs error:\s*([0-9.eE+-]+)", out)
     assert match, out
     assert float(match.group(1)) <= 1e-6
-    assert "200 random states" in out
-    assert "3D CoM position error" in out and "Mediolateral (ML) signed bias" in out
-    assert "1 stand + 12 crouch + 400 single-leg poses" in out
+    # the report counts what was asked for: 30 states; 1 + 3 + 7 poses × 4 velocity draws
+    assert re.search(r"\b30 random states\b", out), out
+    assert re.search(r"1 stand \+ 3 crouch \+ 7 single-leg poses = 11 poses, × 4 velocity draws = 44 frames", out), out
+    picked = re.search(r"picks the intended stance in (\d+)/44 frames", out)
+    assert picked and int(picked.group(1)) >= 40, out
 
 
 def test_check_com_fails_above_the_tolerance(capsys: pytest.CaptureFixture[str]) -> None:

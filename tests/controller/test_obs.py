@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -48,7 +50,7 @@ def test_layout_slices_tile_the_463_and_593_vectors() -> None:
     for layout, dim in ((ACTOR_LAYOUT, 463), (CRITIC_LAYOUT, 593)):
         slices = list(layout.slices().values())
         assert slices[0].start == 0 and slices[-1].stop == dim == layout.dim
-        assert all(a.stop == b.start for a, b in zip(slices, slices[1:]))
+        assert all(a.stop == b.start for a, b in itertools.pairwise(slices))
     assert S["dyn_com"] == slice(0, 4)  # o_bal first, as the paper's actor
 
 

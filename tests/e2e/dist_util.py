@@ -22,7 +22,7 @@ from ddc.scorer.distributed import write_jobs
 from tests.e2e.stackutil import WAIT_S, wait_until
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
-EXECUTOR = "tests.e2e.dist_executor:execute"
+EXECUTOR = "tests.support.dist_executor:execute"
 
 
 def make_jobs(n: int, log: pathlib.Path, *, sleep_s: float = 0.05, jitter_s: float = 0.0,

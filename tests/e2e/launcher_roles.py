@@ -9,8 +9,6 @@ through :class:`ddc.runtime.Node` with a small JSON codec (the real msgpack code
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
 import os
 import pathlib
 import signal
@@ -18,35 +16,11 @@ import subprocess
 import sys
 import threading
 import time
-from typing import Any, ClassVar
 
+if __package__ in (None, ""):  # run as a script: make the project's ``tests`` package importable
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2]))
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class FakeLowState:
-    NAME: ClassVar[str] = "LowState"
-    tick: int
-
-
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class FakeLowCmd:
-    NAME: ClassVar[str] = "LowCmd"
-    tick: int
-
-
-class JsonCodec:
-    """encode/decode/MESSAGE_TYPES with the shape of ``ddc.schemas.codec``."""
-
-    MESSAGE_TYPES: ClassVar[dict[str, type]] = {"LowState": FakeLowState, "LowCmd": FakeLowCmd}
-
-    def encode(self, msg: Any) -> bytes:
-        return json.dumps({"type": msg.NAME, "fields": dataclasses.asdict(msg)}).encode()
-
-    def decode(self, data: bytes, expect: Any = None) -> Any:
-        obj = json.loads(data)
-        cls = self.MESSAGE_TYPES[obj["type"]]
-        if expect is not None and cls is not expect:
-            raise ValueError(f"expected {expect.NAME}, got {obj['type']}")
-        return cls(**obj["fields"])
+from tests.support.fake_wire import FakeLowCmd, FakeLowState, JsonCodec
 
 
 def _write(path: pathlib.Path, text: str) -> None:

@@ -1,6 +1,6 @@
 """Distributed scoring end to end: the coordinator and the scoring workers as real processes over real
 Zenoh (a router in the test process on a free loopback port), a deterministic executor
-(``tests.e2e.dist_executor``) that logs every execution, and a result store on disk.
+(``tests.support.dist_executor``) that logs every execution, and a result store on disk.
 
 Waits poll generously (a loaded 2-core box is slow); nothing asserts on speed.
 """
@@ -17,8 +17,8 @@ import pytest
 from ddc.runtime.session import free_tcp_port
 from ddc.schemas.score import ScoreJob
 from ddc.scorer.store import ResultKey, ResultStore
-from tests.e2e.dist_executor import HANG_AFTER_ENV, SLOW_AFTER_ENV, SLOW_S_ENV, read_log, result_for
 from tests.e2e.dist_util import NetNs, dist_stack, make_jobs, netns_unavailable, wait_until
+from tests.support.dist_executor import HANG_AFTER_ENV, SLOW_AFTER_ENV, SLOW_S_ENV, read_log, result_for
 
 pytestmark = pytest.mark.e2e
 
@@ -127,8 +127,8 @@ def test_distributed_and_single_worker_results_are_identical(tmp_path: pathlib.P
         }
         for name, workers in runs.items():
             procs = [
-                s.worker(wid, *args, executor="tests.e2e.dist_executor:execute_batch" if "--batch" in args
-                         else "tests.e2e.dist_executor:execute")
+                s.worker(wid, *args, executor="tests.support.dist_executor:execute_batch" if "--batch" in args
+                         else "tests.support.dist_executor:execute")
                 for wid, args in workers
             ]
             s.wait_up(*procs)  # all up before the coordinator, so that all take part

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import pathlib
 import subprocess
 import sys
@@ -92,7 +93,13 @@ def test_checkpoint_sweep_scores_onnx_checkpoints_and_picks_one(motions: pathlib
     sweep = json.loads((ckpts / "sweep" / "sweep.json").read_text())
     assert [p["step"] for p in sweep["points"]] == [1000, 2000]
     assert [p["reward"] for p in sweep["points"]] == [10.0, 20.0]
-    assert sweep["best"]["step"] in (1000, 2000)
+    # the documented rule, on the scored points: Perfect rate, then the worse-axis MoS (NaN last), then the
+    # earlier step
+    def rank(p: dict) -> tuple[float, float, int]:
+        mos = min(p["mos_ml"], p["mos_ap"])
+        return p["perfect"], -math.inf if math.isnan(mos) else mos, -p["step"]
+
+    assert sweep["best"]["step"] == max(sweep["points"], key=rank)["step"]
     assert (ckpts / "sweep" / "sweep.png").stat().st_size > 1000
     assert "best checkpoint" in proc.stdout
 

@@ -8,7 +8,7 @@ from typing import Any
 import pytest
 
 # one fake message set and JSON codec, shared with the launcher's stand-in roles
-from tests.e2e.launcher_roles import FakeLowCmd, FakeLowState, JsonCodec
+from tests.support.fake_wire import FakeLowCmd, FakeLowState, JsonCodec
 
 __all__ = ["FakeLowCmd", "FakeLowState", "JsonCodec"]
 

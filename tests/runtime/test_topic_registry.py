@@ -112,27 +112,28 @@ def test_message_type_resolves_lazily(json_codec) -> None:
         topics.message_type("alive", json_codec)
 
 
+# topics the registry reserves for message types ddc.schemas does not define yet (the trainer's); once one
+# is written, this test fails until it is taken off the list
+NOT_YET_DEFINED = {"rollout", "policy"}
+
+
 def test_registry_agrees_with_the_codec() -> None:
-    codec = pytest.importorskip("ddc.schemas.codec")
+    from ddc.schemas import codec
+
+    resolved = set()
     for t in TOPICS.values():
-        if t.message is None:
+        if t.message is None:  # liveliness
             continue
-        try:
-            cls = topics.message_type(t.name, codec)
-        except TopicError:
-            continue  # a type ddc.schemas has not written yet
-        assert topics.same_message(cls.NAME, t.message)
-    for name in (
-        "lowstate",
-        "lowcmd",
-        "lowstate_batch",
-        "lowcmd_batch",
-        "truth",
-        "truth_batch",
-        "episode",
-        "operator",
-    ):
-        topics.message_type(name, codec)  # these exist today
+        if t.name in NOT_YET_DEFINED:
+            with pytest.raises(TopicError, match="does not define"):
+                topics.message_type(t.name, codec)
+            continue
+        cls = topics.message_type(t.name, codec)
+        assert topics.same_message(cls.NAME, t.message), (t.name, cls.NAME, t.message)
+        resolved.add(t.name)
+    # the spine's topics are among them
+    assert {"lowstate", "lowcmd", "lowstate_batch", "lowcmd_batch", "truth", "truth_batch", "episode",
+            "operator"} <= resolved
 
 
 # -- Node on a fake session -------------------------------------------------------------------

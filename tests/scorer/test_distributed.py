@@ -320,19 +320,19 @@ def test_job_files_round_trip(tmp_path: pathlib.Path) -> None:
 
 def test_load_executor_functions_and_factories() -> None:
     job = _jobs(1)[0]
-    run = load_executor("tests.e2e.dist_executor:execute")
+    run = load_executor("tests.support.dist_executor:execute")
     assert run(job)["clip_id"] == "c0"
-    scaled = load_executor("tests.e2e.dist_executor:make_executor", {"scale": 2.0})
+    scaled = load_executor("tests.support.dist_executor:make_executor", {"scale": 2.0})
     assert scaled(job)["score"] == pytest.approx(2 * run(job)["score"])
     assert load_executor("json:dumps")({"a": 1}) == '{"a": 1}'
     with pytest.raises(ValueError, match="module:function"):
-        load_executor("tests.e2e.dist_executor.execute")
+        load_executor("tests.support.dist_executor.execute")
     with pytest.raises(ImportError):
         load_executor("no_such_module_xyz:run")
     with pytest.raises(AttributeError):
-        load_executor("tests.e2e.dist_executor:nope")
+        load_executor("tests.support.dist_executor:nope")
     with pytest.raises(ValueError, match="not callable"):
-        load_executor("tests.e2e.dist_executor:HANG_AFTER_ENV")
+        load_executor("tests.support.dist_executor:HANG_AFTER_ENV")
 
 
 def test_configs_validate() -> None:
@@ -441,7 +441,7 @@ def test_in_process_sweep_with_failures_resume_and_batching(zenoh_net: Any, tmp_
 
 def test_in_process_worker_survives_executor_errors(zenoh_net: Any, tmp_path: pathlib.Path) -> None:
     jobs = _jobs(3)
-    worker = ScoringWorker(zenoh_net(), load_executor("tests.e2e.dist_executor:not_json"), worker_id="bad",
+    worker = ScoringWorker(zenoh_net(), load_executor("tests.support.dist_executor:not_json"), worker_id="bad",
                            heartbeat_s=0.2)
     threads, done = _serve([worker])
     coord = Coordinator(zenoh_net(), jobs, ResultStore(tmp_path), lease_s=5, heartbeat_timeout_s=3,

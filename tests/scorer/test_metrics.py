@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from ddc.scorer import metrics as M
 from ddc.scorer.metrics import DEFAULT_CFG, MetricCfg, Tier, TrialMetrics, aggregate, score_trial
-from tests.scorer.synthetic import (
+from tests.support.synthetic import (
     COM_HEIGHT,
     HEEL_X,
     MASS,
@@ -443,10 +443,17 @@ def test_aggregate_refuses_mixed_policies_and_empty() -> None:
     assert math.isnan(aggregate([a])["ttf_fail_s"])
 
 
-def test_to_dict_is_plain() -> None:
-    d = score_trial(standing_trial(30)).to_dict()
+def test_to_dict_is_plain_json_and_rebuilds_the_metrics() -> None:
+    import json
+
+    m = score_trial(standing_trial(30))
+    d = m.to_dict()
     assert d["tier"] == "perfect"
-    assert {f.name for f in dataclasses.fields(TrialMetrics)} == set(d)
+    back = json.loads(json.dumps(d))  # only JSON types: no numpy scalars, no enums
+    assert all(isinstance(v, (str, int, float, bool)) or v is None for v in back.values())
+    rebuilt = TrialMetrics(**{**back, "tier": Tier(back["tier"])})
+    assert json.dumps(rebuilt.to_dict(), sort_keys=True) == json.dumps(d, sort_keys=True)  # NaN == NaN here
+    assert rebuilt.tier is m.tier and rebuilt.clip_id == m.clip_id
 
 
 def test_vectorized_signed_distance_matches_feet() -> None:
@@ -470,7 +477,7 @@ def test_vectorized_signed_distance_matches_feet() -> None:
 def test_margins_stay_geometric_for_a_foot_rolled_onto_its_side() -> None:
     """A fallen robot's stance foot lies on its edge: its floor projection is a sliver whose extended
     edges meet the axes far away. Margins must stay of the size of the scene, not of that far point."""
-    from tests.scorer.synthetic import build, roll_quat, standing_fields
+    from tests.support.synthetic import build, roll_quat, standing_fields
 
     kw = standing_fields(20)
     kw["foot_quat"][:, 0] = roll_quat(np.pi / 2 - 1e-3)  # stance (left) foot on its side

@@ -9,7 +9,7 @@ import pytest
 
 from ddc.schemas.messages import NUM_CRITIC_BODIES, SimTruth
 from ddc.scorer.trial import ARRAY_FIELDS, Trial
-from tests.scorer.synthetic import MASS, NOMINAL_BASE_HEIGHT, build, standing_fields
+from tests.support.synthetic import MASS, NOMINAL_BASE_HEIGHT, build, standing_fields
 
 
 def truths_of(kw: dict, *, episode: str = "ep0") -> list[SimTruth]:

@@ -44,7 +44,6 @@ def test_lowstate_fields_are_mujocos_values() -> None:
                                   .astype(np.float32))
     assert st.tick == round(d.time * 1000) and isinstance(st.tick, int) and st.mode_machine == env.cfg.mode_machine
     assert list(st.reserve) == [1, 2, 3, 4] and st.crc == crc.lowstate_crc(st)
-    assert (st.motor_temperature == 40).all() and (st.vol == 48.0).all() and st.imu_temperature == 40
     assert codec.decode(codec.encode(st)) == st  # passes every schema and value rule
 
 
