@@ -5,7 +5,8 @@ a bad one is dropped and counted, the loop goes on), feeds the safety state mach
 observation with the one `ObservationBuilder`, runs the policy (batched over envs when the runner
 supports it) and writes `LowCmd`s with the robot's ``mode_machine`` echoed and the CRC set.
 
-The Zenoh node (`controller.node`) only moves bytes in and out of this class.
+The loops around it (`controller.loops`: lockstep and realtime) drive it; the Zenoh node (`controller.node`)
+only moves messages between those loops and its topics.
 """
 
 from __future__ import annotations
