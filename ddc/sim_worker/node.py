@@ -24,15 +24,14 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from ddc.runtime.lockstep import Verdict
 from ddc.runtime.role import stop_event
 from ddc.runtime.topics import Node
-from ddc.schemas.messages import Episode, LowCmd, LowCmdBatch, Operator, SimStatus
+from ddc.schemas.messages import Episode, LowCmdBatch, Operator
 from ddc.sim_worker.batch import SimBatch
 from ddc.sim_worker.config import SimCfg, env_cfg
 from ddc.sim_worker.env import SimEnv
+from ddc.sim_worker.realtime import LatestCommand, Pacer, on_control, sim_status
 
 log = logging.getLogger("ddc.sim")
 
@@ -82,106 +81,21 @@ def run(cfg: SimCfg, session: Any, *, stop: threading.Event | None = None) -> Si
 
 # -- realtime ---------------------------------------------------------------------------------------
 
-
-class _Latest:
-    """The newest valid LowCmd, checked on arrival (so a bad one is counted even if a good one follows
-    within the same physics step); the physics loop takes it."""
-
-    def __init__(self, env: SimEnv, stats: SimStats) -> None:
-        self.env, self.stats = env, stats
-        self._cmd: LowCmd | None = None
-        self._lock = threading.Lock()
-
-    def __call__(self, cmd: LowCmd) -> None:
-        self.stats.commands_received += 1
-        if self.env.check_lowcmd(cmd):
-            with self._lock:
-                self._cmd = cmd
-
-    def take(self) -> LowCmd | None:
-        with self._lock:
-            cmd, self._cmd = self._cmd, None
-        return cmd
-
-
-def _realtime_control(env: SimEnv, msg: Episode | Operator, stats: SimStats) -> bool:
-    """Handle an episode or operator message; False on shutdown."""
-    if isinstance(msg, Episode):
-        env.reset(msg.init_qpos, msg.init_qvel, episode_id=msg.episode_id)
-        stats.episodes += 1
-    elif msg.action in ("band_on", "band_off"):
-        env.set_band(msg.action == "band_on")
-        log.info("band %s", "on" if env.band_on else "off")
-    elif msg.action == "reset":
-        env.reset()
-    elif msg.action == "shutdown":
-        return False
-    return True
-
-
-def _sim_status(env: SimEnv, wall: float, rtf: float) -> SimStatus:
-    d = env.drops
-    return SimStatus(sim_time=float(env.data.time), wall_time=float(wall), real_time_factor=float(rtf),
-                     commands_applied=env.commands_applied,
-                     drops=np.array([d.crc, d.mode_machine, d.malformed], np.int64),
-                     damping=bool(env.damping), band=bool(env.band_on))
-
-
-@dataclass
-class _Clock:
-    """Paces physics steps to the wall clock and says when the status and report lines are due."""
-
-    dt: float
-    report_every: float
-    t0: float = field(default_factory=time.perf_counter)
-    next_status: float = 1.0
-    status_mark: tuple[float, float] = (0.0, 0.0)
-    next_report: float = 0.0
-
-    def __post_init__(self) -> None:
-        self.next_report = self.report_every
-
-    def pace(self, step: int, stats: SimStats) -> float:
-        """Sleep until physics step ``step`` is due; the wall time (s) since the start."""
-        wall = time.perf_counter() - self.t0
-        target = step * self.dt
-        if target > wall:
-            time.sleep(target - wall)
-        elif wall - target > 5 * self.dt:
-            stats.late_steps += 1
-        return wall
-
-    def status_due(self, wall: float, sim: float) -> float | None:
-        """The real-time factor since the last status, when one is due (every wall second)."""
-        if wall < self.next_status:
-            return None
-        self.next_status += 1.0
-        rtf = (sim - self.status_mark[1]) / max(wall - self.status_mark[0], 1e-9)
-        self.status_mark = (wall, sim)
-        return rtf
-
-    def report_due(self, wall: float) -> bool:
-        if not self.report_every or wall < self.next_report:
-            return False
-        self.next_report += self.report_every
-        return True
-
-
 def _run_realtime(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
     env = SimEnv(env_cfg(cfg))
     stats = SimStats(mode="realtime")
-    latest = _Latest(env, stats)
+    latest = LatestCommand(env, stats)
     inbox: queue.SimpleQueue[Episode | Operator] = queue.SimpleQueue()
     node.subscribe("lowcmd", latest)
     node.subscribe("episode", inbox.put)
     node.subscribe("operator", inbox.put)
     node.declare_alive("sim", cfg.robot_name)  # after subscribing: alive means listening
-    clock = _Clock(dt=env.model.opt.timestep, report_every=cfg.report_every)
+    clock = Pacer(dt=env.model.opt.timestep, report_every=cfg.report_every)
     state_every = max(1, round(cfg.physics_hz / cfg.state_hz))
     step = 0
     while not stop.is_set():
         while not inbox.empty():
-            if not _realtime_control(env, inbox.get(), stats):
+            if not on_control(env, inbox.get(), stats):
                 stop.set()
         cmd = latest.take()
         if cmd is not None:
@@ -197,7 +111,7 @@ def _run_realtime(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
         wall = clock.pace(step, stats)
         rtf_now = clock.status_due(wall, step * clock.dt)
         if rtf_now is not None:
-            node.publish("sim_status", _sim_status(env, wall, rtf_now))
+            node.publish("sim_status", sim_status(env, wall, rtf_now))
         if clock.report_due(wall):
             log.info("rtf %.3f  states %d  commands %d/%d  drops %s  band %s", step * clock.dt / max(wall, 1e-9),
                      stats.states_published, env.commands_applied, stats.commands_received,
@@ -206,7 +120,7 @@ def _run_realtime(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
             break
     stats.wall_time = time.perf_counter() - clock.t0
     stats.sim_time = step * clock.dt
-    node.publish("sim_status", _sim_status(env, stats.wall_time, stats.real_time_factor if stats.wall_time else 0.0))
+    node.publish("sim_status", sim_status(env, stats.wall_time, stats.real_time_factor if stats.wall_time else 0.0))
     stats.physics_steps = step
     stats.commands_applied = env.commands_applied
     stats.drops = dataclasses.asdict(env.drops)
