@@ -40,7 +40,8 @@ from ddc.robot import g1
 
 Array = npt.NDArray[np.float64]
 FORMAT_VERSION = 1
-FPS = 50.0
+FPS = float(g1.CONTROL_HZ)
+"""Frames per second of a clip (the control rate)."""
 
 
 class MotionError(ValueError):
