@@ -11,6 +11,11 @@ computes: it grades only the simulator's true state.
 Each env's trajectory depends only on its own episode (the lockstep stamps make the command sequence
 independent of message timing), so a trial's result does not depend on which other trials share its
 batch, on how many workers there are, or on the machine's load.
+
+With ``in_process=True`` the runner drives the same two cores in its own process instead (`LocalPair`:
+the sim worker's `SimBatch` and the controller's `LockstepLoop`, fed the same `Episode` messages): the
+results are the same, bit for bit (checked on the test split for ``playback`` and ``balance``), without
+process start-up or Zenoh hops (``ddc score worker --executor-kwargs '{"in_process": true}'``).
 """
 
 from __future__ import annotations
