@@ -1,4 +1,5 @@
-"""The controller as a Zenoh node: the same process runs against a sim worker or the robot's bridge.
+"""The controller as a Zenoh node: the same process runs against a sim worker or the robot's bridge. A thin
+shell: the loops themselves are the pure cores of `controller.loops`.
 
 Realtime (plain topics of one robot): every valid `LowState` (500 Hz) is answered at once with a
 `LowCmd`; the policy runs at 50 Hz (each 20 ms of robot time) and the command in between repeats its

@@ -1,4 +1,6 @@
-"""The sim worker as a Zenoh node: realtime and lockstep loops around `SimEnv`.
+"""The sim worker as a Zenoh node: a thin shell around the pure cores — one `SimEnv` with the pieces of
+`sim_worker.realtime` (realtime), or the K-env `sim_worker.batch.SimBatch` (lockstep, the protocol's sim
+side in `runtime.lockstep.SimSync`).
 
 Realtime (one robot, plain topics ``ddc/<robot>/{lowstate,lowcmd,truth,episode,operator}``): physics at
 ``physics_hz`` paced to the wall clock, the latest valid `LowCmd` applied at every physics step,
