@@ -25,17 +25,15 @@ Conventions:
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 
-from ddc.controller.reference import FUTURE_OFFSETS, Reference
+from ddc.motions.reference import FUTURE_OFFSETS, Reference
 from ddc.robot import g1
-from ddc.robot.support import quat_wxyz_to_matrices
+from ddc.robot.rotations import quat_wxyz_to_matrix
 
-GRAVITY = 9.81
 NUM_FUTURE = len(FUTURE_OFFSETS)
 _FUTURE = np.array(FUTURE_OFFSETS, dtype=np.int64)
 
@@ -131,20 +129,6 @@ def actor_mask(variant: str = "full") -> npt.NDArray[np.float32]:
 
 
 
-def quat_to_matrix(quat: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    """Rotation matrix of a quaternion w, x, y, z (normalized here)."""
-    w, x, y, z = (float(c) for c in np.asarray(quat, dtype=np.float64).reshape(4))
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def yaw_of(R: npt.NDArray[np.float64]) -> float:
     """Heading (yaw) of a rotation matrix: the angle of its x axis projected on the floor."""
     return float(np.arctan2(R[1, 0], R[0, 0]))
@@ -221,13 +205,13 @@ def privileged_obs(
     having them converted.
     """
     pb = np.asarray(base_pos, dtype=np.float64)
-    R = quat_wxyz_to_matrices(base_quat) if base_rot is None else np.asarray(base_rot, dtype=np.float64)
+    R = quat_wxyz_to_matrix(base_quat) if base_rot is None else np.asarray(base_rot, dtype=np.float64)
     Rt = R.swapaxes(-1, -2)
     yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
     c, s = np.cos(yaw), np.sin(yaw)
     com = np.asarray(com_pos, dtype=np.float64)
     sc = np.asarray(support_center, dtype=np.float64)
-    omega0 = np.sqrt(GRAVITY / np.maximum(com[:, 2] - sc[:, 2], 0.05))
+    omega0 = np.sqrt(g1.GRAVITY / np.maximum(com[:, 2] - sc[:, 2], 0.05))
     d = com + np.asarray(com_vel, dtype=np.float64) / omega0[:, None] - sc
     xcom_rel = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=-1)  # R_yawᵀ d, xy
     lin = np.einsum("kij,kj->ki", Rt, np.asarray(base_lin_vel, dtype=np.float64))
@@ -235,7 +219,7 @@ def privileged_obs(
     if body_rot is None:
         if body_quat is None:
             raise ValueError("privileged_obs needs body_quat or body_rot")
-        body_rot = quat_wxyz_to_matrices(body_quat)
+        body_rot = quat_wxyz_to_matrix(body_quat)
     brot = Rt[:, None] @ np.asarray(body_rot, dtype=np.float64)
     ref = np.einsum("kij,kj->ki", Rt, np.asarray(ref_root_pos, dtype=np.float64) - pb)
     k = pb.shape[0]
@@ -265,7 +249,7 @@ class _ReferenceTables:
     @classmethod
     def of(cls, reference: Reference, yaw_offset: float) -> _ReferenceTables:
         Rz = rot_z(yaw_offset)
-        rotation = np.einsum("ij,tjk->tik", Rz, quat_wxyz_to_matrices(reference.root_quat))
+        rotation = np.einsum("ij,tjk->tik", Rz, quat_wxyz_to_matrix(reference.root_quat))
         command = np.concatenate([reference.joint_pos - g1.DEFAULT_POSE, reference.joint_vel], axis=1)
         T = reference.num_frames
         future = np.minimum(np.arange(T)[:, None] + _FUTURE, T - 1)  # (T, 5)
@@ -303,8 +287,8 @@ class ObservationBuilder:
         if reference is not None:
             self.reference = reference
         self.prev_action = np.zeros(g1.NUM_DOF)
-        robot_yaw = yaw_of(quat_to_matrix(proprio.quat))
-        ref_yaw = yaw_of(quat_to_matrix(self.reference.root_quat[self.reference.clamp(frame)]))
+        robot_yaw = yaw_of(quat_wxyz_to_matrix(proprio.quat))
+        ref_yaw = yaw_of(quat_wxyz_to_matrix(self.reference.root_quat[self.reference.clamp(frame)]))
         self.yaw_offset = robot_yaw - ref_yaw
 
     def record_action(self, action: npt.ArrayLike) -> None:
@@ -324,7 +308,7 @@ class ObservationBuilder:
         """Write the 459 shared terms (`_SHARED` order) into ``out``."""
         ref, tables = self.reference, self._ref_tables()
         f = ref.clamp(frame)
-        R = quat_to_matrix(proprio.quat)
+        R = quat_wxyz_to_matrix(proprio.quat)
         n = g1.NUM_DOF
         out[0:3] = proprio.gyro
         out[3:3 + n] = proprio.q - g1.DEFAULT_POSE

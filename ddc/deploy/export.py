@@ -1,7 +1,7 @@
 """The one ONNX writer: an MLP described layer by layer (numpy weights) -> an ONNX graph with metadata.
 
 Everything in the project that writes an ONNX policy goes through `write_onnx`: the trainer's actor export
-(`export_actor`, `export_checkpoint`, ``ddc export CKPT``), the bench's random MLPs and the tests' linear
+(`export_actor`; ``ddc export CKPT`` through `ddc.trainer.export`), the bench's random MLPs and the tests' linear
 policies. Writing the graph from the weights (rather than tracing torch) keeps the file's ops few and
 known (MatMul, Add, Sub, Div, Mul, LayerNormalization, Sigmoid, Elu, Relu, Tanh; opset 17) and keeps
 torch out of every writer but the trainer's.
@@ -204,6 +204,7 @@ def export_actor(
     train_reward: float | None = None,
     layout: Any = None,
     extra: Mapping[str, str] | None = None,
+    input_mask: Arr | None = None,
 ) -> pathlib.Path:
     """Write a learner's (`ddc.trainer.sac.Learner`) deterministic actor with the controller's contract.
 
@@ -216,6 +217,9 @@ def export_actor(
             attached only when the actor's input width equals the layout's (the G1 actor); a test task's
             actor gets the training metadata alone.
         extra: more metadata.
+        input_mask: (obs_dim,) factors the observation is multiplied by before the normalizer: an
+            observation ablation's mask (`ddc.controller.obs.actor_mask`), so the controller feeds the
+            full observation and the graph sees what the actor was trained on.
     """
     from ddc.controller.contract import contract_metadata
     from ddc.controller.obs import ACTOR_LAYOUT
@@ -232,17 +236,6 @@ def export_actor(
     meta.update(extra or {})
     layers = actor_layers(learner.actor, learner.obs_norm.mean.float().cpu().numpy(),
                           learner.obs_norm.std().cpu().numpy())
+    if input_mask is not None:
+        layers.insert(0, Scale(np.asarray(input_mask, np.float32)))
     return write_onnx(path, layers, in_dim=spec.obs_dim, out_dim=spec.action_dim, metadata=meta)
-
-
-def export_checkpoint(ckpt: str | pathlib.Path, out: str | pathlib.Path | None = None) -> pathlib.Path:
-    """``ddc export``: a training checkpoint -> ONNX (default: next to it, ``.onnx`` instead of ``.pt``)."""
-    from ddc.trainer.run import learner_from_checkpoint
-
-    ckpt = pathlib.Path(ckpt)
-    if not ckpt.is_file():
-        raise FileNotFoundError(f"checkpoint {ckpt} does not exist")
-    learner, cfg, payload = learner_from_checkpoint(ckpt, "cpu")
-    target = pathlib.Path(out) if out is not None else ckpt.with_suffix(".onnx")
-    return export_actor(learner, target, train_reward=float(payload.get("mean_return", float("nan"))),
-                        extra={"run": cfg.name, "env": cfg.rollout.env})

@@ -35,11 +35,13 @@ from typing import Any, Literal, overload
 import numpy as np
 import numpy.typing as npt
 
+from ddc.motions.reference import Reference
 from ddc.robot import g1
 
 Array = npt.NDArray[np.float64]
 FORMAT_VERSION = 1
-FPS = 50.0
+FPS = float(g1.CONTROL_HZ)
+"""Frames per second of a clip (the control rate)."""
 
 
 class MotionError(ValueError):
@@ -134,13 +136,13 @@ class Clip:
         return derive(self)
 
     @overload
-    def reference(self, frame: None = None) -> Any: ...
+    def reference(self, frame: None = None) -> Reference: ...
 
     @overload
     def reference(self, frame: int) -> FrameReference: ...
 
-    def reference(self, frame: int | None = None) -> Any:
-        """With no frame, the controller's `ddc.controller.reference.Reference` of the whole clip; with
+    def reference(self, frame: int | None = None) -> Reference | FrameReference:
+        """With no frame, the `Reference` of the whole clip (what a controller tracks); with
         ``frame``, the `FrameReference` of that frame (clamped to the clip: the motion holds its first /
         last frame beyond the ends, as a look-ahead needs)."""
         if frame is not None:
@@ -148,8 +150,6 @@ class Clip:
             return FrameReference(joint_pos=self.joint_pos[k].copy(), joint_vel=self.derived.joint_vel[k].copy(),
                                   root_quat=self.root_quat[k].copy(), support=self.support[k].astype(np.float64),
                                   root_pos=self.root_pos[k].copy())
-        from ddc.controller.reference import Reference
-
         return Reference(joint_pos=self.joint_pos.copy(), joint_vel=self.derived.joint_vel.copy(),
                          root_quat=self.root_quat.copy(), root_pos=self.root_pos.copy(),
                          support=self.support.astype(np.float64), clip_id=self.clip_id, ss_window=self.ss_window)
@@ -267,7 +267,8 @@ def derive(clip: Clip) -> Derived:
     """Joint and root velocities by central differences, bodies and CoM by forward kinematics."""
     import pinocchio as pin
 
-    from ddc.robot.kinematics import mj_to_pin_q, quat_wxyz_to_matrix
+    from ddc.robot.kinematics import mj_to_pin_q
+    from ddc.robot.rotations import quat_wxyz_to_matrix
 
     model, kp_ids, cb_ids, _ = _fk_frames()
     data = model.createData()
@@ -276,7 +277,7 @@ def derive(clip: Clip) -> Derived:
     lin = np.gradient(clip.root_pos, dt, axis=0)
     T = clip.num_frames
     ang = np.zeros((T, 3))
-    rots = np.stack([quat_wxyz_to_matrix(q) for q in clip.root_quat])
+    rots = np.stack([quat_wxyz_to_matrix(q, normalize=False) for q in clip.root_quat])
     for k in range(T):
         a, b = max(k - 1, 0), min(k + 1, T - 1)
         dR = rots[a].T @ rots[b]  # body-frame rotation from frame a to b

@@ -30,34 +30,12 @@ __all__ = [
     "HullEdges",
     "capture_point",
     "hull_edges",
-    "quat_wxyz_to_matrices",
     "ray_exit_distance",
     "signed_distance_2d",
     "signed_distance_hull",
     "sole_centres",
     "support_points",
 ]
-
-
-def quat_wxyz_to_matrices(quat: npt.ArrayLike) -> Array:
-    """Rotation matrices (..., 3, 3) of quaternions (..., 4) given as w, x, y, z (normalized first).
-
-    The vectorized twin of `ddc.robot.kinematics.quat_wxyz_to_matrix`, with no Python loop over rows.
-    """
-    q = np.asarray(quat, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    R = np.empty((*q.shape[:-1], 3, 3))
-    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    R[..., 0, 1] = 2 * (x * y - w * z)
-    R[..., 0, 2] = 2 * (x * z + w * y)
-    R[..., 1, 0] = 2 * (x * y + w * z)
-    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    R[..., 1, 2] = 2 * (y * z - w * x)
-    R[..., 2, 0] = 2 * (x * z - w * y)
-    R[..., 2, 1] = 2 * (y * z + w * x)
-    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
 
 
 def signed_distance_2d(points_xy: npt.ArrayLike, polygons_xy: npt.ArrayLike) -> Array:

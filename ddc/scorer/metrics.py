@@ -33,7 +33,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ddc.robot.support import quat_wxyz_to_matrices, signed_distance_2d
+from ddc.robot.g1 import GRAVITY
+from ddc.robot.rotations import quat_wxyz_to_matrix
+from ddc.robot.support import signed_distance_2d
 from ddc.scorer.support import (  # the support-polygon geometry
     _heading_sides,
     _to_heading,
@@ -66,7 +68,6 @@ __all__ = [
     "keypoint_errors",
     "margin_of_stability",
     "mean_keypoint_error",
-    "quat_wxyz_to_matrices",
     "score_trial",
     "signed_distance_2d",
     "stance_heading",
@@ -95,7 +96,7 @@ BoolArray = npt.NDArray[np.bool_]
 class MetricCfg:
     """The constants of the evaluation, fixed for every method (paper, "Thresholds and windows")."""
 
-    gravity: float = 9.81
+    gravity: float = GRAVITY
     """Gravitational acceleration g, m/s² (contact threshold and ω₀ = √(g/h))."""
     contact_force_fraction: float = 0.05
     """A foot is in contact when its vertical ground-reaction force exceeds this fraction of m·g."""
@@ -159,7 +160,7 @@ def foot_contact(trial: Trial, cfg: MetricCfg = DEFAULT_CFG) -> BoolArray:
 
 def base_tilt(trial: Trial) -> Array:
     """(T,) base tilt: the angle between the pelvis z axis and the world vertical, rad."""
-    R = quat_wxyz_to_matrices(trial.base_quat)
+    R = quat_wxyz_to_matrix(trial.base_quat)
     return np.arccos(np.clip(R[:, 2, 2], -1.0, 1.0))
 
 

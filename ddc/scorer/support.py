@@ -7,7 +7,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ddc.robot import feet
-from ddc.robot.support import quat_wxyz_to_matrices
+from ddc.robot.rotations import quat_wxyz_to_matrix
 from ddc.scorer.trial import Trial
 
 Array = npt.NDArray[np.float64]
@@ -18,7 +18,7 @@ Array = npt.NDArray[np.float64]
 
 
 def _stance_rotations(trial: Trial) -> Array:
-    return quat_wxyz_to_matrices(trial.foot_quat[:, trial.stance])
+    return quat_wxyz_to_matrix(trial.foot_quat[:, trial.stance])
 
 
 def support_polygons_3d(trial: Trial) -> Array:

@@ -7,11 +7,9 @@ from dataclasses import dataclass
 from typing import Annotated, Literal
 
 from ddc import verbs
+from ddc.robot.g1 import CONTROL_PERIOD
 from ddc.robot.plant import PlantCfg
-from ddc.sim_worker.env import BandCfg
-
-CONTROL_PERIOD = 0.02
-"""The control tick (s) a sim worker's physics steps add up to."""
+from ddc.sim_worker.env import BandCfg, EnvCfg
 
 
 def _sim_plant() -> PlantCfg:
@@ -86,3 +84,14 @@ class SimCfg:
     def decimation(self) -> int:
         """Physics steps per control tick."""
         return max(1, round(CONTROL_PERIOD / self.timestep))
+
+
+def env_cfg(cfg: SimCfg) -> EnvCfg:
+    """The config of each env of a worker: realtime physics at ``physics_hz``, lockstep at ``plant.timestep``
+    (the fixed physics period, 4 steps per 20 ms control tick)."""
+    return EnvCfg(
+        plant=dataclasses.replace(cfg.plant, timestep=cfg.timestep),
+        decimation=cfg.decimation,
+        command_timeout=cfg.command_timeout,
+        band=cfg.band,
+    )

@@ -31,9 +31,8 @@ from ddc.deploy.dds.transport import LOWCMD_TOPIC, LOWSTATE_TOPIC, DdsCfg, DdsLi
 from ddc.runtime.role import stop_event
 from ddc.runtime.topics import Node
 from ddc.schemas.messages import Episode, LowCmd, Operator, SimStatus
-from ddc.sim_worker.config import SimCfg
+from ddc.sim_worker.config import SimCfg, env_cfg
 from ddc.sim_worker.env import SimEnv
-from ddc.sim_worker.node import env_cfg
 
 __all__ = ["DdsSimStats", "dds_cfg", "run"]
 

@@ -31,7 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ddc.robot import g1, plant
-from ddc.robot.kinematics import quat_wxyz_to_matrix
+from ddc.robot.rotations import quat_wxyz_to_matrix
 from ddc.schemas import crc
 from ddc.schemas.build import lowcmd_from_targets
 from ddc.schemas.messages import LowCmd, LowState, LowStateBatch, SimTruth, SimTruthBatch
@@ -166,16 +166,22 @@ class SimEnv:
         if not checked and not self.check_lowcmd(cmd):
             return False
         n = g1.NUM_DOF
-        values = [np.asarray(a[:n], dtype=np.float64) for a in (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau)]
-        q, dq, kp, kd, tau = values
-        enabled = np.asarray(cmd.mode[:n]) == 1
+        q, dq, kp, kd, tau = (np.asarray(a[:n], dtype=np.float64) for a in (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau))
+        self.apply_targets(q, dq, kp, kd, tau, enabled=np.asarray(cmd.mode[:n]) == 1)
+        return True
+
+    def apply_targets(self, q: npt.NDArray[np.float64], dq: npt.NDArray[np.float64], kp: npt.NDArray[np.float64],
+                      kd: npt.NDArray[np.float64], tau: npt.NDArray[np.float64], *,
+                      enabled: npt.NDArray[np.bool_] | None = None) -> None:
+        """Apply (29,) joint targets through the motor model (what a valid LowCmd does; no checks):
+        ``tau = clip(tau + kp (q − q_meas) + kd (dq − dq_meas))`` on the ``enabled`` motors (default all)."""
+        enabled = np.ones(g1.NUM_DOF, dtype=bool) if enabled is None else enabled
         self._enabled = enabled
         plant.set_motor_command(self.model, self.data, self.index, q=q * enabled, dq=dq * enabled,
                                 kp=kp * enabled, kd=kd * enabled, tau=tau * enabled)
         self.commands_applied += 1
         self.last_cmd_time = self.data.time
         self.damping = False
-        return True
 
     def _set_damping(self) -> None:
         z = np.zeros(g1.NUM_DOF)
@@ -256,7 +262,7 @@ class SimEnv:
         ``episode_id`` is a list until the batch is made)."""
         m, d = self.model, self.data
         mujoco.mj_subtreeVel(m, d)
-        R = quat_wxyz_to_matrix(d.qpos[3:7])
+        R = quat_wxyz_to_matrix(d.qpos[3:7], normalize=False)
         touch = self.index.foot_touch_adr
         names = self._names
         rows["sim_time"][i] = d.time

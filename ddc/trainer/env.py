@@ -67,9 +67,9 @@ from ddc.controller.obs import (
     critic_from_actor,
     privileged_obs,
 )
-from ddc.controller.reference import Reference
+from ddc.motions.reference import Reference
 from ddc.robot import feet, g1, kinematics, plant
-from ddc.robot.support import quat_wxyz_to_matrices
+from ddc.robot.rotations import quat_wxyz_to_matrix
 from ddc.trainer import rewards as R
 from ddc.trainer.randomization import (
     DomainRandCfg,
@@ -213,7 +213,7 @@ class ClipTrack:
         T = clip.num_frames
         qpos = np.concatenate([clip.root_pos, clip.root_quat, clip.joint_pos], axis=1)
         qvel = np.concatenate([d.root_lin_vel, d.root_ang_vel, d.joint_vel], axis=1)
-        rot = quat_wxyz_to_matrices(d.body_quat)
+        rot = quat_wxyz_to_matrix(d.body_quat)
         lo, hi = np.maximum(np.arange(T) - 1, 0), np.minimum(np.arange(T) + 1, T - 1)
         span = ((hi - lo) * CONTROL_DT)[:, None, None]
         ang = _log_so3(np.einsum("tbij,tbkj->tbik", rot[hi], rot[lo])) / span  # world: R_hi R_loᵀ

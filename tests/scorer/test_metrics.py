@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from ddc.scorer import metrics as M
 from ddc.scorer.metrics import DEFAULT_CFG, MetricCfg, Tier, TrialMetrics, aggregate, score_trial
-from tests.scorer.synthetic import (
+from tests.support.synthetic import (
     COM_HEIGHT,
     HEEL_X,
     MASS,
@@ -53,13 +53,20 @@ def test_cfg_defaults_are_the_papers() -> None:
         MetricCfg(contact_force_fraction=1.5)
 
 
-def test_vectorized_quaternions_match_kinematics() -> None:
-    from ddc.robot.kinematics import quat_wxyz_to_matrix
+def test_batched_quaternions_match_mujoco_and_the_single_path() -> None:
+    import mujoco
 
-    q = np.random.default_rng(1).normal(size=(20, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    want = np.stack([quat_wxyz_to_matrix(x) for x in q])
-    np.testing.assert_allclose(M.quat_wxyz_to_matrices(q), want, atol=1e-12)
+    from ddc.robot.rotations import quat_wxyz_to_matrix
+
+    q = np.random.default_rng(1).normal(size=(20, 4)) * 3.0  # not unit: normalized first
+    want = np.zeros((20, 9))
+    for x, out in zip(q, want):
+        mujoco.mju_quat2Mat(out, x / np.linalg.norm(x))
+    batched = quat_wxyz_to_matrix(q.reshape(4, 5, 4)).reshape(20, 3, 3)
+    np.testing.assert_allclose(batched, want.reshape(20, 3, 3), atol=1e-12)
+    np.testing.assert_array_equal(batched, np.stack([quat_wxyz_to_matrix(x) for x in q]))
+    with pytest.raises(ValueError, match="4 components"):
+        quat_wxyz_to_matrix(np.zeros(3))
 
 
 # ---------------------------------------------------------------------------------------------- margins
@@ -436,10 +443,17 @@ def test_aggregate_refuses_mixed_policies_and_empty() -> None:
     assert math.isnan(aggregate([a])["ttf_fail_s"])
 
 
-def test_to_dict_is_plain() -> None:
-    d = score_trial(standing_trial(30)).to_dict()
+def test_to_dict_is_plain_json_and_rebuilds_the_metrics() -> None:
+    import json
+
+    m = score_trial(standing_trial(30))
+    d = m.to_dict()
     assert d["tier"] == "perfect"
-    assert {f.name for f in dataclasses.fields(TrialMetrics)} == set(d)
+    back = json.loads(json.dumps(d))  # only JSON types: no numpy scalars, no enums
+    assert all(isinstance(v, (str, int, float, bool)) or v is None for v in back.values())
+    rebuilt = TrialMetrics(**{**back, "tier": Tier(back["tier"])})
+    assert json.dumps(rebuilt.to_dict(), sort_keys=True) == json.dumps(d, sort_keys=True)  # NaN == NaN here
+    assert rebuilt.tier is m.tier and rebuilt.clip_id == m.clip_id
 
 
 def test_vectorized_signed_distance_matches_feet() -> None:
@@ -463,7 +477,7 @@ def test_vectorized_signed_distance_matches_feet() -> None:
 def test_margins_stay_geometric_for_a_foot_rolled_onto_its_side() -> None:
     """A fallen robot's stance foot lies on its edge: its floor projection is a sliver whose extended
     edges meet the axes far away. Margins must stay of the size of the scene, not of that far point."""
-    from tests.scorer.synthetic import build, roll_quat, standing_fields
+    from tests.support.synthetic import build, roll_quat, standing_fields
 
     kw = standing_fields(20)
     kw["foot_quat"][:, 0] = roll_quat(np.pi / 2 - 1e-3)  # stance (left) foot on its side

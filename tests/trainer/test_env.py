@@ -13,7 +13,7 @@ import pytest
 from ddc.controller.core import proprio_of
 from ddc.controller.obs import ACTOR_LAYOUT, ObservationBuilder, Privileged, actor_mask
 from ddc.robot import g1
-from ddc.robot.support import quat_wxyz_to_matrices
+from ddc.robot.rotations import quat_wxyz_to_matrix
 from ddc.schemas.build import lowcmd_from_targets
 from ddc.trainer import rewards as R
 from ddc.trainer.env import EnvTrainCfg, G1TrainEnv, _Plant, env_steps_per_second, make_env, rollout_speed
@@ -64,7 +64,7 @@ def test_actor_is_the_controllers_observation_of_the_lowstate(motions: str) -> N
         frame = int(env.frames[i])
         np.testing.assert_array_equal(b.actor(proprio, frame), r.obs[i])
         truth = sim.truth()
-        foot_rot = quat_wxyz_to_matrices(np.asarray(truth.foot_quat))
+        foot_rot = quat_wxyz_to_matrix(np.asarray(truth.foot_quat))
         centre = R.support_centre(np.asarray(truth.foot_pos)[None], foot_rot[None], track.support[frame][None])[0]
         priv = Privileged(base_pos=np.asarray(truth.base_pos), base_quat=np.asarray(truth.base_quat),
                           base_lin_vel=np.asarray(truth.base_lin_vel), com_pos=np.asarray(truth.com_pos),

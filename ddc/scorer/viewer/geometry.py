@@ -11,13 +11,12 @@ import numpy as np
 import numpy.typing as npt
 
 from ddc.robot import feet, g1
-from ddc.robot.kinematics import quat_wxyz_to_matrix
+from ddc.robot.g1 import GRAVITY
+from ddc.robot.rotations import quat_wxyz_to_matrix
 from ddc.schemas.messages import LowCmd
 
 Array = npt.NDArray[np.float64]
 
-GRAVITY = 9.81
-"""Gravitational acceleration (m/s²) used for ω₀ and the contact threshold."""
 CONTACT_FRACTION = 0.05
 """A foot is in contact when its vertical force exceeds this fraction of the robot's weight (DESIGN §7)."""
 FLOOR_Z = 0.0

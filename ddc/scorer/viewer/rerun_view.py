@@ -174,7 +174,7 @@ class LoggerCfg:
     """Draw the 12 tracking keypoints."""
     batch_rows: int = 1
     """Messages buffered before fixed-size rows are sent with send_columns; 1 logs every message at once."""
-    control_period: float = 0.02
+    control_period: float = g1.CONTROL_PERIOD
     """Control period (s): turns a LowState's clock into the ``tick`` timeline."""
 
     def __post_init__(self) -> None:

@@ -30,7 +30,7 @@ def parse(argv: list[str]) -> Any:
 @verbs.entry(PROG)
 def main(argv: list[str]) -> int:
     cfg = parse(argv)
-    from ddc.deploy.export import export_checkpoint
+    from ddc.trainer.export import export_checkpoint
 
     try:
         path = export_checkpoint(cfg.ckpt, cfg.out)
