@@ -117,7 +117,7 @@ def run(cfg: ScoreCfg, *, quiet: bool = False) -> tuple[list[Any], Any]:
     from tqdm import tqdm
 
     from ddc.runtime.session import ZenohCfg, free_tcp_endpoint, open_session, start_router, wait_for_endpoint
-    from ddc.scorer.clips import split_clips
+    from ddc.scorer.clips import motion_set_id, split_clips
     from ddc.scorer.distributed import CoordinatorCfg, run_coordinator
     from ddc.scorer.live import LiveScoreView
     from ddc.scorer.report import write_report
@@ -127,7 +127,8 @@ def run(cfg: ScoreCfg, *, quiet: bool = False) -> tuple[list[Any], Any]:
     clips = split_clips(cfg.split, cfg.motions or None)
     if cfg.limit:
         clips = clips[: cfg.limit]
-    cfg_hash = config_hash(cfg.protocol, cfg.envs, noise=cfg.noise)
+    motions = motion_set_id(cfg.motions or None)  # results on another motion set never mix with these
+    cfg_hash = config_hash(cfg.protocol, cfg.envs, noise=cfg.noise, extra={"motions": motions})
     jobs, names = make_jobs(cfg, clips, cfg_hash)
     store_dir = cfg.out / "store"
     if not cfg.resume and store_dir.exists():

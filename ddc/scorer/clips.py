@@ -25,6 +25,16 @@ def split_clips(split: str, motions_dir: str | None = None) -> list[ClipInfo]:
     return [ClipInfo(clip_id=e.clip_id, clip_class=e.clip_class, support_side=e.side) for e in ms.split(split)]
 
 
+def motion_set_id(motions_dir: str | None = None) -> str:
+    """Identity of the motion set (its build's config hash, which carries the generator version): part
+    of the scorer's config hash, so results on one set never mix with results on another whose clips
+    share the same ids."""
+    from ddc.motions import open_motion_set
+
+    ms = open_motion_set(motions_dir or None)
+    return str(ms.manifest.get("config_hash") or ms.manifest.get("generator_version", "unknown"))
+
+
 def class_bins(clip_class: str) -> tuple[int, int]:
     """(pelvis bin, foot bin) of a ``P{p}F{f}`` class name."""
     if len(clip_class) != 4 or clip_class[0] != "P" or clip_class[2] != "F":

@@ -39,6 +39,7 @@ from ddc.scorer.trial import Trial
 __all__ = [
     "AGGREGATE_KEYS",
     "DEFAULT_CFG",
+    "FALL_RULE",
     "MetricCfg",
     "Tier",
     "TrialMetrics",
@@ -58,6 +59,7 @@ __all__ = [
     "margin_of_stability",
     "mean_keypoint_error",
     "quat_wxyz_to_matrices",
+    "reference_pelvis_height",
     "score_trial",
     "signed_distance_2d",
     "stance_heading",
@@ -91,7 +93,8 @@ class MetricCfg:
     contact_force_fraction: float = 0.05
     """A foot is in contact when its vertical ground-reaction force exceeds this fraction of m·g."""
     fall_height_fraction: float = 0.5
-    """A fall: the base (pelvis) height drops below this fraction of its nominal standing value."""
+    """A fall: the base (pelvis) height drops below this fraction of the *reference* pelvis height at the
+    same frame (see `fall_mask`; the paper's wording is "of its nominal standing value")."""
     fall_tilt_rad: float = 1.0
     """A fall: the base tilt (angle between the pelvis z axis and the world vertical) exceeds this, rad."""
     touchdown_trim_s: float = 0.2
@@ -289,10 +292,32 @@ def base_tilt(trial: Trial) -> Array:
     return np.arccos(np.clip(R[:, 2, 2], -1.0, 1.0))
 
 
+FALL_RULE = "reference-pelvis"
+"""Which height the fall rule compares the base with (part of the scorer's config hash, so results
+under another rule never mix with these)."""
+PELVIS_KEYPOINT = 0
+"""Index of the pelvis (root) origin among the 12 keypoints (`g1.KEYPOINT_BODIES`)."""
+
+
+def reference_pelvis_height(trial: Trial) -> Array:
+    """(T,) pelvis height of the reference clip at each tick (its pelvis keypoint's z), m."""
+    return np.asarray(trial.ref_keypoint_pos[:, PELVIS_KEYPOINT, 2])
+
+
 def fall_mask(trial: Trial, cfg: MetricCfg = DEFAULT_CFG) -> BoolArray:
-    """(T,) fallen at a tick: "the base height drops below half its nominal standing value or the base
-    tilt exceeds 1 rad" (base height = pelvis z in the world, floor at z = 0)."""
-    low = trial.base_pos[:, 2] < cfg.fall_height_fraction * trial.nominal_base_height
+    """(T,) fallen at a tick, on the true state against the clip.
+
+    Paper ("Thresholds and windows"): "a trial is scored as a fall when the base height drops below half
+    its nominal standing value or the base tilt exceeds 1 rad". Here the height reference is the clip's
+    own pelvis height *at that frame*: fallen when the true base (pelvis) height is below
+    ``fall_height_fraction`` (½) × the reference pelvis height, or the base tilt exceeds
+    ``fall_tilt_rad`` (1 rad). For a standing clip the two readings agree (the reference pelvis is at
+    the nominal stand height, ≈ 0.76 m); a fixed threshold of half the standing height (0.379 m) would
+    instead call a well-tracked deep squat (pelvis ≈ 0.40 m, the deep bin starts at 0.38 m) a fall,
+    whereas against the reference that squat falls only below ≈ 0.20 m — the robot has collapsed
+    (DESIGN §7). Base height = pelvis z in the world, floor at z = 0.
+    """
+    low = trial.base_pos[:, 2] < cfg.fall_height_fraction * reference_pelvis_height(trial)
     return low | (base_tilt(trial) > cfg.fall_tilt_rad)
 
 

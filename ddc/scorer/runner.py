@@ -79,10 +79,11 @@ def config_hash(protocol: str, num_envs: int, extra: dict[str, Any] | None = Non
     """Hash of everything that changes a trial's outcome besides policy, clip and seed (``noise``: the
     noisy protocol's overrides, `controller.noise.noise_cfg`)."""
     from ddc.controller.noise import noise_cfg
-    from ddc.scorer.metrics import DEFAULT_CFG
+    from ddc.scorer.metrics import DEFAULT_CFG, FALL_RULE
 
     payload = {"protocol": protocol, "noise": vars(noise_cfg(noise)) if protocol == "noisy" else None,
-               "metrics": vars(DEFAULT_CFG), "dt": 0.02, "physics_dt": 0.005, **(extra or {})}
+               "metrics": vars(DEFAULT_CFG), "fall_rule": FALL_RULE, "dt": 0.02, "physics_dt": 0.005,
+               **(extra or {})}
     del num_envs  # batch size does not change results (see module docstring)
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
 

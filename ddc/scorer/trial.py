@@ -4,7 +4,8 @@ A `Trial` is what the metric suite (`ddc.scorer.metrics`) reads. It holds the `S
 metrics need, stacked over the T ticks of one episode (50 Hz, ``dt`` = 0.02 s), the reference keypoints
 of the clip on the same ticks (the sim starts at the clip's first frame, so tick ``t`` pairs with
 reference frame ``t``), and what the scorer must know about the clip: which leg is the stance leg, the
-single-support window, the robot's mass and its nominal standing pelvis height (for the fall rule).
+single-support window, the robot's mass and its nominal standing pelvis height (recorded; the fall rule
+compares with the reference's pelvis).
 
 Arrays are stored as read-only float64 copies, validated once on construction; nothing here depends on
 Zenoh or MuJoCo.
@@ -89,7 +90,8 @@ class Trial:
     mass: float
     """Whole-body mass m, kg (sets the contact threshold 0.05·m·g)."""
     nominal_base_height: float
-    """Pelvis height of the nominal stand, m (a fall is a base height below half of it)."""
+    """Pelvis height of the nominal stand, m (recorded for reference; the fall rule compares the base
+    with the clip's reference pelvis height, `metrics.fall_mask`)."""
     dt: float = CONTROL_DT
     """Control period, s."""
     clip_id: str = ""

@@ -85,6 +85,7 @@ def standing_fields(
     base_quat = np.tile(yaw_quat(yaw), (T, 1))
     rng = np.random.default_rng(seed)
     keypoints = np.tile(rng.uniform(-0.5, 0.5, (12, 3)) + np.array([0.0, 0.0, 0.6]), (T, 1, 1))
+    keypoints[:, 0] = base_pos  # keypoint 0 is the pelvis origin (the fall rule reads the reference's)
     qpos = np.zeros((T, 36))
     qpos[:, :3] = base_pos
     qpos[:, 3:7] = base_quat

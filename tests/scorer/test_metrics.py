@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+from typing import Any
 
 import numpy as np
 import pytest
@@ -265,6 +266,56 @@ def test_tilt_fall(tilt: float, fell: bool) -> None:
     assert m.fall is fell
     assert m.ttf_s == (pytest.approx(50 * DT) if fell else None)
     np.testing.assert_allclose(M.base_tilt(build(kw))[70:], abs(tilt), atol=1e-12)
+
+
+def _deep_squat_fields(ref_pelvis: float, n_ticks: int = 100) -> dict[str, Any]:
+    """A clip whose reference squats from the nominal stand down to ``ref_pelvis`` (m) between ticks 10 and
+    30 and holds it; window (20, T)."""
+    kw = standing_fields(n_ticks, window=(20, n_ticks))
+    t = np.arange(n_ticks)
+    depth = np.clip((t - 10) / 20.0, 0.0, 1.0)  # down from tick 10 to 30, then held
+    ref_z = NOMINAL_BASE_HEIGHT + depth * (ref_pelvis - NOMINAL_BASE_HEIGHT)
+    kw["ref_keypoint_pos"][:, :, 2] += (ref_z - NOMINAL_BASE_HEIGHT)[:, None]
+    kw["base_pos"][:, 2] = ref_z
+    kw["keypoint_pos"] = kw["ref_keypoint_pos"].copy()
+    return kw
+
+
+def test_a_well_tracked_deep_squat_is_not_a_fall() -> None:
+    """The fall rule is relative to the reference: a tracker 2 cm below a 0.36 m squat is fine, though it
+    is below half the nominal standing height (the fixed-threshold rule would call it a fall)."""
+    kw = _deep_squat_fields(0.36)
+    kw["base_pos"][30:, 2] -= 0.02
+    kw["keypoint_pos"][30:, :, 2] -= 0.02
+    trial = build(kw)
+    assert float(trial.base_pos[50, 2]) < 0.5 * NOMINAL_BASE_HEIGHT  # the old rule's "fallen"
+    m = score_trial(trial)
+    assert (m.tier, m.fall, m.ttf_s) == (Tier.PERFECT, False, None)
+    np.testing.assert_allclose(M.reference_pelvis_height(trial)[50], 0.36)
+
+
+def test_a_collapsing_deep_squat_is_a_fall() -> None:
+    """Collapse from a 0.40 m squat: fallen at the first tick below half the reference (0.20 m)."""
+    kw = _deep_squat_fields(0.40)
+    kw["base_pos"][60:, 2] = np.linspace(0.40, 0.10, 40)
+    m = score_trial(build(kw))
+    first = 60 + int(np.flatnonzero(np.linspace(0.40, 0.10, 40) < 0.20)[0])
+    assert (m.tier, m.fall) == (Tier.FAILURE, True)
+    assert m.fall_time_s == pytest.approx(first * DT)
+    assert m.ttf_s == pytest.approx((first - 20) * DT)
+
+
+def test_fall_threshold_follows_the_reference_frame_by_frame() -> None:
+    """The same true height is fallen against a standing reference and not against a squatting one."""
+    stand = standing_fields(40)
+    stand["base_pos"][:, 2] = 0.3
+    squat = _deep_squat_fields(0.45, 40)
+    squat["base_pos"][:, 2] = 0.3
+    assert M.fall_mask(build(stand)).all()
+    mask = M.fall_mask(build(squat))
+    ref = M.reference_pelvis_height(build(squat))
+    np.testing.assert_array_equal(mask, 0.5 * ref > 0.3)
+    assert mask[0] and not mask[-1]
 
 
 def test_fall_after_the_window_does_not_count_but_before_does() -> None:
