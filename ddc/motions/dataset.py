@@ -146,7 +146,9 @@ class MotionSet:
         self.root = pathlib.Path(root)
         path = self.root / MANIFEST
         if not path.is_file():
-            raise MotionError(f"{self.root}: no {MANIFEST}; build the set with `ddc motions build`")
+            raise MotionError(f"{self.root}: no motion set here (no {MANIFEST}); build it with "
+                              f"`ddc motions build --out {self.root}` (add the options it was meant to have, "
+                              "e.g. --per-class N)")
         self.manifest = json.loads(path.read_text())
         self.entries = [ClipEntry(clip_id=c["clip_id"], clip_class=c["class"], side=c["side"], split=c["split"],
                                   pelvis_height=c["pelvis_height"], swing_height=c["swing_height"],
@@ -161,8 +163,8 @@ class MotionSet:
         return iter(self.entries)
 
     @classmethod
-    def default(cls, *, build_missing: bool = True) -> MotionSet:
-        """The default 900-clip set (`open_motion_set` with no path): built on first use."""
+    def default(cls, *, build_missing: bool = False) -> MotionSet:
+        """The default 900-clip set (`open_motion_set` with no path); a clear error when not built."""
         return open_motion_set(None, build_missing=build_missing)
 
     def split(self, name: str) -> list[ClipEntry]:
@@ -223,14 +225,18 @@ def _open_cached(root: str) -> MotionSet:
     return MotionSet(root)
 
 
-def open_motion_set(path: str | pathlib.Path | None = None, *, build_missing: bool = True) -> MotionSet:
-    """The motion set at ``path``; with None the default 900-clip set (built on first use, with a
-    progress bar, when ``build_missing``)."""
+def open_motion_set(path: str | pathlib.Path | None = None, *, build_missing: bool = False) -> MotionSet:
+    """The motion set at ``path``; with None the default 900-clip set.
+
+    Nothing builds a set implicitly (a worker that silently starts a 900-clip build is worse than an
+    error): a missing set raises `MotionError` naming the command that builds it. ``build_missing``
+    is the explicit opt-in for the default set only (no role passes it)."""
     if path is None:
         root = default_build_dir()
         if not (root / MANIFEST).is_file():
             if not build_missing:
-                raise MotionError(f"the default motion set is not built yet ({root}); run `ddc motions build`")
+                raise MotionError(f"the default motion set is not built ({root}): build it with "
+                                  "`ddc motions build` (or pass --motions DIR of a built set)")
             build(MotionsCfg())
         path = root
     return _open_cached(str(pathlib.Path(path).resolve()))

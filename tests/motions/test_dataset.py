@@ -86,6 +86,34 @@ def test_split_rule_on_the_full_size() -> None:
                          [sides[i] for i in shuffled], seed=42) == splits  # order-independent
 
 
+def test_tiny_builds_have_every_held_out_split_per_class() -> None:
+    """``--per-class 2`` (one clip per class and side): one validation and one test clip per class."""
+    from ddc.motions.classes import CLASS_NAMES
+
+    ids = [f"{c}-{i:03d}" for c in CLASS_NAMES for i in range(2)]
+    classes = [c for c in CLASS_NAMES for _ in range(2)]
+    sides = ["left", "right"] * len(CLASS_NAMES)
+    splits = assign_splits(ids, classes, sides, seed=42)
+    for c in CLASS_NAMES:
+        assert sorted(splits[f"{c}-{i:03d}"] for i in range(2)) == ["test", "val"]
+    assert {(sides[i], splits[ids[i]]) for i in range(len(ids))} >= {("left", "val"), ("left", "test")}
+    assert assign_splits(ids[::-1], classes[::-1], sides[::-1], seed=42) == splits
+
+
+def test_a_missing_default_set_is_an_error_not_a_build(tmp_path: pathlib.Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    from ddc.motions import MotionSet
+
+    monkeypatch.setenv("DDC_CACHE", str(tmp_path / "cache"))
+    with pytest.raises(MotionError, match=r"`ddc motions build`"):
+        open_motion_set(None)
+    with pytest.raises(MotionError, match=r"`ddc motions build`"):
+        MotionSet.default()
+    with pytest.raises(MotionError, match=r"ddc motions build --out"):
+        open_motion_set(tmp_path / "elsewhere")
+    assert not (tmp_path / "cache").exists()  # nothing was started
+
+
 def test_reference_and_episode_data(small_set: pathlib.Path) -> None:
     from ddc.motions import episode_for_clip, reference_for_clip
 
