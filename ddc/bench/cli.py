@@ -23,7 +23,17 @@ def main(argv: list[str] | None = None) -> int:
     sc.add_argument("--workers", type=int, default=2, help="scoring workers (sim + controller pairs)")
     sc.add_argument("--limit", type=int, default=0, help="only the first N test clips (0: all 90)")
     sc.add_argument("--motions", default="", help="motion-set folder (default: the built default set)")
+    mo = sub.add_parser("motions", help="motion-set build from nothing: wall, CPU-s, attempts per class")
+    mo.add_argument("--per-class", type=int, default=100, help="clips per class (100: the 900-clip set)")
+    mo.add_argument("--workers", type=int, default=2, help="worker processes")
+    mo.add_argument("--classes", nargs="*", default=[], help="only these classes (default: all nine)")
+    mo.add_argument("--out", default="", help="keep the build here (default: a temporary folder)")
     args = parser.parse_args(argv)
+    if args.what == "motions":
+        import ddc.bench.motions as motions
+
+        return motions.main(per_class=args.per_class, workers=args.workers, classes=tuple(args.classes),
+                            out=args.out)
     if args.what == "score":
         import ddc.bench.score as score
 

@@ -19,6 +19,7 @@ import pinocchio as pin
 
 from ddc.motions import classes
 from ddc.motions.config import GeneratorCfg
+from ddc.motions.batch_ik import BatchIK, quat_xyzw, stack_targets
 from ddc.motions.design import LEG_REST, Design, Plan, draw_leg_keys, leg_indices, leg_signs, sample_design
 from ddc.motions.ik import IKSettings, SupportFootIK
 from ddc.motions.validity import ClipMeasures, class_axes, first_self_collision, measure, violations
@@ -42,6 +43,8 @@ too small to close such a gap)."""
 PRECHECK_SLACK = 1.08
 """The pre-check passes a design whose lift λ (to reach its swing target) is at most this: the nominal
 lift-off pose makes the estimate a little off."""
+KNOT_STRIDE = 12
+"""Frame stride of the sequential warm-start solves before a batched solve (`solve_range`)."""
 CONSTRAINT_TOL = 1e-9
 """Max hard-constraint residual (m / rad) accepted from the IK at any frame."""
 
@@ -103,6 +106,77 @@ def solve_frames(
             if float(acc.max()) > cfg.max_joint_acc:
                 return Solved(ok=False, reason="joint-acceleration", failed_frame=k - 1)
     return Solved(ok=True, iters=iters / max(1, stop - start))
+
+
+def _check_rates(q: Array, start: int, stop: int, cfg: GeneratorCfg) -> Solved:
+    """The joint velocity / acceleration bounds of `validity` (central / second differences) at every
+    frame whose stencil touches a frame of ``[start, stop)`` just solved (rows before ``start`` hold the
+    earlier frames, rows from ``stop`` on are not yet solved)."""
+    dt = 1.0 / cfg.fps
+    rows = np.arange(max(start - 1, 1), stop - 1)
+    if rows.size == 0:
+        return Solved(ok=True)
+    prev, mid, nxt = q[rows - 1, 7:], q[rows, 7:], q[rows + 1, 7:]
+    vel_bad = np.any(np.abs(nxt - prev) / (2.0 * dt) > cfg.max_joint_vel_fraction * g1.VELOCITY_LIMIT, axis=1)
+    acc_bad = np.abs(nxt - 2.0 * mid + prev).max(axis=1) / dt**2 > cfg.max_joint_acc
+    bad = vel_bad | acc_bad
+    if not bad.any():
+        return Solved(ok=True)
+    k = int(np.flatnonzero(bad)[0])
+    return Solved(ok=False, reason="joint-velocity" if vel_bad[k] else "joint-acceleration", failed_frame=int(rows[k]))
+
+
+def solve_range(
+    plan: Plan,
+    q: Array,
+    start: int,
+    stop: int,
+    cfg: GeneratorCfg,
+    init: Array | None = None,
+    *,
+    check_rates: bool = True,
+) -> tuple[Solved, Array]:
+    """Solve frames ``[start, stop)`` of ``plan`` into ``q`` all at once (`batch_ik.BatchIK`), each frame
+    its own problem (the same one `ik.SupportFootIK` solves), from the warm starts ``init`` (joints,
+    ``[stop - start, 29]``) — or, without them, from joints interpolated between a few frames solved in
+    sequence (every `KNOT_STRIDE`-th, each warm-started from the previous one; the first from the frame
+    before ``start``, or the default pose for frame 0). Then the joint velocity / acceleration bounds.
+
+    Returns the outcome and the pelvis rotations ([stop - start, 3, 3]) of the solved frames.
+    """
+    d = plan.design
+    frames = list(range(start, stop))
+    if init is None:
+        ik = SupportFootIK(d.support, d.support_pose)
+        knots = [*range(start, stop, KNOT_STRIDE)]
+        if knots[-1] != stop - 1:
+            knots.append(stop - 1)
+        prev = q[start - 1, 7:] if start > 0 else g1.DEFAULT_POSE.copy()
+        values = []
+        for n, k in enumerate(knots):
+            if start == 0 and n == 0:
+                ik.settings = IKSettings(max_iters=300)
+            res = ik.solve(prev, plan.targets(k))
+            ik.settings = IKSettings()
+            if res.constraint_residual > CONSTRAINT_TOL or not np.all(np.isfinite(res.q)):
+                return Solved(ok=False, reason="ik", failed_frame=k), np.zeros((0, 3, 3))
+            prev = res.q[7:]
+            values.append(prev)
+        vals = np.array(values)
+        init = np.stack([np.interp(frames, knots, vals[:, i]) for i in range(g1.NUM_DOF)], axis=1)
+    bik = BatchIK(d.support, np.asarray(d.support_pose.rotation), np.asarray(d.support_pose.translation))
+    targets = stack_targets([plan.targets(k) for k in frames])
+    qj, residual = bik.solve(np.asarray(init, np.float64), targets)
+    bad = ~np.isfinite(qj).all(axis=1) | (residual > CONSTRAINT_TOL)
+    if bad.any():
+        return Solved(ok=False, reason="ik", failed_frame=start + int(np.flatnonzero(bad)[0])), np.zeros((0, 3, 3))
+    kin = bik.kin(qj)
+    q[start:stop] = np.concatenate([kin.base_p, quat_xyzw(kin.base_R), qj], axis=1)
+    if check_rates:
+        rates = _check_rates(q, start, stop, cfg)
+        if not rates.ok:
+            return rates, kin.base_R
+    return Solved(ok=True), kin.base_R
 
 
 @dataclass
@@ -193,12 +267,13 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
     T = cfg.num_frames
 
     def solve_window(design: Design, lam: float, q: np.ndarray, out_of_reach: str) -> tuple[float, float] | None:
-        """Solve single support and what follows for lift ``lam`` into ``q``; the clip's class axes, or None
-        with the rejection counted (``out_of_reach``: λ outside [0, 1])."""
+        """Solve single support and what follows for lift ``lam`` into ``q`` (warm-started from the
+        frames ``q`` holds); the clip's class axes, or None with the rejection counted
+        (``out_of_reach``: λ outside [0, 1])."""
         if not 0.0 <= lam <= 1.0:
             rejections[out_of_reach] += 1
             return None
-        solved = solve_frames(design.plan(lam), q, design.ss_start, T, cfg=cfg)
+        solved, _ = solve_range(design.plan(lam), q, design.ss_start, T, cfg, init=q[design.ss_start :, 7:].copy())
         if not solved.ok:
             rejections[solved.reason] += 1
             return None
@@ -214,7 +289,7 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
         # double support before the window does not depend on the swing path: solve it first, then
         # start the leg's path from its actual pose at lift-off
         q = np.empty((T, 36))
-        solved = solve_frames(design.double_support_plan(), q, 0, design.ss_start, cfg=cfg)
+        solved, _ = solve_range(design.double_support_plan(), q, 0, design.ss_start, cfg)
         if not solved.ok:
             rejections[f"{solved.reason}-double-support"] += 1
             continue
@@ -231,10 +306,14 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
             rejections["leg-keys-unreachable"] += 1
             continue
         attempts += 1
-        ok, rot = solve_coarse(found.plan(lam), q, found.ss_start, T, COARSE_STRIDE)
-        if not ok:
+        # a first solve of the rest shows where balance actually puts the pelvis (its joint-rate bounds
+        # do not matter yet: the path is recomputed under that attitude and solved again)
+        first, window_rot = solve_range(found.plan(lam), q, found.ss_start, T, cfg, check_rates=False)
+        if not first.ok:
             rejections["ik"] += 1
             continue
+        rot = np.concatenate([np.stack([pin.Quaternion(q[k, 3:7]).toRotationMatrix() for k in range(found.ss_start)]),
+                              window_rot])
         design = found.with_pelvis_motion(rot)
         lam = design.lift_for(design.swing_target)
         axes = solve_window(design, lam, q, "unreachable-after-balance")
