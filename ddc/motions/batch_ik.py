@@ -36,7 +36,6 @@ from ddc.robot.feet import SOLE_CENTER_FOOT
 Array = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 N = g1.NUM_DOF
-_TRACE = False
 BATCH_STEPS = 30
 """Most Levenberg–Marquardt steps per frame of a batched solve."""
 BATCH_REL_TOL = 1e-7
@@ -220,6 +219,20 @@ def forward(qj: Array, support: int, support_R: Array, support_p: Array) -> Kin:
     return Kin(R=R, p=p, com_local=c, base_R=WR, base_p=Wp, com=com)
 
 
+def leg_in_pelvis(side: int, leg_q: Array) -> tuple[Array, Array]:
+    """Rotation (B, 3, 3) and origin (B, 3) of leg ``side``'s (0 left, 1 right) ankle-roll frame in the
+    pelvis frame, for its six joint angles ``leg_q`` (B, 6; hip pitch … ankle roll)."""
+    t = _tree()
+    B = leg_q.shape[0]
+    R = np.broadcast_to(np.eye(3), (B, 3, 3))
+    p = np.zeros((B, 3))
+    for n, j in enumerate(t.leg[side]):
+        fixed = (R.reshape(-1, 3) @ t.local_R[j]).reshape(B, 3, 3)
+        p = p + _matvec(R, t.local_p[j])
+        R = _turn(fixed, int(t.axis[j]), leg_q[:, n])
+    return R, p
+
+
 def jacobians(k: Kin, support: int) -> tuple[Array, Array, Array, Array, Array]:
     """Constrained Jacobians (B, ·, 29), world axes: pelvis (6: linear, angular), swing foot (6), CoM
     (3); and the swing foot's world position and rotation."""
@@ -401,11 +414,11 @@ class BatchIK:
         s = self.settings
         qj = np.clip(np.asarray(qj0, np.float64), self.lo, self.hi)
         B = qj.shape[0]
-        JtJ, g, cost, c, A, k = self._normal(qj, t)
+        JtJ, g, cost, c, A, _ = self._normal(qj, t)
         lam = np.full(B, s.lm_init)
         active = np.ones(B, bool)
         idx = np.arange(N)
-        for it in range(max_steps):
+        for _step in range(max_steps):
             if not active.any():
                 break
             a = np.flatnonzero(active)
@@ -417,7 +430,7 @@ class BatchIK:
             done = (np.abs(dq).max(axis=1) < s.tol) | (predicted <= rel_tol * cost[a])
             trial_q = np.clip(qj[a] + dq, self.lo, self.hi)
             ta = _take(t, a)
-            JtJ2, g2, cost2, c2, A2, _ = self._normal(trial_q, ta)
+            JtJ2, g2, cost2, c2, A2, _kin = self._normal(trial_q, ta)
             better = (cost2 <= cost[a] * (1.0 + 1e-12)) & ~done
             small = better & (cost[a] - cost2 <= rel_tol * cost[a])
             acc = a[better]
@@ -428,8 +441,6 @@ class BatchIK:
             lam[rej] *= 8.0
             stop = a[done | small | (lam[a] > 1e12)]
             active[stop] = False
-            if _TRACE:
-                print("iter", it, "active", int(active.sum()), "max cost", float(cost.max()))
         return self._project(qj, t, c, A)
 
     def _project(self, qj: Array, t: BatchTargets, c: Array, A: Array) -> tuple[Array, Array]:

@@ -28,6 +28,7 @@ def card_text(ms: MotionSet) -> str:
                      f"  {len(mine):>5}   {min(p):.3f} – {max(p):.3f}      {min(f):.3f} – {max(f):.3f}")
     sides = Counter(e.side for e in entries)
     lines.append(f"  total{'':<25}{sides['left']:>4}  {sides['right']:>5}  {len(entries):>5}")
+    lines += ["", *coverage_lines(ms)]
     pelvis = np.array([e.pelvis_height for e in entries])
     swing = np.array([e.swing_height for e in entries])
     corr = float(np.corrcoef(pelvis, swing)[0, 1]) if len(entries) > 2 else float("nan")
@@ -79,6 +80,32 @@ def card_text(ms: MotionSet) -> str:
             lines.append(f"  {cls}   {len(att) / att.sum() * 100:6.1f} % ({att.mean():4.1f} per clip)   "
                          f"{draws.mean():8.1f}             {sec.mean():6.1f}")
     return "\n".join(lines)
+
+
+def coverage_lines(ms: MotionSet) -> list[str]:
+    """Per class and axis: the bin, the covered range (min – max of the per-clip means), the quartiles,
+    and the share of the bin the range spans; then why a class stops short of its bin."""
+    from ddc.motions.config import CLASS_LIMITS
+
+    lines = ["coverage per class: per-clip means against the bin (covered = (max − min) / bin width)",
+             "  class  axis    bin (m)        covered (m)      q1 / median / q3 (m)    covered"]
+    for cls in classes.CLASS_NAMES:
+        mine = [e for e in ms.entries if e.clip_class == cls]
+        if not mine:
+            continue
+        (p_lo, p_hi), (f_lo, f_hi) = classes.bin_range(cls)
+        for axis, values, lo, hi in (("pelvis", [e.pelvis_height for e in mine], p_lo, p_hi),
+                                     ("swing", [e.swing_height for e in mine], f_lo, f_hi)):
+            v = np.asarray(values)
+            q1, med, q3 = np.quantile(v, [0.25, 0.5, 0.75])
+            share = (v.max() - v.min()) / (hi - lo)
+            lines.append(f"  {cls if axis == 'pelvis' else '':<5}  {axis:<6}  {lo:.2f} – {hi:.2f}    "
+                         f"{v.min():.3f} – {v.max():.3f}    {q1:.3f} / {med:.3f} / {q3:.3f}     {share:5.0%}")
+    limits = [(c, why) for c, why in CLASS_LIMITS if any(e.clip_class.startswith(c) for e in ms.entries)]
+    if limits:
+        lines.append("  where a class stops short of its bin:")
+        lines += [f"    {c}: {why}" for c, why in limits]
+    return lines
 
 
 def _skeleton_edges() -> list[tuple[str, str]]:

@@ -12,8 +12,20 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-GENERATOR_VERSION = 2
+GENERATOR_VERSION = 3
 """Bumped whenever the generator's output for a given seed changes; part of the cache path."""
+
+
+CLASS_LIMITS: tuple[tuple[str, str], ...] = (
+    ("P0", "pelvis ≥ ≈ 0.40 m: the double-support crouch hits the waist / ankle-pitch limits (joint limits)"),
+    ("P0F2", "swing ≤ 0.515 m, pelvis ≥ 0.44 m: the raised leg's reach in a deep squat (hip-pitch limit, "
+             "joint-rate bounds, self-collision of thigh and torso); deeper or higher is < 1 % of designs"),
+    ("P1F2", "swing ≤ 0.60 m: kept below the bin top so that |r| < 0.1 with P0F2 capped"),
+    ("P2F0", "swing ≤ 0.20 m: balances the row / column means for |r| < 0.1"),
+    ("P2F2", "pelvis ≤ 0.72 m, swing ≤ 0.60 m: balances the row / column means for |r| < 0.1"),
+)
+"""Why a class does not span its whole bin (`GeneratorCfg.class_targets`; printed on the card; ``P0``
+applies to the whole row)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -28,15 +40,31 @@ class GeneratorCfg:
     """Range (inclusive) of the first single-support frame."""
     ss_frames: tuple[int, ...] = (164, 170)
     """Range (inclusive) of the single-support window length in frames (≈ 3.3 s)."""
-    target_pelvis_range: tuple[float, ...] = (0.45, 0.78)
-    """Per-clip pelvis-height targets are drawn uniformly in the class bin ∩ this range (m). The bins'
-    outer edges are 0.38 / 0.78; the deep end starts at 0.45 for every class because the deep-squat /
-    high-foot corner is only feasible from about there, and a class whose feasible range is narrower
-    than its row's or column's would correlate the two axes (the card checks |r| < 0.1)."""
-    target_swing_range: tuple[float, ...] = (0.09, 0.56)
-    """Per-clip swing-foot-height targets are drawn uniformly in the class bin ∩ this range (m): the high
-    bin (0.48–0.67) is capped at 0.56 in every pelvis class, since a deep squat can hold the foot only
-    up to ≈ 0.53 m on average — the same reason as above."""
+    target_pelvis_range: tuple[float, ...] = (0.39, 0.78)
+    """Per-clip pelvis-height targets are drawn uniformly in the class bin ∩ this range ∩ the class's
+    `class_targets` entry (m). The achieved means come out ≈ 0.01–0.02 m above deep targets (balance and
+    the knee / ankle-pitch barriers resist the last centimetre), so 0.39 reaches ≈ 0.40–0.41 m; lower,
+    the double-support crouch (`design.MIN_STANCE_PELVIS`, 0.40 m) runs the waist and ankle pitch into
+    their limits (rule: joint limits)."""
+    target_swing_range: tuple[float, ...] = (0.09, 0.66)
+    """Per-clip swing-foot-height targets are drawn uniformly in the class bin ∩ this range ∩ the class's
+    `class_targets` entry (m)."""
+    class_targets: tuple[tuple[str | float, ...], ...] = (
+        ("P0F2", 0.44, 0.51, 0.48, 0.515),
+        ("P1F2", 0.51, 0.65, 0.48, 0.60),
+        ("P2F0", 0.65, 0.78, 0.09, 0.20),
+        ("P2F2", 0.65, 0.72, 0.48, 0.60),
+    )
+    """Per-class target boxes (class, pelvis lo, hi, swing lo, hi), m, where a class does not span its
+    whole bin. P0F2 (deep squat, high foot): with the pelvis at 0.49–0.50 m a per-clip mean swing
+    height of 0.52 m already takes ~500 designs and 36 IK attempts per clip (measured: 60 CPU-s), the
+    rejections being the leg's reach (the raised thigh meets the torso's hip-pitch range: joint
+    limits), the joint-rate bounds and self-collision; deeper or higher is out of reach of the
+    generator's leg-key families. The other entries keep the two axes uncorrelated (|r| < 0.1,
+    DESIGN §6): with P0F2 capped, the deep row's foot and the high-foot column's pelvis means would
+    correlate the axes; P1F2 / P2F2 stop below the 0.67 edge, P2F2 below 0.78 and P2F0 below 0.28 so
+    that the row and column means balance again. The card reports each class's covered range and
+    quartiles against its bin."""
     stance_width: tuple[float, ...] = (0.20, 0.27)
     """Range of the lateral distance between the two ankle-roll origins in double support (m)."""
     lift_frames: tuple[int, ...] = (16, 22)
@@ -70,7 +98,10 @@ class GeneratorCfg:
     def from_dict(cls, values: Mapping[str, Any]) -> GeneratorCfg:
         """The config a manifest recorded (JSON lists back to tuples; unknown keys ignored)."""
         names = {f.name for f in dataclasses.fields(cls)}
-        kwargs: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items() if k in names}
+        def tup(v: Any) -> Any:
+            return tuple(tup(x) for x in v) if isinstance(v, list | tuple) else v
+
+        kwargs: dict[str, Any] = {k: tup(v) for k, v in values.items() if k in names}
         return cls(**kwargs)
 
 

@@ -67,6 +67,7 @@ def _generate(task: tuple[int, str, int, str, dict[str, Any]]) -> dict[str, Any]
         "swing_height": float(m.swing_height), "file": f"clips/{cid}.npz",
         "sha256": hashlib.sha256(npz.read_bytes()).hexdigest(), "attempts": outcome.attempts,
         "draws": outcome.draws, "rejections": dict(outcome.rejections), "seconds": outcome.seconds,
+        "cpu_seconds": outcome.cpu_seconds,
         "measures": {k: v for k, v in dataclasses.asdict(m).items()},
     }
     summary_path.write_text(json.dumps(summary, sort_keys=True, indent=1))

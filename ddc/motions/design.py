@@ -43,10 +43,11 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ddc.motions import classes
+from ddc.motions.batch_ik import leg_in_pelvis
 from ddc.motions.config import GeneratorCfg
 from ddc.motions.ik import FrameTargets
 from ddc.motions.trajectory import keyed, ramp
-from ddc.robot import feet, g1, kinematics
+from ddc.robot import feet, g1
 
 Array = npt.NDArray[np.float64]
 
@@ -194,34 +195,27 @@ def _upper_vector(pose: dict[str, float]) -> Array:
 
 class SolePredictor:
     """Forward kinematics of one leg with the pelvis at the origin: the swing sole centre and foot
-    orientation in the pelvis frame."""
+    orientation in the pelvis frame (batched numpy, `batch_ik.leg_in_pelvis`)."""
 
     def __init__(self, swing_side: str) -> None:
-        self.model = kinematics.pin_model()
-        self.data = self.model.createData()
-        self.frame = self.model.getFrameId(f"{swing_side}_ankle_roll_link", pin.FrameType.BODY)
+        self.side = 0 if swing_side == "left" else 1
         self.leg = leg_indices(swing_side)
-        q = np.zeros(self.model.nq)
-        q[6] = 1.0
-        pin.forwardKinematics(self.model, self.data, q)
-        hip = self.model.getFrameId(f"{swing_side}_hip_roll_link", pin.FrameType.BODY)
-        self.hip_in_pelvis = np.asarray(pin.updateFramePlacement(self.model, self.data, hip).translation).copy()
+        self.hip_in_pelvis = _hip_roll_origin(self.side)
 
     def sole_in_pelvis(self, leg_q: Array) -> tuple[Array, Array]:
         """Sole centre ([T, 3]) and foot orientation ([T, 3, 3]) in the pelvis frame for each row of
         swing-leg joints ([T, 6], joint convention)."""
-        q = np.zeros(self.model.nq)
-        q[6] = 1.0
-        pos = np.empty((leg_q.shape[0], 3))
-        rot = np.empty((leg_q.shape[0], 3, 3))
-        idx = [7 + i for i in self.leg]
-        for k, row in enumerate(leg_q):
-            q[idx] = row
-            pin.forwardKinematics(self.model, self.data, q)
-            placement = pin.updateFramePlacement(self.model, self.data, self.frame)
-            pos[k] = placement.act(feet.SOLE_CENTER_FOOT)
-            rot[k] = placement.rotation
-        return pos, rot
+        rot, origin = leg_in_pelvis(self.side, np.asarray(leg_q, np.float64))
+        return origin + rot @ feet.SOLE_CENTER_FOOT, rot
+
+
+def _hip_roll_origin(side: int) -> Array:
+    """Origin of the hip-roll link in the pelvis frame in the zero pose."""
+    from ddc.motions.batch_ik import _tree
+
+    t = _tree()
+    pitch, roll = t.leg[side][0], t.leg[side][1]
+    return np.asarray(t.local_p[pitch] + t.local_R[pitch] @ t.local_p[roll])
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -536,6 +530,21 @@ class Plan:
         )
 
 
+def target_box(cls: str, cfg: GeneratorCfg) -> tuple[tuple[float, float], tuple[float, float]]:
+    """((pelvis lo, hi), (swing lo, hi)) the per-clip targets of class ``cls`` are drawn in: the class bin
+    ∩ ``target_pelvis_range`` / ``target_swing_range`` ∩ the class's ``class_targets`` entry."""
+    (p_lo, p_hi), (f_lo, f_hi) = classes.bin_range(cls)
+    p_lo, p_hi = max(p_lo, cfg.target_pelvis_range[0]), min(p_hi, cfg.target_pelvis_range[1])
+    f_lo, f_hi = max(f_lo, cfg.target_swing_range[0]), min(f_hi, cfg.target_swing_range[1])
+    for entry in cfg.class_targets:
+        if entry[0] == cls:
+            a, b, c, d = (float(x) for x in entry[1:5])
+            p_lo, p_hi, f_lo, f_hi = max(p_lo, a), min(p_hi, b), max(f_lo, c), min(f_hi, d)
+    if not (p_lo < p_hi and f_lo < f_hi):
+        raise ValueError(f"GeneratorCfg: empty target box for class {cls}")
+    return (p_lo, p_hi), (f_lo, f_hi)
+
+
 def draw_leg_keys(rng: np.random.Generator, design: Design) -> Design:
     """The design with freshly drawn (jittered) swing-leg keys for its modes and intensities."""
     modes = str(design.params["modes"]).split(",")
@@ -549,9 +558,7 @@ def sample_design(rng: np.random.Generator, cls: str, support: int, cfg: Generat
     """Draw one clip design for class ``cls`` with the given support foot (0 left, 1 right)."""
     T = cfg.num_frames
     frames = np.arange(T, dtype=np.float64)
-    (p_lo, p_hi), (f_lo, f_hi) = classes.bin_range(cls)
-    p_lo, p_hi = max(p_lo, cfg.target_pelvis_range[0]), min(p_hi, cfg.target_pelvis_range[1])
-    f_lo, f_hi = max(f_lo, cfg.target_swing_range[0]), min(f_hi, cfg.target_swing_range[1])
+    (p_lo, p_hi), (f_lo, f_hi) = target_box(cls, cfg)
     inset = 0.003
     pelvis_target = float(rng.uniform(p_lo + inset, p_hi - inset))
     swing_target = float(rng.uniform(f_lo + inset, f_hi - inset))

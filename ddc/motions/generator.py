@@ -18,8 +18,8 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ddc.motions import classes
-from ddc.motions.config import GeneratorCfg
 from ddc.motions.batch_ik import BatchIK, quat_xyzw, stack_targets
+from ddc.motions.config import GeneratorCfg
 from ddc.motions.design import LEG_REST, Design, Plan, draw_leg_keys, leg_indices, leg_signs, sample_design
 from ddc.motions.ik import IKSettings, SupportFootIK
 from ddc.motions.validity import ClipMeasures, class_axes, first_self_collision, measure, violations
@@ -193,6 +193,8 @@ class Outcome:
     """Designs drawn (including those rejected before any IK because they cannot reach the class)."""
     rejections: Counter[str] = field(default_factory=Counter)
     seconds: float = 0.0
+    cpu_seconds: float = 0.0
+    """CPU time of this process spent on the clip (less sensitive to other load than ``seconds``)."""
 
 
 def design_leg_joints(design: Design, q: Array) -> Array:
@@ -257,7 +259,7 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
     check the class bins → check validity. Any failure rejects the attempt.
     """
     cfg = cfg or GeneratorCfg()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rng = clip_rng(seed, classes.CLASS_NAMES.index(cls), index)
     support = index % 2
     (p_lo, p_hi), (f_lo, f_hi) = classes.bin_range(cls)
@@ -358,6 +360,7 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
             draws=draws,
             rejections=rejections,
             seconds=time.perf_counter() - t0,
+            cpu_seconds=time.process_time() - c0,
         )
     raise GenerationError(
         f"no valid clip for class {cls} index {index} after {attempts} attempts, {draws} designs "
