@@ -8,7 +8,6 @@ depend on which worker makes it or in which order.
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -29,8 +28,6 @@ Array = npt.NDArray[np.float64]
 
 LEG_DRAWS = 10
 """Leg-key draws per design (after its double support is solved)."""
-COARSE_STRIDE = 3
-"""Frame stride of the exploratory solve that finds where balance puts the pelvis."""
 MAX_DRAWS_PER_ATTEMPT = 200
 """Designs drawn per allowed attempt before a clip is given up."""
 PRECHECK_DRAWS = 6
@@ -62,50 +59,6 @@ class Solved:
     """Why not ok: 'ik' (a hard constraint could not be met), 'joint-velocity', 'joint-acceleration'."""
     failed_frame: int = -1
     iters: float = 0.0
-
-
-def solve_frames(
-    plan: Plan,
-    q: Array,
-    start: int,
-    stop: int,
-    settings: IKSettings | None = None,
-    cfg: GeneratorCfg | None = None,
-) -> Solved:
-    """Solve frames ``[start, stop)`` of ``plan`` into ``q`` (rows before ``start`` must hold the solved
-    earlier frames), each warm-started by linear extrapolation of the previous two.
-
-    With ``cfg``, stop as soon as a joint's central-difference velocity or second-difference
-    acceleration breaks its validity bound (the same formulas `validity` applies afterwards).
-    """
-    d = plan.design
-    settings = settings or IKSettings()
-    ik = SupportFootIK(d.support, d.support_pose, settings)
-    iters = 0
-    vel_limit = None if cfg is None else cfg.max_joint_vel_fraction * g1.VELOCITY_LIMIT
-    dt = 1.0 / (cfg.fps if cfg is not None else 50.0)
-    for k in range(start, stop):
-        if k >= 2:
-            guess = 2.0 * q[k - 1, 7:] - q[k - 2, 7:]
-        elif k == 1:
-            guess = q[0, 7:]
-        else:
-            guess = g1.DEFAULT_POSE.copy()
-            ik.settings = IKSettings(max_iters=300)
-        res = ik.solve(guess, plan.targets(k))
-        ik.settings = settings
-        iters += res.iters
-        if res.constraint_residual > CONSTRAINT_TOL or not np.all(np.isfinite(res.q)):
-            return Solved(ok=False, reason="ik", failed_frame=k, iters=iters / (k - start + 1))
-        q[k] = res.q
-        if cfg is not None and vel_limit is not None and k >= 2 and k - 1 >= start:
-            a, b, c = q[k - 2, 7:], q[k - 1, 7:], q[k, 7:]
-            if np.any(np.abs(c - a) / (2.0 * dt) > vel_limit):
-                return Solved(ok=False, reason="joint-velocity", failed_frame=k - 1)
-            acc = np.abs(c - 2.0 * b + a) / dt**2
-            if float(acc.max()) > cfg.max_joint_acc:
-                return Solved(ok=False, reason="joint-acceleration", failed_frame=k - 1)
-    return Solved(ok=True, iters=iters / max(1, stop - start))
 
 
 def _check_rates(q: Array, start: int, stop: int, cfg: GeneratorCfg) -> Solved:
@@ -221,42 +174,16 @@ def precheck(rng: np.random.Generator, design: Design) -> bool:
     return False
 
 
-def solve_coarse(plan: Plan, q: Array, start: int, stop: int, stride: int) -> tuple[bool, Array]:
-    """Solve every ``stride``-th frame of ``[start, stop)`` (and the last) into a scratch copy of ``q``
-    and return the pelvis orientations of all frames ``[0, stop)``, slerp-interpolated in between."""
-    scratch = q.copy()
-    d = plan.design
-    ik = SupportFootIK(d.support, d.support_pose)
-    frames = [*range(start, stop, stride)]
-    if frames[-1] != stop - 1:
-        frames.append(stop - 1)
-    prev = q[start - 1, 7:]
-    for k in frames:
-        res = ik.solve(prev, plan.targets(k))
-        if res.constraint_residual > CONSTRAINT_TOL:
-            return False, np.zeros((stop, 3, 3))
-        scratch[k] = res.q
-        prev = res.q[7:]
-    rot = np.empty((stop, 3, 3))
-    for k in range(start):
-        rot[k] = pin.Quaternion(q[k, 3:7]).toRotationMatrix()
-    knots = [start - 1, *frames]
-    for a, b in itertools.pairwise(knots):
-        qa, qb = pin.Quaternion(scratch[a, 3:7]), pin.Quaternion(scratch[b, 3:7])
-        for k in range(a + 1, b + 1):
-            rot[k] = qa.slerp((k - a) / (b - a), qb).toRotationMatrix()
-    return True, rot
-
-
 def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = None) -> Outcome:
     """Make clip ``index`` of class ``cls``; the support side alternates with the index (even = left).
 
     One attempt: draw a design (cheap reachability pre-check) → solve the double support before the
     window → start the swing path from the leg's actual lift-off pose and choose the lift λ that hits the
-    drawn swing-height target → a coarse solve (every 3rd frame) of the rest shows where balance
-    actually puts the pelvis → recompute the swing path under those pelvis orientations, re-choose λ →
-    full solve → if an axis mean missed its bin, correct by the observed bias and solve once more →
-    check the class bins → check validity. Any failure rejects the attempt.
+    drawn swing-height target → a first solve of the rest shows where balance actually puts the pelvis
+    → recompute the swing path under those pelvis orientations, re-choose λ → solve again (warm-started
+    from the first) → if an axis mean missed its bin, correct by the observed bias and solve once more →
+    check the class bins → check validity. Any failure rejects the attempt. Every solve is batched over
+    its frames (`solve_range`).
     """
     cfg = cfg or GeneratorCfg()
     t0, c0 = time.perf_counter(), time.process_time()

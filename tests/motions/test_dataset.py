@@ -261,3 +261,40 @@ def test_clip_file_with_a_bad_field_names_it(small_set: pathlib.Path, tmp_path: 
     write_npz(broken, {**arrays, "joint_pos": arrays["joint_pos"][:, :27]})
     with pytest.raises(MotionError, match=r"joint_pos has shape \(249, 27\)"):
         load_clip(broken)
+
+
+def test_card_reports_coverage_against_each_bin(small_set: pathlib.Path) -> None:
+    from ddc.motions.card import card_text, coverage_lines
+
+    ms = open_motion_set(small_set)
+    lines = coverage_lines(ms)
+    rows = [ln for ln in lines if ln.strip().startswith(("P", "swing")) and "–" in ln]
+    assert len(rows) == 2 * len(EASY)  # a pelvis and a swing row per class
+    first = next(ln for ln in rows if ln.strip().startswith("P1F1"))
+    assert "0.51 – 0.65" in first  # the class's pelvis bin ...
+    mine = sorted(e.pelvis_height for e in ms if e.clip_class == "P1F1")
+    assert f"{mine[0]:.3f} – {mine[-1]:.3f}" in first  # ... and the covered range of its clips
+    assert "coverage per class" in card_text(ms)
+
+
+def test_target_boxes_lie_in_their_bins_and_reach_the_deep_end() -> None:
+    from ddc.motions.classes import CLASS_NAMES, bin_range
+    from ddc.motions.config import GeneratorCfg
+    from ddc.motions.design import target_box
+
+    cfg = GeneratorCfg()
+    for cls in CLASS_NAMES:
+        (p_lo, p_hi), (f_lo, f_hi) = target_box(cls, cfg)
+        (bp_lo, bp_hi), (bf_lo, bf_hi) = bin_range(cls)
+        assert bp_lo <= p_lo < p_hi <= bp_hi and bf_lo <= f_lo < f_hi <= bf_hi
+    assert target_box("P0F0", cfg)[0][0] < 0.40  # the deep bin is no longer cut at 0.45
+    assert target_box("P1F2", cfg)[1][1] > 0.58  # nor the high-foot bin at 0.56
+    with pytest.raises(ValueError, match="empty target box"):
+        target_box("P0F0", GeneratorCfg(class_targets=(("P0F0", 0.6, 0.7, 0.1, 0.2),)))
+    assert GeneratorCfg.from_dict(json.loads(json.dumps(dataclasses_asdict(cfg)))) == cfg
+
+
+def dataclasses_asdict(obj: object) -> dict[str, object]:
+    import dataclasses
+
+    return dataclasses.asdict(obj)  # type: ignore[call-overload]
