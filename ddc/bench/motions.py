@@ -12,6 +12,7 @@ import resource
 import tempfile
 import time
 from collections import Counter, defaultdict
+from typing import Any
 
 from ddc.bench.model import mj_step_rate
 from ddc.bench.timing import table
@@ -50,7 +51,7 @@ def main(*, per_class: int = 100, workers: int = 2, classes: tuple[str, ...] = (
          "target ≤ 120 s on 2 cores"),
     ]
     print(table(rows, "ddc bench motions — the stratified single-leg motion set, built from nothing"))
-    per: dict[str, list[dict[str, object]]] = defaultdict(list)
+    per: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for c in clips:
         per[c["class"]].append(c)
     crows = []
@@ -58,14 +59,14 @@ def main(*, per_class: int = 100, workers: int = 2, classes: tuple[str, ...] = (
         group = per[cls]
         rejected: Counter[str] = Counter()
         for c in group:
-            rejected.update(c["rejections"])  # type: ignore[arg-type]
-        attempts = sum(int(c["attempts"]) for c in group)  # type: ignore[call-overload]
-        draws = sum(int(c["draws"]) for c in group)  # type: ignore[call-overload]
-        secs = sum(float(c["seconds"]) for c in group)  # type: ignore[arg-type]
+            rejected.update(c["rejections"])
+        attempts = sum(int(c["attempts"]) for c in group)
+        draws = sum(int(c["draws"]) for c in group)
+        secs = sum(float(c.get("cpu_seconds", c["seconds"])) for c in group)
         top = ", ".join(f"{k} {v}" for k, v in rejected.most_common(3))
-        crows.append((cls, f"{secs / len(group):.2f} s/clip",
+        crows.append((cls, f"{secs / len(group):.2f} CPU-s/clip",
                       f"{len(group) / attempts:.0%} of IK attempts accepted, {draws / len(group):.1f} designs/clip; "
                       f"top rejections: {top or 'none'}"))
     print()
-    print(table(crows, "per class (one worker's time per clip)"))
+    print(table(crows, "per class (CPU time of the worker per clip)"))
     return 0

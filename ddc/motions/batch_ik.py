@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -459,11 +460,11 @@ class BatchIK:
 
 
 def _take(t: BatchTargets, idx: npt.NDArray[np.int64]) -> BatchTargets:
-    vals = {}
+    """The targets of the frames ``idx``."""
+    vals: dict[str, Any] = {}
     for name, value in vars(t).items():
-        arr = np.asarray(value)
-        vals[name] = arr[idx] if arr.ndim >= 1 and name not in ("pelvis_rot_weight",) and not np.isscalar(value) \
-            else value
+        per_frame = isinstance(value, np.ndarray) and name != "pelvis_rot_weight"
+        vals[name] = value[idx] if per_frame else value
     return BatchTargets(**vals)
 
 
