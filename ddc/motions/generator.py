@@ -8,7 +8,6 @@ depend on which worker makes it or in which order.
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -18,6 +17,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ddc.motions import classes
+from ddc.motions.batch_ik import BatchIK, quat_xyzw, stack_targets
 from ddc.motions.config import GeneratorCfg
 from ddc.motions.design import LEG_REST, Design, Plan, draw_leg_keys, leg_indices, leg_signs, sample_design
 from ddc.motions.ik import IKSettings, SupportFootIK
@@ -28,8 +28,6 @@ Array = npt.NDArray[np.float64]
 
 LEG_DRAWS = 10
 """Leg-key draws per design (after its double support is solved)."""
-COARSE_STRIDE = 3
-"""Frame stride of the exploratory solve that finds where balance puts the pelvis."""
 MAX_DRAWS_PER_ATTEMPT = 200
 """Designs drawn per allowed attempt before a clip is given up."""
 PRECHECK_DRAWS = 6
@@ -42,6 +40,8 @@ too small to close such a gap)."""
 PRECHECK_SLACK = 1.08
 """The pre-check passes a design whose lift λ (to reach its swing target) is at most this: the nominal
 lift-off pose makes the estimate a little off."""
+KNOT_STRIDE = 12
+"""Frame stride of the sequential warm-start solves before a batched solve (`solve_range`)."""
 CONSTRAINT_TOL = 1e-9
 """Max hard-constraint residual (m / rad) accepted from the IK at any frame."""
 
@@ -61,48 +61,75 @@ class Solved:
     iters: float = 0.0
 
 
-def solve_frames(
+def _check_rates(q: Array, start: int, stop: int, cfg: GeneratorCfg) -> Solved:
+    """The joint velocity / acceleration bounds of `validity` (central / second differences) at every
+    frame whose stencil touches a frame of ``[start, stop)`` just solved (rows before ``start`` hold the
+    earlier frames, rows from ``stop`` on are not yet solved)."""
+    dt = 1.0 / cfg.fps
+    rows = np.arange(max(start - 1, 1), stop - 1)
+    if rows.size == 0:
+        return Solved(ok=True)
+    prev, mid, nxt = q[rows - 1, 7:], q[rows, 7:], q[rows + 1, 7:]
+    vel_bad = np.any(np.abs(nxt - prev) / (2.0 * dt) > cfg.max_joint_vel_fraction * g1.VELOCITY_LIMIT, axis=1)
+    acc_bad = np.abs(nxt - 2.0 * mid + prev).max(axis=1) / dt**2 > cfg.max_joint_acc
+    bad = vel_bad | acc_bad
+    if not bad.any():
+        return Solved(ok=True)
+    k = int(np.flatnonzero(bad)[0])
+    return Solved(ok=False, reason="joint-velocity" if vel_bad[k] else "joint-acceleration", failed_frame=int(rows[k]))
+
+
+def solve_range(
     plan: Plan,
     q: Array,
     start: int,
     stop: int,
-    settings: IKSettings | None = None,
-    cfg: GeneratorCfg | None = None,
-) -> Solved:
-    """Solve frames ``[start, stop)`` of ``plan`` into ``q`` (rows before ``start`` must hold the solved
-    earlier frames), each warm-started by linear extrapolation of the previous two.
+    cfg: GeneratorCfg,
+    init: Array | None = None,
+    *,
+    check_rates: bool = True,
+) -> tuple[Solved, Array]:
+    """Solve frames ``[start, stop)`` of ``plan`` into ``q`` all at once (`batch_ik.BatchIK`), each frame
+    its own problem (the same one `ik.SupportFootIK` solves), from the warm starts ``init`` (joints,
+    ``[stop - start, 29]``) — or, without them, from joints interpolated between a few frames solved in
+    sequence (every `KNOT_STRIDE`-th, each warm-started from the previous one; the first from the frame
+    before ``start``, or the default pose for frame 0). Then the joint velocity / acceleration bounds.
 
-    With ``cfg``, stop as soon as a joint's central-difference velocity or second-difference
-    acceleration breaks its validity bound (the same formulas `validity` applies afterwards).
+    Returns the outcome and the pelvis rotations ([stop - start, 3, 3]) of the solved frames.
     """
     d = plan.design
-    settings = settings or IKSettings()
-    ik = SupportFootIK(d.support, d.support_pose, settings)
-    iters = 0
-    vel_limit = None if cfg is None else cfg.max_joint_vel_fraction * g1.VELOCITY_LIMIT
-    dt = 1.0 / (cfg.fps if cfg is not None else 50.0)
-    for k in range(start, stop):
-        if k >= 2:
-            guess = 2.0 * q[k - 1, 7:] - q[k - 2, 7:]
-        elif k == 1:
-            guess = q[0, 7:]
-        else:
-            guess = g1.DEFAULT_POSE.copy()
-            ik.settings = IKSettings(max_iters=300)
-        res = ik.solve(guess, plan.targets(k))
-        ik.settings = settings
-        iters += res.iters
-        if res.constraint_residual > CONSTRAINT_TOL or not np.all(np.isfinite(res.q)):
-            return Solved(ok=False, reason="ik", failed_frame=k, iters=iters / (k - start + 1))
-        q[k] = res.q
-        if cfg is not None and vel_limit is not None and k >= 2 and k - 1 >= start:
-            a, b, c = q[k - 2, 7:], q[k - 1, 7:], q[k, 7:]
-            if np.any(np.abs(c - a) / (2.0 * dt) > vel_limit):
-                return Solved(ok=False, reason="joint-velocity", failed_frame=k - 1)
-            acc = np.abs(c - 2.0 * b + a) / dt**2
-            if float(acc.max()) > cfg.max_joint_acc:
-                return Solved(ok=False, reason="joint-acceleration", failed_frame=k - 1)
-    return Solved(ok=True, iters=iters / max(1, stop - start))
+    frames = list(range(start, stop))
+    if init is None:
+        ik = SupportFootIK(d.support, d.support_pose)
+        knots = [*range(start, stop, KNOT_STRIDE)]
+        if knots[-1] != stop - 1:
+            knots.append(stop - 1)
+        prev = q[start - 1, 7:] if start > 0 else g1.DEFAULT_POSE.copy()
+        values = []
+        for n, k in enumerate(knots):
+            if start == 0 and n == 0:
+                ik.settings = IKSettings(max_iters=300)
+            res = ik.solve(prev, plan.targets(k))
+            ik.settings = IKSettings()
+            if res.constraint_residual > CONSTRAINT_TOL or not np.all(np.isfinite(res.q)):
+                return Solved(ok=False, reason="ik", failed_frame=k), np.zeros((0, 3, 3))
+            prev = res.q[7:]
+            values.append(prev)
+        vals = np.array(values)
+        init = np.stack([np.interp(frames, knots, vals[:, i]) for i in range(g1.NUM_DOF)], axis=1)
+    bik = BatchIK(d.support, np.asarray(d.support_pose.rotation), np.asarray(d.support_pose.translation))
+    targets = stack_targets([plan.targets(k) for k in frames])
+    qj, residual = bik.solve(np.asarray(init, np.float64), targets)
+    bad = ~np.isfinite(qj).all(axis=1) | (residual > CONSTRAINT_TOL)
+    if bad.any():
+        return Solved(ok=False, reason="ik", failed_frame=start + int(np.flatnonzero(bad)[0])), np.zeros((0, 3, 3))
+    kin = bik.kin(qj)
+    q[start:stop] = np.concatenate([kin.base_p, quat_xyzw(kin.base_R), qj], axis=1)
+    if check_rates:
+        rates = _check_rates(q, start, stop, cfg)
+        if not rates.ok:
+            return rates, kin.base_R
+    return Solved(ok=True), kin.base_R
 
 
 @dataclass
@@ -119,6 +146,8 @@ class Outcome:
     """Designs drawn (including those rejected before any IK because they cannot reach the class)."""
     rejections: Counter[str] = field(default_factory=Counter)
     seconds: float = 0.0
+    cpu_seconds: float = 0.0
+    """CPU time of this process spent on the clip (less sensitive to other load than ``seconds``)."""
 
 
 def design_leg_joints(design: Design, q: Array) -> Array:
@@ -145,45 +174,19 @@ def precheck(rng: np.random.Generator, design: Design) -> bool:
     return False
 
 
-def solve_coarse(plan: Plan, q: Array, start: int, stop: int, stride: int) -> tuple[bool, Array]:
-    """Solve every ``stride``-th frame of ``[start, stop)`` (and the last) into a scratch copy of ``q``
-    and return the pelvis orientations of all frames ``[0, stop)``, slerp-interpolated in between."""
-    scratch = q.copy()
-    d = plan.design
-    ik = SupportFootIK(d.support, d.support_pose)
-    frames = [*range(start, stop, stride)]
-    if frames[-1] != stop - 1:
-        frames.append(stop - 1)
-    prev = q[start - 1, 7:]
-    for k in frames:
-        res = ik.solve(prev, plan.targets(k))
-        if res.constraint_residual > CONSTRAINT_TOL:
-            return False, np.zeros((stop, 3, 3))
-        scratch[k] = res.q
-        prev = res.q[7:]
-    rot = np.empty((stop, 3, 3))
-    for k in range(start):
-        rot[k] = pin.Quaternion(q[k, 3:7]).toRotationMatrix()
-    knots = [start - 1, *frames]
-    for a, b in itertools.pairwise(knots):
-        qa, qb = pin.Quaternion(scratch[a, 3:7]), pin.Quaternion(scratch[b, 3:7])
-        for k in range(a + 1, b + 1):
-            rot[k] = qa.slerp((k - a) / (b - a), qb).toRotationMatrix()
-    return True, rot
-
-
 def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = None) -> Outcome:
     """Make clip ``index`` of class ``cls``; the support side alternates with the index (even = left).
 
     One attempt: draw a design (cheap reachability pre-check) → solve the double support before the
     window → start the swing path from the leg's actual lift-off pose and choose the lift λ that hits the
-    drawn swing-height target → a coarse solve (every 3rd frame) of the rest shows where balance
-    actually puts the pelvis → recompute the swing path under those pelvis orientations, re-choose λ →
-    full solve → if an axis mean missed its bin, correct by the observed bias and solve once more →
-    check the class bins → check validity. Any failure rejects the attempt.
+    drawn swing-height target → a first solve of the rest shows where balance actually puts the pelvis
+    → recompute the swing path under those pelvis orientations, re-choose λ → solve again (warm-started
+    from the first) → if an axis mean missed its bin, correct by the observed bias and solve once more →
+    check the class bins → check validity. Any failure rejects the attempt. Every solve is batched over
+    its frames (`solve_range`).
     """
     cfg = cfg or GeneratorCfg()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rng = clip_rng(seed, classes.CLASS_NAMES.index(cls), index)
     support = index % 2
     (p_lo, p_hi), (f_lo, f_hi) = classes.bin_range(cls)
@@ -193,12 +196,13 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
     T = cfg.num_frames
 
     def solve_window(design: Design, lam: float, q: np.ndarray, out_of_reach: str) -> tuple[float, float] | None:
-        """Solve single support and what follows for lift ``lam`` into ``q``; the clip's class axes, or None
-        with the rejection counted (``out_of_reach``: λ outside [0, 1])."""
+        """Solve single support and what follows for lift ``lam`` into ``q`` (warm-started from the
+        frames ``q`` holds); the clip's class axes, or None with the rejection counted
+        (``out_of_reach``: λ outside [0, 1])."""
         if not 0.0 <= lam <= 1.0:
             rejections[out_of_reach] += 1
             return None
-        solved = solve_frames(design.plan(lam), q, design.ss_start, T, cfg=cfg)
+        solved, _ = solve_range(design.plan(lam), q, design.ss_start, T, cfg, init=q[design.ss_start :, 7:].copy())
         if not solved.ok:
             rejections[solved.reason] += 1
             return None
@@ -214,7 +218,7 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
         # double support before the window does not depend on the swing path: solve it first, then
         # start the leg's path from its actual pose at lift-off
         q = np.empty((T, 36))
-        solved = solve_frames(design.double_support_plan(), q, 0, design.ss_start, cfg=cfg)
+        solved, _ = solve_range(design.double_support_plan(), q, 0, design.ss_start, cfg)
         if not solved.ok:
             rejections[f"{solved.reason}-double-support"] += 1
             continue
@@ -231,10 +235,14 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
             rejections["leg-keys-unreachable"] += 1
             continue
         attempts += 1
-        ok, rot = solve_coarse(found.plan(lam), q, found.ss_start, T, COARSE_STRIDE)
-        if not ok:
+        # a first solve of the rest shows where balance actually puts the pelvis (its joint-rate bounds
+        # do not matter yet: the path is recomputed under that attitude and solved again)
+        first, window_rot = solve_range(found.plan(lam), q, found.ss_start, T, cfg, check_rates=False)
+        if not first.ok:
             rejections["ik"] += 1
             continue
+        rot = np.concatenate([np.stack([pin.Quaternion(q[k, 3:7]).toRotationMatrix() for k in range(found.ss_start)]),
+                              window_rot])
         design = found.with_pelvis_motion(rot)
         lam = design.lift_for(design.swing_target)
         axes = solve_window(design, lam, q, "unreachable-after-balance")
@@ -279,6 +287,7 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
             draws=draws,
             rejections=rejections,
             seconds=time.perf_counter() - t0,
+            cpu_seconds=time.process_time() - c0,
         )
     raise GenerationError(
         f"no valid clip for class {cls} index {index} after {attempts} attempts, {draws} designs "

@@ -76,11 +76,26 @@ class TrainBenchCfg:
     """Updates of the rollout + learner measurement."""
 
 
+@dataclass(frozen=True, kw_only=True)
+class MotionsBenchCfg:
+    """Motion-set build from nothing: wall, CPU-s, attempts per class."""
+
+    per_class: int = 100
+    """Clips per class (100: the 900-clip set)."""
+    workers: int = 2
+    """Worker processes."""
+    classes: tuple[str, ...] = ()
+    """Only these classes (default: all nine)."""
+    out: Annotated[str, verbs.DOC_DEFAULT] = ""
+    """Keep the build here (default: a temporary folder)."""
+
+
 SUBCOMMANDS: dict[str, tuple[type, str]] = {
     "model": (ModelBenchCfg, "raw mj_step rate, dynamic-CoM, CRC, LowState encode/decode"),
     "loop": (LoopBenchCfg, "LowState→LowCmd latency over Zenoh; lockstep ticks/s for K envs"),
     "score": (ScoreBenchCfg, "wall time to score the test split vs its physics-only lower bound"),
     "train": (TrainBenchCfg, "learner updates/s and env steps/s vs raw mj_step"),
+    "motions": (MotionsBenchCfg, "motion-set build from nothing: wall, CPU-s, attempts per class"),
     "dds": (DdsBenchCfg, "LowState→LowCmd latency through ddc bridge (DDS) vs the Zenoh path"),
 }
 
@@ -103,6 +118,10 @@ def main(argv: list[str]) -> int:
 
         return train.main(env=cfg.env, num_envs=cfg.num_envs, seconds=cfg.seconds, paper_batch=cfg.paper_batch,
                           loop_updates=cfg.loop_updates)
+    if what == "motions":
+        import ddc.tools.bench.motions as motions
+
+        return motions.main(per_class=cfg.per_class, workers=cfg.workers, classes=cfg.classes, out=cfg.out)
     if what == "dds":
         import ddc.tools.bench.dds as dds
 
