@@ -8,7 +8,7 @@ import pytest
 
 from ddc.controller.config import ControlCfg
 from ddc.controller.loops import LockstepLoop, RealtimeLoop, make_core
-from ddc.controller.safety import Mode
+from ddc.controller.safety import Mode, SafetyCfg
 from ddc.motions.reference import Reference
 from ddc.robot import g1, plant
 from ddc.runtime.lockstep import Verdict
@@ -113,7 +113,7 @@ def test_a_stale_answer_after_a_reset_is_refused_by_the_sim() -> None:
 
 def test_realtime_autostart_policy_and_stale_damping() -> None:
     env = SimEnv()
-    core = make_core(ControlCfg(policy="hold", ramp_time=0.1), 1)
+    core = make_core(ControlCfg(policy="hold", safety=SafetyCfg(ramp_time=0.1)), 1)
     rt = RealtimeLoop(core, REFS.__getitem__, autostart=True)
     now = 0.0
     out = rt.step(now, rt.on_states([env.lowstate()]))
@@ -131,7 +131,7 @@ def test_realtime_autostart_policy_and_stale_damping() -> None:
 
 
 def test_realtime_operator_messages() -> None:
-    core = make_core(ControlCfg(policy="hold", ramp_time=0.0), 1)
+    core = make_core(ControlCfg(policy="hold", safety=SafetyCfg(ramp_time=0.0)), 1)
     rt = RealtimeLoop(core, REFS.__getitem__)
     env = SimEnv()
     rt.step(0.0, env.lowstate())
