@@ -25,7 +25,6 @@ SPLITS = ("train", "val", "test")
 def _held_out(n: int) -> int:
     if n < 2:
         return n
-        return 2
     return 2 * max(1, round(0.1 * n))
 
 

@@ -112,9 +112,6 @@ def test_message_type_resolves_lazily(json_codec) -> None:
         topics.message_type("alive", json_codec)
 
 
-# topics the registry reserves for message types ddc.schemas does not define yet (the trainer's); once one
-# is written, this test fails until it is taken off the list
-NOT_YET_DEFINED = {"rollout", "policy"}
 
 
 def test_registry_agrees_with_the_codec() -> None:
@@ -124,16 +121,12 @@ def test_registry_agrees_with_the_codec() -> None:
     for t in TOPICS.values():
         if t.message is None:  # liveliness
             continue
-        if t.name in NOT_YET_DEFINED:
-            with pytest.raises(TopicError, match="does not define"):
-                topics.message_type(t.name, codec)
-            continue
         cls = topics.message_type(t.name, codec)
         assert topics.same_message(cls.NAME, t.message), (t.name, cls.NAME, t.message)
         resolved.add(t.name)
     # the spine's topics are among them
     assert {"lowstate", "lowcmd", "lowstate_batch", "lowcmd_batch", "truth", "truth_batch", "episode",
-            "operator"} <= resolved
+            "operator", "rollout", "policy"} <= resolved
 
 
 # -- Node on a fake session -------------------------------------------------------------------

@@ -1,5 +1,5 @@
-"""Shared fixtures and configs of the trainer tests: a tiny real motion set (one class, one clip per
-support side, both train) and the pendulum balance task with small, fast networks."""
+"""Shared fixtures and configs of the trainer tests: a tiny real motion set (one class, six clips:
+two train, two validation, two test) and the pendulum balance task with small, fast networks."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from ddc.trainer.config import PENDULUM_ENV, NetCfg, RolloutCfg, SacCfg, TrainCf
 @pytest.fixture(scope="session")
 def motions(tmp_path_factory: pytest.TempPathFactory) -> str:
     out: pathlib.Path = tmp_path_factory.mktemp("trainer-motions") / "set"
-    return str(build(MotionsCfg(per_class=2, classes=("P2F0",), out=out, workers=1, progress=False)))
+    return str(build(MotionsCfg(per_class=6, classes=("P2F0",), out=out, workers=1, progress=False)))
 
 def pendulum_cfg(tmp: pathlib.Path, **overrides: Any) -> TrainCfg:
     """The known-solution test task (`ddc.trainer.tasks.PendulumEnv`, balance) with 32-wide nets."""
