@@ -1,4 +1,4 @@
-"""The support-relative dynamic-CoM observation (DESIGN §5, paper appendix "Deployability").
+"""The support-relative dynamic-CoM observation (docs/robot.md §6, paper appendix "Deployability").
 
 Two computations of the same quantity, which must agree to numerical precision under the same model and
 support mask (tests/controller/test_dyncom.py, ``ddc check com``):

@@ -1,4 +1,4 @@
-"""Observation corruption for the benchmark's noisy protocol (DESIGN §7) — observations only.
+"""Observation corruption for the benchmark's noisy protocol (docs/metrics.md §7) — observations only.
 
 What a real G1's sensors add, applied to the proprioception the *policy* sees (the scorer grades the
 true state; the safety machine sees the measured state as on the robot):

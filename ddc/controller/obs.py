@@ -1,4 +1,4 @@
-"""The observation builder: actor 463 / critic 593 (DESIGN §4, paper Appendix "Observation Design").
+"""The observation builder: actor 463 / critic 593 (docs/robot.md §7, paper Appendix "Observation Design").
 
 The layout is a named, versioned spec — term → slice — that export writes into the ONNX metadata and the
 controller checks on load. The trainer, the scorer and the controller all build observations with this

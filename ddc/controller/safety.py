@@ -1,4 +1,4 @@
-"""The G1 LowCmd loop's safety state machine (DESIGN §10), a pure class on arrays and times.
+"""The G1 LowCmd loop's safety state machine (docs/protocols.md §4), a pure class on arrays and times.
 
 States and transitions::
 

@@ -1,4 +1,4 @@
-"""The 3 × 3 pose classes of the motion set (DESIGN §6, paper appendix "Dataset Details").
+"""The 3 × 3 pose classes of the motion set (docs/metrics.md §10, paper appendix "Dataset Details").
 
 Two per-clip means over all 249 frames:
 

@@ -63,7 +63,7 @@ class GeneratorCfg:
     rejections being the leg's reach (the raised thigh meets the torso's hip-pitch range: joint
     limits), the joint-rate bounds and self-collision; deeper or higher is out of reach of the
     generator's leg-key families. The other entries keep the two axes uncorrelated (|r| < 0.1,
-    DESIGN §6): with P0F2 capped, the deep row's foot and the high-foot column's pelvis means would
+    docs/metrics.md §10): with P0F2 capped, the deep row's foot and the high-foot column's pelvis means would
     correlate the axes; P1F2 / P2F2 stop below the 0.67 edge, P2F2 below 0.78 and P2F0 below 0.28 so
     that the row and column means balance again. The card reports each class's covered range and
     quartiles against its bin."""

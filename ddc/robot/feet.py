@@ -1,7 +1,7 @@
 """Foot geometry: the contact spheres and the support polygon of each foot.
 
 The URDF gives each ``*_ankle_roll_link`` four collision spheres of radius 5 mm at
-(−0.05, ±0.025, −0.03) and (0.12, ±0.03, −0.03) (G1_FACTS §1). The support polygon of a flat foot is
+(−0.05, ±0.025, −0.03) and (0.12, ±0.03, −0.03) (docs/robot.md §3). The support polygon of a flat foot is
 the convex quadrilateral of their ground contact points: 0.17 m long, 5 cm wide at the heel and 6 cm at
 the toe.
 """

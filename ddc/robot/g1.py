@@ -1,15 +1,15 @@
 """The Unitree G1 (29 DoF): the one file of truth for joint order, motors, gains, action scale and
 default pose.
 
-Joint order is the Unitree motor index (G1_FACTS §2), which is also the URDF joint order and the order
+Joint order is the Unitree motor index (docs/robot.md §1), which is also the URDF joint order and the order
 in which the MuJoCo plant and the pinocchio model are built. Position limits are read from the URDF
 (`limits.py`); everything a sim-to-real contract must agree on lives here and is written into ONNX
 metadata by export.
 
-Gains follow DESIGN §3: per motor type, ``kp = a ω²`` and ``kd = 2 ζ a ω`` with the rotor armature
+Gains follow docs/robot.md §1: per motor type, ``kp = a ω²`` and ``kd = 2 ζ a ω`` with the rotor armature
 ``a``, natural frequency 10 Hz and damping ratio 2; action scale ``0.25 · effort / kp``.
 
-Effort limits: G1_FACTS §2. The URDF shipped by example-robot-data lists 35 N·m for the ankles and
+Effort limits: docs/robot.md §1. The URDF shipped by example-robot-data lists 35 N·m for the ankles and
 waist roll/pitch; those joints are driven by two 5020 motors through a linkage and Unitree rates them
 at 50 N·m, which is also what the published action scale (0.438577) implies. We use 50.
 """
@@ -176,7 +176,7 @@ KEYPOINT_BODIES: tuple[str, ...] = (
     "left_wrist_yaw_link",
     "right_wrist_yaw_link",
 )
-"""The 12 tracking keypoints (HuB / OmniH2O convention; the paper does not list them, G1_FACTS §7):
+"""The 12 tracking keypoints (HuB / OmniH2O convention; the paper does not list them, docs/robot.md §1):
 pelvis, torso, hips, knees, ankles, shoulders and wrists. Keypoint = the link's origin."""
 
 CRITIC_BODIES: tuple[str, ...] = (
@@ -195,4 +195,4 @@ CRITIC_BODIES: tuple[str, ...] = (
     "right_elbow_link",
     "right_wrist_yaw_link",
 )
-"""The 14 rigid bodies whose base-frame positions and orientations the critic observes (DESIGN §4)."""
+"""The 14 rigid bodies whose base-frame positions and orientations the critic observes (docs/robot.md §7)."""

@@ -1,12 +1,12 @@
 """The MuJoCo plant of the G1, built from the shipped URDF with ``mujoco.MjSpec`` (no hand-copied XML).
 
-What the URDF lacks and this module adds (G1_FACTS §1):
+What the URDF lacks and this module adds (docs/robot.md §2):
 
 - a free joint on the pelvis and a floor;
 - rotor armature per motor type on each joint (`g1.ARMATURE`);
 - one torque actuator per joint, limited to the joint's effort. The actuator's affine bias carries the
   PD gains of the current ``LowCmd`` (``biasprm = [0, −kp, −kd]``, ``ctrl = tau_ff + kp q* + kd dq*``), so
-  the force is exactly ``clip(tau_ff + kp (q* − q) + kd (dq* − dq), ±effort)`` of DESIGN §3, applied at
+  the force is exactly ``clip(tau_ff + kp (q* − q) + kd (dq* − dq), ±effort)`` of docs/robot.md §2, applied at
   every physics step by MuJoCo itself, and the implicit-in-velocity integrator treats the ``−kd·dq``
   term implicitly (stable at 5 ms with any sane gain). `set_motor_command` writes one command;
 - contact: only the four foot spheres per foot (URDF collision) touch the floor with condim 3 and

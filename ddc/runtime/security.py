@@ -1,4 +1,4 @@
-"""TLS with mutual authentication, and access control, for a stack's Zenoh network (DESIGN §10).
+"""TLS with mutual authentication, and access control, for a stack's Zenoh network (docs/protocols.md §6).
 
 A secured stack has one router that listens only on ``tls/`` endpoints and requires a client certificate
 signed by the stack's own CA (mTLS); every role is a Zenoh *client* of it (so all traffic passes the

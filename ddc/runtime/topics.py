@@ -1,4 +1,4 @@
-"""The topic registry: the one place a Zenoh key expression is spelled (STYLE.md rule 5).
+"""The topic registry: the one place a Zenoh key expression is spelled (docs/protocols.md §2).
 
 Each :class:`Topic` maps a short name (what stack files and code refer to) to a key template, the
 ``NAME`` of the message type it carries (resolved lazily through ``ddc.schemas.codec.MESSAGE_TYPES``,
@@ -33,7 +33,7 @@ after the worker, e.g. ``sim0``: it publishes ``LowStateBatch`` (K envs stacked,
 position in the batch) on ``ddc/sim0/lowstate_batch`` and reads ``LowCmdBatch`` on
 ``ddc/sim0/lowcmd_batch``, ``SimTruthBatch`` on ``ddc/sim0/truth_batch``. A single-env worker or the
 real-robot bridge uses the plain topics (``ddc/g1/lowstate``). One message per tick for all K envs
-amortizes the per-message cost (DESIGN.md §11) and keeps a lockstep tick atomic.
+amortizes the per-message cost (docs/architecture.md §7) and keeps a lockstep tick atomic.
 
 QoS: every command/state stream is ``express`` (no batching delay), priority ``REAL_TIME`` and
 congestion control ``DROP`` (a stale command is worse than a lost one); bulk traffic sits on

@@ -1,4 +1,4 @@
-"""The CRC32 the Unitree G1 checks on ``LowCmd`` / ``LowState`` (G1_FACTS §6).
+"""The CRC32 the Unitree G1 checks on ``LowCmd`` / ``LowState`` (docs/robot.md §4).
 
 The message is packed into its little-endian, 4-byte-aligned C-struct image (not the DDS wire bytes),
 read as u32 words; the CRC covers every word but the last (the ``crc`` field itself). Algorithm: init
@@ -51,7 +51,7 @@ def _struct_dtype(fields: list[tuple[str, Any, int]], itemsize: int) -> np.dtype
     )
 
 
-# C-struct images, byte for byte the formats of G1_FACTS §6:
+# C-struct images, byte for byte the formats of docs/robot.md §4:
 #   MotorCmd_   'B3x5fI'                 28 bytes
 #   LowCmd_     '<2B2x' + 35 MotorCmd_ + '5I'       1004 bytes
 #   MotorState_ 'B3x4f2hf7I'             56 bytes (7I = sensor[2], motorstate, reserve[4])

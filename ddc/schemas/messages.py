@@ -2,7 +2,7 @@
 ``Episode``, and the batched variants for K envs.
 
 ``LowCmd`` / ``LowState`` mirror ``unitree_hg.msg.dds_.LowCmd_`` / ``LowState_`` field for field
-(G1_FACTS §5), but as *struct of arrays*: the 35 ``MotorCmd_`` / ``MotorState_`` entries become one
+(docs/robot.md §4), but as *struct of arrays*: the 35 ``MotorCmd_`` / ``MotorState_`` entries become one
 array per motor field, indexed by Unitree motor slot (0-28 used, in the joint order of ``ddc.robot``;
 29-34 unused). That is what the sim and the controller compute with and it is much faster to build,
 encode and CRC than 35 small objects. ``ddc.schemas.crc`` packs them back into the C-struct image the

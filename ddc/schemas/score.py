@@ -1,7 +1,7 @@
 """Wire messages of distributed scoring: jobs (which are also lease grants), lease control, results and
 worker heartbeats. The protocol that uses them is described in :mod:`ddc.scorer.distributed`.
 
-A job is identified by its *result key* ``(policy_hash, clip_id, seed, config_hash)`` (DESIGN.md §10):
+A job is identified by its *result key* ``(policy_hash, clip_id, seed, config_hash)`` (docs/protocols.md §5):
 ``job_id`` is a stable hash of exactly those four values (:func:`job_id_for`), so every coordinator,
 worker and result store on every machine names the same trial the same way, and a duplicate result is
 recognisable as one. ``config_hash`` must cover everything besides policy, clip and seed that changes a

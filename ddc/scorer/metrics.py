@@ -1,8 +1,8 @@
 """The benchmark's metric suite: outcome tiers and continuous balance / tracking diagnostics of a trial.
 
 Pure functions on a recorded `Trial` (numpy only: no Zenoh, no MuJoCo, no pinocchio). Definitions follow
-the paper's "Metric Suite" and "Metric Suite: Full Definitions" sections, DESIGN §7 and
-G1_FACTS §7; where the paper leaves a choice open, the choice is stated in the function's docstring and
+the paper's "Metric Suite" and "Metric Suite: Full Definitions" sections and docs/metrics.md
+(§3–§6); where the paper leaves a choice open, the choice is stated in the function's docstring and
 in `MetricCfg`.
 
 Every quantity is read from the robot's *true* state (true whole-body CoM, true contact forces), over the
@@ -190,7 +190,7 @@ def fall_mask(trial: Trial, cfg: MetricCfg = DEFAULT_CFG) -> BoolArray:
     the nominal stand height, ≈ 0.76 m); a fixed threshold of half the standing height (0.379 m) would
     instead call a well-tracked deep squat (pelvis ≈ 0.40 m, the deep bin starts at 0.38 m) a fall,
     whereas against the reference that squat falls only below ≈ 0.20 m — the robot has collapsed
-    (DESIGN §7). Base height = pelvis z in the world, floor at z = 0.
+    (docs/metrics.md §4). Base height = pelvis z in the world, floor at z = 0.
     """
     low = trial.base_pos[:, 2] < cfg.fall_height_fraction * reference_pelvis_height(trial)
     return low | (base_tilt(trial) > cfg.fall_tilt_rad)

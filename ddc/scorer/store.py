@@ -1,6 +1,6 @@
 """A result store that many processes (on one file system) may write at once: one JSON file per result key.
 
-A result is keyed ``(policy_hash, clip_id, seed, config_hash)`` (DESIGN.md §10) and lives in
+A result is keyed ``(policy_hash, clip_id, seed, config_hash)`` (docs/protocols.md §5) and lives in
 ``root/<job_id>.json``, ``job_id`` being :func:`ddc.schemas.score.job_id_for` of the key (the same name on
 every machine). Each file holds::
 

@@ -2,7 +2,7 @@
 
 A `SimEnv` takes `LowCmd`, steps physics, and reads out `LowState` (what the robot would send) and
 `SimTruth` (what only a simulator knows). It behaves like the robot where a controller could tell the
-difference (DESIGN §3):
+difference (docs/protocols.md §4):
 
 - a `LowCmd` is applied only if its CRC is right and its ``mode_machine`` matches; otherwise it is
   dropped and counted (`drops`) — the robot ignores such commands silently;

@@ -206,7 +206,7 @@ def paper_cfg(**overrides: Any) -> TrainCfg:
 def cpu_cfg(**overrides: Any) -> TrainCfg:
     """The laptop preset (the default): sized from update times measured on this 2-core CPU.
 
-    DESIGN §8's measurements (torch 2.13 CPU, 2 cores, machine idle): paper nets at batch 1024 ≈ 0.36 s per
+    Measurements (docs/training.md) (torch 2.13 CPU, 2 cores, machine idle): paper nets at batch 1024 ≈ 0.36 s per
     update, 256-wide nets with 101 atoms at batch 256 ≈ 27 ms. ``ddc bench train`` here (machine shared, load
     ≈ 16): paper nets at batch 1024 4.3 s, 256 / 256 wide with 101 atoms at batch 512 2.0 s — the same order
     of ratio. So: 256 / 256 wide, 101 atoms, batch 256 (≈ 30 updates/s on an idle machine), one update per

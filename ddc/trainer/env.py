@@ -5,7 +5,7 @@ driven through LowCmd-equivalent targets at 50 Hz (4 physics steps of 5 ms per c
 that touches the sim goes through one small adapter, `_Plant`, so the lockstep core it wraps can change
 without this module noticing.
 
-Episodes (DESIGN §8):
+Episodes (docs/training.md §2):
 
 - **Start**: a clip drawn uniformly from the selected clips (default: the motion set's train split), a
   start frame drawn uniformly in ``[0, min(T − 1, latest_start_s · 50)]``, and the robot put exactly in the
@@ -27,7 +27,7 @@ Observations:
 
 - **Actor** (463): `ddc.controller.obs.ObservationBuilder` — the deployed controller's builder — on the
   proprioception a `LowState` carries (float32 encoders, gyro and IMU quaternion, joint startup bias
-  included), with the on-board dynamic CoM; then the training noise (uniform per term, DESIGN §8) and the
+  included), with the on-board dynamic CoM; then the training noise (uniform per term, docs/training.md §4) and the
   observation variant's mask (`controller.obs.actor_mask`; ablations zero blocks, the layout is unchanged).
 - **Critic** (593): `ObservationBuilder.critic`'s terms from the sim's truth (clean): the true CoM, the
   support centre (support-weighted sole centres of the feet the reference says support), base velocity,
@@ -114,7 +114,7 @@ class TerminationCfg:
 
 @dataclass(frozen=True, kw_only=True)
 class EnvTrainCfg:
-    """The G1 training environment (DESIGN §8)."""
+    """The G1 training environment (docs/training.md §2)."""
 
     motions: str | None = None
     """Motion set folder; None: the default 900-clip set (built on first use)."""

@@ -1,4 +1,4 @@
-"""Domain randomization, pushes and training observation noise (DESIGN §8, paper Appendix "Training
+"""Domain randomization, pushes and training observation noise (docs/training.md §4, paper Appendix "Training
 Hyperparameters"), as configs and pure, seeded samplers.
 
 Every sampler draws from a `numpy.random.Generator` the caller owns (one per env), so an env's

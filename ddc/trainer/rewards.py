@@ -1,4 +1,4 @@
-"""The reward library (DESIGN §8, paper Sec. "A Human-Science Reward Library" and Appendix "Training
+"""The reward library (docs/training.md §3, paper Sec. "A Human-Science Reward Library" and Appendix "Training
 Hyperparameters"): every term a pure numpy function on batched arrays (first axis: the K envs).
 
 Terms, with the paper's weights as `RewardCfg` defaults (a weight of 0 switches a term off):

@@ -270,7 +270,7 @@ def test_holds_the_default_stand_where_pd_alone_falls() -> None:
     np.testing.assert_allclose(held[-1].foot_force_z.sum(), MG, rtol=0.05)
 
     pd = _closed_loop(HoldPolicy(), ref, plant.stand_qpos(), 500, stop_on_fall=True)
-    assert _fallen(pd[-1]), "the default PD alone was expected to fall (G1_FACTS §4)"
+    assert _fallen(pd[-1]), "the default PD alone was expected to fall (docs/robot.md §1)"
 
 
 def _single_leg_failures(case: SingleLeg, log: list[SimTruth]) -> list[str]:

@@ -1,4 +1,4 @@
-"""The on-board dynamic-CoM reconstruction equals the simulator value (DESIGN §5)."""
+"""The on-board dynamic-CoM reconstruction equals the simulator value (docs/robot.md §6)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The observation builder against a plain, term-by-term construction of DESIGN §4's layout; the batched
+"""The observation builder against a plain, term-by-term construction of docs/robot.md §7's layout; the batched
 privileged block against the builder's critic; the observation-variant masks."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The LowCmd loop's safety state machine (DESIGN §10)."""
+"""The LowCmd loop's safety state machine (docs/protocols.md §4)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Helpers for the DDS tests: a domain id unlikely to collide, multicast-free loopback configs, and an
-independent unitree_hg client (types declared here with the plain cyclonedds API, CRC from G1_FACTS §6
+independent unitree_hg client (types declared here with the plain cyclonedds API, CRC from docs/robot.md §4
 with ``struct``), so a test can drive a process without the project's DDS code. (No ``from __future__
 import annotations``: cyclonedds reads the evaluated member types.)"""
 

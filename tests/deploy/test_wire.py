@@ -66,7 +66,7 @@ def test_crc_is_checked_on_decode_and_computed_on_encode() -> None:
     assert wire.decode_lowcmd(wire.encode_lowcmd(bad))[1] is False
     fixed, good = wire.decode_lowcmd(wire.encode_lowcmd(bad, set_crc=True))
     assert good and fixed.crc == cmd.crc
-    # G1_FACTS §6 vector: the all-zero LowState
+    # docs/robot.md §4 vector: the all-zero LowState
     img = np.zeros(crc.LOWSTATE_IMAGE_SIZE, np.uint8)
     st0 = wire.image_to_lowstate(img)
     _, good0 = wire.decode_lowstate(wire.encode_lowstate(st0, set_crc=True))

@@ -49,7 +49,7 @@ def test_score_two_baselines_writes_the_full_report(motions: pathlib.Path, tmp_p
     for t in trials:
         assert t["policy_hash"] and t["config_hash"] and t["code_version"] and t["clip_id"]
     agg = {name: p["aggregate"] for name, p in results["policies"].items()}
-    # the default PD cannot even hold the stand (G1_FACTS §4): naive playback falls on every clip
+    # the default PD cannot even hold the stand (docs/robot.md §1): naive playback falls on every clip
     assert agg["playback"]["failure"] == 100.0
     # the model-based controller holds the robot up far longer than naive tracking does
     assert agg["balance"]["ttf_episode_s"] > agg["playback"]["ttf_episode_s"] + 1.0

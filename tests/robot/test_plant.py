@@ -111,7 +111,7 @@ def test_stand_pose_rests_on_the_floor_and_feet_carry_the_weight(model: mujoco.M
 
 
 def test_motor_model_is_clipped_pd(model: mujoco.MjModel) -> None:
-    """actuator_force = clip(tau + kp (q* − q) + kd (dq* − dq), ±effort) — DESIGN §3."""
+    """actuator_force = clip(tau + kp (q* − q) + kd (dq* − dq), ±effort) — docs/robot.md §2."""
     m = plant.copy_model()
     d = mujoco.MjData(m)
     rng = np.random.default_rng(2)

@@ -33,7 +33,7 @@ def test_every_topic_names_known_writers_and_readers() -> None:
         assert set(topic.writers) <= set(ROLES) and set(topic.readers) <= set(ROLES), name
     perms = topic_permissions()
     assert len(perms) == sum(t.kind == "pubsub" for t in TOPICS.values())  # one key pattern per topic
-    # DESIGN §10, spelled out
+    # docs/protocols.md §6, spelled out
     assert perms["ddc/*/lowcmd"][0] == ("control", "bridge")
     assert perms["ddc/*/lowstate"][0] == ("sim", "bridge")
     assert perms["ddc/*/operator"][0] == ("operator", "launcher")

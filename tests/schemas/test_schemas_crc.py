@@ -35,7 +35,7 @@ LOWSTATE_FMT = "<2I2B2xI" + "13fh2x" + "B3x4f2hf7I" * 35 + "40B5I"
 
 
 def reference_crc(image: bytes) -> int:
-    """The word-wise CRC exactly as G1_FACTS §6 states it, one bit at a time (slow, obviously right)."""
+    """The word-wise CRC exactly as docs/robot.md §4 states it, one bit at a time (slow, obviously right)."""
     words = struct.unpack(f"<{len(image) // 4}I", image)[:-1]
     crc = 0xFFFFFFFF
     for word in words:
@@ -50,7 +50,7 @@ def reference_crc(image: bytes) -> int:
 
 
 def example_lowcmd() -> LowCmd:
-    """G1_FACTS §6 vector 2: mode_machine 5, motors 0-28 on, q = float32(0.1 i), kp 60 (legs) / 40, kd 1."""
+    """docs/robot.md §4 vector 2: mode_machine 5, motors 0-28 on, q = float32(0.1 i), kp 60 (legs) / 40, kd 1."""
     i = np.arange(NUM_MOTORS)
     used = i < NUM_DOF
     return LowCmd(

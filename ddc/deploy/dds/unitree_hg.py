@@ -3,7 +3,7 @@
 """The ``unitree_hg`` messages as CycloneDDS Python types, wire-compatible with the G1.
 
 Module / type names (``unitree_hg::msg::dds_::LowCmd_`` on the wire), member order, member types and
-the ``@final @autoid(sequential)`` annotations are those of the robot's IDL (G1_FACTS §5); the same
+the ``@final @autoid(sequential)`` annotations are those of the robot's IDL (docs/robot.md §4); the same
 declarations, as IDL, are in ``unitree_hg.idl`` next to this file (`IDL_PATH`). The classes are plain
 cyclonedds ``IdlStruct`` dataclasses; ``ddc.deploy.dds.convert`` maps them to and from the project's
 struct-of-arrays `LowCmd` / `LowState`.

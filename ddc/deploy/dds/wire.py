@@ -2,7 +2,7 @@
 
 CycloneDDS writes a ``@final`` struct as plain XCDR1: a 4-byte encapsulation header, then every member
 in declaration order, each aligned to its own size relative to the payload start, with no padding at
-the end of nested structs. For these types that payload is the packed C-struct image of G1_FACTS §6
+the end of nested structs. For these types that payload is the packed C-struct image of docs/robot.md §4
 (which the CRC covers) with a few padding bytes taken out, so both directions are one byte gather on
 top of ``ddc.schemas.crc``'s image code:
 
@@ -64,7 +64,7 @@ LOWCMD_LAYOUT: Layout = (
     ("mode_pr", "u1", 1), ("mode_machine", "u1", 1), ("motor_cmd", MOTOR_CMD_LAYOUT, NUM_MOTORS),
     ("reserve", "u4", 4), ("crc", "u4", 1),
 )
-"""``unitree_hg::msg::dds_::LowCmd_`` member by member (G1_FACTS §5)."""
+"""``unitree_hg::msg::dds_::LowCmd_`` member by member (docs/robot.md §4)."""
 IMU_LAYOUT: Layout = (
     ("quaternion", "f4", 4), ("gyroscope", "f4", 3), ("accelerometer", "f4", 3), ("rpy", "f4", 3),
     ("temperature", "i2", 1),
@@ -79,7 +79,7 @@ LOWSTATE_LAYOUT: Layout = (
     ("imu_state", IMU_LAYOUT, 1), ("motor_state", MOTOR_STATE_LAYOUT, NUM_MOTORS),
     ("wireless_remote", "u1", 40), ("reserve", "u4", 4), ("crc", "u4", 1),
 )
-"""``unitree_hg::msg::dds_::LowState_`` member by member (G1_FACTS §5)."""
+"""``unitree_hg::msg::dds_::LowState_`` member by member (docs/robot.md §4)."""
 
 
 def _align(pos: int, a: int) -> int:

@@ -18,7 +18,7 @@ from ddc.schemas.messages import LowCmd
 Array = npt.NDArray[np.float64]
 
 CONTACT_FRACTION = 0.05
-"""A foot is in contact when its vertical force exceeds this fraction of the robot's weight (DESIGN §7)."""
+"""A foot is in contact when its vertical force exceeds this fraction of the robot's weight (docs/metrics.md §2)."""
 FLOOR_Z = 0.0
 """Height of the floor plane (the plant's floor is z = 0)."""
 _ON_FLOOR = FLOOR_Z + 0.002

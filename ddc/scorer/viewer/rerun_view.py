@@ -38,7 +38,7 @@ entity                              archetype     from
 ``events``                          TextLog       a new episode (SimTruth ``episode_id`` changed)
 ==================================  ============  =================================================
 
-Contact is the benchmark's: a foot supports when its vertical force exceeds 0.05 · m · g (DESIGN §7).
+Contact is the benchmark's: a foot supports when its vertical force exceeds 0.05 · m · g (docs/metrics.md §2).
 
 Cost
 ----
@@ -119,7 +119,7 @@ ankle pitch/roll — what a stance leg balances with."""
 
 MODE_IDS: dict[str, int] = {"wait": 0, "ramp": 1, "hold": 2, "policy": 3, "damping": 4}
 """Numeric code of each controller mode for the ``control/mode_id`` series (the safety machine's
-modes, DESIGN §10); modes not listed get the next free codes in order of appearance."""
+modes, docs/protocols.md §4); modes not listed get the next free codes in order of appearance."""
 SUPPORT_IDS: dict[str, int] = {"double": 0, "left": 1, "right": 2}
 """Numeric code of each support mode for the ``dyncom/support`` series."""
 
