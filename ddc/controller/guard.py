@@ -1,4 +1,4 @@
-"""Deploy safeguards: small, pure pieces the controller applies on the real robot (docs/deploy.md, docs/protocols.md §4).
+"""Deploy safeguards: small, pure pieces the controller applies on the real robot (docs/deploy.md; protocols.md §4).
 
 The paper's deploy additions — numeric clipping of observations and actions, a light low-pass on the
 waist encoders — and the runbook's: a per-tick limit on how far a joint target may move, a start check
