@@ -126,7 +126,7 @@ class RolloutCfg:
     """The learner publishes the actor's weights every this many updates."""
     listen: str = ""
     """Zenoh endpoint of the learner's router (default: a free loopback port); e.g. tcp/0.0.0.0:7447 so that
-    workers on other machines can join with --zenoh-connect tcp/<this-host>:7447."""
+    workers on other machines can join with --zenoh.connect tcp/<this-host>:7447."""
 
     def __post_init__(self) -> None:
         if ":" not in self.env:
