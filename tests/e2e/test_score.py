@@ -139,6 +139,7 @@ def test_bench_score_reports_wall_time_against_the_physics_bound(motions: pathli
 
 def test_a_noise_ablation_runs_through_the_controller_and_is_keyed_apart(motions: pathlib.Path,
                                                                          tmp_path: pathlib.Path) -> None:
+    from ddc.scorer.clips import motion_set_id
     from ddc.scorer.runner import config_hash
 
     out = tmp_path / "ablation"
@@ -148,5 +149,7 @@ def test_a_noise_ablation_runs_through_the_controller_and_is_keyed_apart(motions
     assert results["meta"]["noise_overrides"] == "orientation_std=0.0 gyro_bias_std=0.0"  # NoiseCfg field order
     trials = results["trials"]
     assert sorted(t["seed"] for t in trials) == list(range(10))
-    want = config_hash("noisy", 10, noise=("orientation_std=0", "gyro_bias_std=0"))
-    assert {t["config_hash"] for t in trials} == {want} and want != config_hash("noisy", 10)
+    keyed = {"motions": motion_set_id(str(motions))}  # results of another motion set never mix with these
+    want = config_hash("noisy", 10, noise=("orientation_std=0", "gyro_bias_std=0"), extra=keyed)
+    assert {t["config_hash"] for t in trials} == {want} and want != config_hash("noisy", 10, extra=keyed)
+    assert want != config_hash("noisy", 10, noise=("orientation_std=0", "gyro_bias_std=0"))
