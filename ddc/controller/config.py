@@ -8,6 +8,7 @@ from typing import Annotated, Literal
 
 from ddc import verbs
 from ddc.controller.balance import BalanceCfg
+from ddc.controller.guard import GuardCfg
 from ddc.controller.noise import NoiseCfg
 from ddc.controller.safety import SafetyCfg
 
@@ -39,6 +40,15 @@ class ControlCfg:
     for an ablation (the old spelling --noise orientation_std=0 is accepted too)."""
     safety: SafetyCfg = dataclasses.field(default_factory=SafetyCfg)
     """The safety state machine: ramp to the default pose, stale-state and tilt faults, damping."""
+    guard: GuardCfg = dataclasses.field(default_factory=GuardCfg)
+    """Realtime: the deploy safeguards — observation / action clipping, the waist low-pass, the per-command
+    target-change limit, the start check (fresh state, pose near the default). Lockstep runs without them."""
+    dry_run: bool = False
+    """Realtime: compute every command and log it, publish none (the console status shows DRY RUN): the
+    first run on a robot, to see what the controller would do."""
+    remote: bool = True
+    """Realtime: act on the G1 wireless remote's buttons in each LowState (start, select: stop,
+    L1+A: damp, B: e-stop)."""
     autostart: bool = False
     """Start the policy as soon as the ramp to the default pose ends (otherwise wait for an
     operator `start`)."""
@@ -50,6 +60,8 @@ class ControlCfg:
     def __post_init__(self) -> None:
         if self.duration < 0:
             raise ValueError("--duration must be ≥ 0")
+        if self.dry_run and self.mode != "realtime":
+            raise ValueError("--dry-run is for the realtime loop (a lockstep sim worker waits for every command)")
         if self.protocol != "noisy" and self.noise != NoiseCfg():
             raise ValueError("--noise.* magnitudes need --protocol noisy")
 

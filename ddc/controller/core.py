@@ -5,17 +5,25 @@ a bad one is dropped and counted, the loop goes on), feeds the safety state mach
 observation with the one `ObservationBuilder`, runs the policy (batched over envs when the runner
 supports it) and writes `LowCmd`s with the robot's ``mode_machine`` echoed and the CRC set.
 
+With a `GuardCfg` (the realtime loop's deploy safeguards, `controller.guard`) each env also gets a
+`SlotGuard`: the waist encoders low-passed as each state arrives, the actor observation and the action
+clipped at each policy step (a NaN/Inf observation → the bad-action fault), every command's position
+targets rate-limited, and the start check on every ramp. Without one (lockstep scoring) none of that
+runs and the commands are bit for bit what they were.
+
 The loops around it (`controller.loops`: lockstep and realtime) drive it; the Zenoh node (`controller.node`)
 only moves messages between those loops and its topics.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 
+from ddc.controller.guard import GuardCfg, SlotGuard
 from ddc.controller.noise import NoiseCfg, ObservationNoise
 from ddc.controller.obs import ObservationBuilder, Proprio
 from ddc.controller.policies import Policy, StepInput
@@ -75,6 +83,7 @@ class EnvSlot:
     proprio: Proprio | None = None
     episode_id: str = ""
     noise: ObservationNoise | None = None
+    guard: SlotGuard | None = None
 
 
 @dataclass
@@ -87,6 +96,8 @@ class ControllerCore:
     reference: Reference | None = None
     noise: NoiseCfg | None = None
     """The noisy protocol's observation corruption (None: clean). Seeded per episode."""
+    guard: GuardCfg | None = None
+    """The deploy safeguards (realtime; None: none, as in lockstep scoring)."""
     slots: list[EnvSlot] = field(init=False)
     _last_targets: dict[int, MotorTargets] = field(init=False, default_factory=dict)
     drops: StateDrops = field(default_factory=StateDrops)
@@ -100,20 +111,28 @@ class ControllerCore:
         for i in range(self.num_envs):
             builder = builder0 if i == 0 else ObservationBuilder(reference=ref, dyncom=builder0.dyncom)
             noise = ObservationNoise(self.noise) if self.noise is not None else None
-            self.slots.append(EnvSlot(safety=SafetyMachine(cfg=self.safety_cfg), builder=builder, reference=ref,
-                                      noise=noise))
+            guard = SlotGuard(self.guard) if self.guard is not None else None
+            self.slots.append(EnvSlot(safety=SafetyMachine(cfg=self.safety_cfg, start_guard=self.guard),
+                                      builder=builder, reference=ref, noise=noise, guard=guard))
 
     # -- inputs ---------------------------------------------------------------------------------
-    def on_lowstate(self, now: float, st: LowState, env: int = 0, *, crc_checked: bool = False) -> bool:
-        """Take one LowState; returns False if it was dropped."""
+    def on_lowstate(self, now: float, st: LowState, env: int = 0, *, crc_checked: bool = False,
+                    age: float = 0.0) -> bool:
+        """Take one LowState (received ``age`` seconds before ``now``); returns False if it was dropped."""
         reason = validate_lowstate(st, crc_checked=crc_checked)
         if reason is not None:
             setattr(self.drops, reason, getattr(self.drops, reason) + 1)
             return False
         slot = self.slots[env]
         slot.mode_machine = int(st.mode_machine)
-        slot.proprio = proprio_of(st)
-        slot.safety.on_state(now, slot.proprio.q, slot.proprio.quat)
+        proprio = proprio_of(st)
+        if slot.guard is not None:
+            last = slot.safety.last_state_time
+            gap = last is not None and now - last > self.safety_cfg.stale_periods * self.safety_cfg.control_period
+            q, dq = slot.guard.state(proprio.q, proprio.dq, gap=gap)
+            proprio = dataclasses.replace(proprio, q=q, dq=dq)
+        slot.proprio = proprio
+        slot.safety.on_state(now, proprio.q, proprio.quat, age=age)
         return True
 
     def start_episode(self, now: float, env: int, reference: Reference, *, start_frame: int = 0,
@@ -125,6 +144,8 @@ class ControllerCore:
         self._last_targets.pop(env, None)
         if slot.noise is not None:
             slot.noise.reset(seed)
+        if slot.guard is not None:
+            slot.guard.waist.reset()
         slot.episode_id = episode_id
         self.policy.reset(env)
         if slot.proprio is not None:
@@ -143,6 +164,34 @@ class ControllerCore:
         """Operator ``stop``: every env leaves the policy (see `SafetyMachine.stop`)."""
         for slot in self.slots:
             slot.safety.stop(now)
+
+    def damp(self, now: float) -> None:
+        """Operator ``damp``: every env damps until the next ``start``."""
+        for slot in self.slots:
+            slot.safety.damp(now)
+
+    def estop(self, now: float) -> None:
+        """E-stop (operator or remote): every env damps, latched until `operator_reset`."""
+        for slot in self.slots:
+            slot.safety.estop(now)
+
+    def operator_reset(self, now: float) -> None:
+        """Operator ``reset``: clear e-stops, latched faults and refused starts; ramp, then hold."""
+        for slot in self.slots:
+            slot.safety.operator_reset(now)
+
+    def refusal(self, env: int = 0) -> str:
+        """Why env ``env`` does not start now (a start check or an e-stop), or empty."""
+        return self.slots[env].safety.refusal
+
+    def guard_counters(self) -> dict[str, int]:
+        """The safeguards' counters summed over envs (empty without safeguards)."""
+        out: dict[str, int] = {}
+        for slot in self.slots:
+            if slot.guard is not None:
+                for k, v in slot.guard.counters().items():
+                    out[k] = out.get(k, 0) + v
+        return out
 
     def mode(self, env: int = 0) -> Mode:
         """The safety mode of env ``env``."""
@@ -175,19 +224,29 @@ class ControllerCore:
         if not run_policy:
             active = []
         policy_targets = self._last_targets
-        if active:
-            steps = []
-            for i in active:
-                slot = self.slots[i]
-                assert slot.proprio is not None
-                seen = slot.noise(slot.proprio) if slot.noise is not None else slot.proprio
-                obs = slot.builder.actor(seen, slot.frame) if self.policy.needs_obs else None
-                steps.append(StepInput(proprio=seen, reference=slot.reference, frame=slot.frame, obs=obs, env=i))
+        steps: list[StepInput] = []
+        for i in active:
+            slot = self.slots[i]
+            assert slot.proprio is not None
+            seen = slot.noise(slot.proprio) if slot.noise is not None else slot.proprio
+            obs = slot.builder.actor(seen, slot.frame) if self.policy.needs_obs else None
+            if obs is not None and slot.guard is not None:
+                try:
+                    obs = slot.guard.observation(obs)
+                except ValueError:  # NaN/Inf in the observation: the bad-action fault (damping)
+                    slot.guard.bad_obs += 1
+                    slot.safety.on_action(now, np.array([np.nan]))
+                    continue
+            steps.append(StepInput(proprio=seen, reference=slot.reference, frame=slot.frame, obs=obs, env=i))
+        if steps:
             targets, actions = self.policy.act(steps)
             self.policy_steps += 1
-            for i, pt, a in zip(active, targets, actions):
+            for i, pt, a in zip([s.env for s in steps], targets, actions):
                 slot = self.slots[i]
                 if slot.safety.on_action(now, a) and np.all(np.isfinite(pt.q)) and np.all(np.isfinite(pt.tau)):
+                    if slot.guard is not None:
+                        q, a = slot.guard.action(pt.q, a)
+                        pt = dataclasses.replace(pt, q=q)
                     slot.builder.record_action(a)
                     policy_targets[i] = pt
                 elif slot.safety.mode is not Mode.DAMPING:
@@ -199,6 +258,9 @@ class ControllerCore:
             if t is None or slot.mode_machine is None:
                 out.append(None)
                 continue
+            if slot.guard is not None:
+                measured = None if slot.proprio is None else slot.proprio.q
+                t = dataclasses.replace(t, q=slot.guard.target(t.q, slot.safety.mode.value, measured))
             out.append(lowcmd_from_targets(t.q, t.dq, t.kp, t.kd, t.tau, mode_machine=slot.mode_machine,
                                            enable=t.enable, reserve=None if stamps is None else stamps[i],
                                            with_crc=with_crc))

@@ -29,6 +29,7 @@ from ddc.robot import g1
 __all__ = [
     "CommandGate",
     "GuardCfg",
+    "SlotGuard",
     "StartVerdict",
     "TargetRateLimiter",
     "WaistLowPass",
@@ -43,30 +44,39 @@ FloatArray = npt.NDArray[np.float64]
 
 @dataclass(frozen=True, kw_only=True)
 class GuardCfg:
-    """The deploy safeguards' settings."""
+    """The deploy safeguards' settings (``ddc control --guard.*``).
 
+    They apply to the realtime loop only (the robot's): a lockstep sim worker is scored unguarded, so
+    benchmark results do not depend on them. Each piece has its own off switch; ``enabled`` is all of them.
+    """
+
+    enabled: bool = True
+    """Realtime: apply the safeguards below (False: the controller as it was, for A/B runs in sim)."""
     obs_clip: float = 100.0
-    """Observation entries are clipped to ±obs_clip (the normalized range the actor saw in training)."""
+    """Observation entries are clipped to ±obs_clip (the normalized range the actor saw in training); a
+    NaN/Inf entry is not clipped but sends the loop to damping (fault ``bad_action``). ``inf``: no clip."""
     action_clip: float = 10.0
-    """Action entries (residuals about the default pose, in action-scale units) are clipped to ±action_clip."""
+    """Action entries (residuals about the default pose, in action-scale units) are clipped to ±action_clip
+    before they become joint targets; ``inf``: no clip."""
     waist_cutoff_hz: float = 20.0
     """Cut-off of the first-order low-pass on the waist encoders (q and dq of joints 12-14); 0: off."""
     control_hz: float = 500.0
-    """Rate at which the low-pass is fed (every LowState)."""
+    """Rate at which the low-pass is fed: every LowState (the robot's 500 Hz)."""
     max_target_step: float = 0.05
-    """Largest change of any joint's position target from one command to the next (rad); 0: no limit."""
+    """Largest change of any joint's position target from one command to the next (rad; 25 rad/s at
+    500 Hz); 0: no limit."""
     start_max_age: float = 0.05
-    """Start only if the newest LowState is at most this old (s)."""
+    """Start (leave ``wait``, or ramp again after a fault) only if the newest LowState is at most this old
+    (s); ``inf``: no check."""
     start_max_pose_error: float = 0.5
-    """Start only if every joint is within this distance (rad) of the default pose."""
-    dry_run: bool = False
-    """Compute and log every command, send none."""
+    """Start only if every joint is within this distance (rad) of the default pose; a refusal holds until
+    the operator sends ``start`` or ``reset`` again; ``inf``: no check."""
 
     def __post_init__(self) -> None:
         for name in ("obs_clip", "action_clip", "start_max_age", "start_max_pose_error", "control_hz"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"GuardCfg.{name} must be > 0")
-        if self.waist_cutoff_hz < 0 or self.max_target_step < 0:
+        if not (self.waist_cutoff_hz >= 0 and self.max_target_step >= 0):
             raise ValueError("GuardCfg.waist_cutoff_hz and max_target_step must be ≥ 0")
 
 
@@ -217,3 +227,75 @@ class CommandGate:
         publish(cmd)
         self.sent += 1
         return True
+
+
+class SlotGuard:
+    """One env's safeguards as the controller core applies them, with their counters.
+
+    Per LowState `state` (the waist low-pass); per policy step `observation` and `action`; per command
+    `target` (the rate limit, restarted from the measured pose whenever the loop damps, waits or begins a
+    ramp, so the ramp and the motion after a fault start where the robot is).
+    """
+
+    def __init__(self, cfg: GuardCfg) -> None:
+        self.cfg = cfg
+        self.waist = WaistLowPass(cfg.waist_cutoff_hz, cfg.control_hz)
+        self.rate = TargetRateLimiter(cfg.max_target_step)
+        self.clipped_obs = 0
+        """Policy steps whose observation had at least one entry clipped."""
+        self.clipped_action = 0
+        """Policy steps whose action had at least one entry clipped."""
+        self.bad_obs = 0
+        """Policy steps refused for a non-finite observation (each sends the loop to damping)."""
+        self._mode = ""
+
+    def counters(self) -> dict[str, int]:
+        """The counters by name (for the status line)."""
+        return {"clipped_obs": self.clipped_obs, "clipped_action": self.clipped_action, "bad_obs": self.bad_obs,
+                "rate_limited": self.rate.limited}
+
+    def state(self, q: npt.ArrayLike, dq: npt.ArrayLike, *, gap: bool = False) -> tuple[FloatArray, FloatArray]:
+        """The joint state with the waist low-passed; ``gap``: the stream was interrupted (the filter
+        restarts from this sample instead of gliding from a pose the robot left long ago)."""
+        if gap:
+            self.waist.reset()
+        return self.waist(q, dq)
+
+    def observation(self, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        """The actor observation clipped (float32 again; entries within the limit are unchanged bit for bit).
+
+        Raises:
+            ValueError: a NaN/Inf entry.
+        """
+        clipped, n = clip_observation(obs, self.cfg.obs_clip)
+        if n:
+            self.clipped_obs += 1
+            return clipped.astype(np.float32)
+        return obs
+
+    def action(self, q_target: npt.ArrayLike, action: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """The joint targets and the action with the action clipped: a clipped entry's target becomes
+        ``default + scale · a_clipped`` (how every runner maps actions to targets); the others are untouched.
+
+        Raises:
+            ValueError: a NaN/Inf action entry.
+        """
+        a = np.asarray(action, dtype=np.float64)
+        clipped, n = clip_action(a, self.cfg.action_clip)
+        q = np.asarray(q_target, dtype=np.float64)
+        if not n:
+            return q, a
+        self.clipped_action += 1
+        return np.where(clipped != a, g1.DEFAULT_POSE + g1.ACTION_SCALE * clipped, q), clipped
+
+    def target(self, q: npt.ArrayLike, mode: str, measured_q: npt.ArrayLike | None) -> FloatArray:
+        """The position targets of one command in safety mode ``mode``, rate-limited (damping and wait:
+        passed as is, the limiter follows the measured pose; the first command, and the first of a ramp,
+        are limited about the measured pose)."""
+        before, self._mode = self._mode, mode
+        if mode in ("damping", "wait"):
+            self.rate.reset(measured_q)
+            return np.asarray(q, dtype=np.float64)
+        if mode != before and (mode == "ramp" or before in ("", "wait")):  # also the very first command
+            self.rate.reset(measured_q)
+        return self.rate(q)

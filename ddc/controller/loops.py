@@ -5,14 +5,18 @@
   a batch waits for the episodes it depends on, and each episode starts with the first state of its epoch.
   Time is the simulated time (one control period per answered batch), so a run is deterministic.
 - `RealtimeLoop`: the robot's loop — each `LowState` answered at once with a `LowCmd`, the policy at the
-  control rate and the commands in between repeating its targets, operator start / stop, new episodes,
-  and ``autostart``. Time is the caller's clock.
+  control rate and the commands in between repeating its targets, operator start / stop / damp / e-stop
+  / reset (from `Operator` messages and from the wireless-remote bytes of each state), new episodes,
+  and ``autostart``; commands leave through a `CommandGate` (``--dry-run``: computed, counted, none
+  sent). Time is the caller's clock. `realtime_loop` builds it with the deploy safeguards
+  (`controller.guard`) of the config.
 
 The Zenoh node (`controller.node`) only moves messages between these and its topics.
 """
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -21,24 +25,42 @@ import numpy as np
 
 from ddc.controller.config import ControlCfg
 from ddc.controller.core import ControllerCore
+from ddc.controller.guard import CommandGate, GuardCfg
 from ddc.controller.policies import load_policy
 from ddc.controller.safety import Mode
+from ddc.deploy.remote import RemoteMapper, decode_remote
 from ddc.motions.reference import Reference, resolve_reference
 from ddc.runtime.lockstep import ControlSync
 from ddc.schemas import crc
 from ddc.schemas.build import LOCKSTEP_EPOCH_WORD, lockstep_stamp
 from ddc.schemas.messages import ControlStatus, Episode, LowCmd, LowCmdBatch, LowState, LowStateBatch, Operator
 
-__all__ = ["Answer", "LockstepLoop", "RealtimeLoop", "control_status", "lockstep_loop", "make_core"]
+__all__ = ["Answer", "LockstepLoop", "RealtimeLoop", "control_status", "lockstep_loop", "make_core",
+           "realtime_loop"]
+
+log = logging.getLogger("ddc.control")
 
 _FAULTS = ("stale_state", "tilt", "bad_action")
 
 
-def make_core(cfg: ControlCfg, num_envs: int, reference: Reference | None = None) -> ControllerCore:
-    """The controller core a config describes, for ``num_envs`` envs."""
+def make_core(cfg: ControlCfg, num_envs: int, reference: Reference | None = None, *,
+              guard: GuardCfg | None = None) -> ControllerCore:
+    """The controller core a config describes, for ``num_envs`` envs (``guard``: with those deploy
+    safeguards; the lockstep loop never passes one)."""
     return ControllerCore(policy=load_policy(cfg.policy, balance=cfg.balance), num_envs=num_envs,
                           safety_cfg=cfg.safety, reference=reference,
-                          noise=cfg.noise if cfg.protocol == "noisy" else None)
+                          noise=cfg.noise if cfg.protocol == "noisy" else None, guard=guard)
+
+
+def realtime_loop(cfg: ControlCfg) -> RealtimeLoop:
+    """The realtime loop a config describes: one robot, the deploy safeguards of ``cfg.guard`` (unless
+    ``--guard.enabled False``), the dry-run gate, the remote's buttons (unless ``--no-remote``)."""
+    def resolve(clip: str) -> Reference:
+        return resolve_reference(clip, cfg.motions or None)
+
+    core = make_core(cfg, 1, resolve(cfg.clip), guard=cfg.guard if cfg.guard.enabled else None)
+    return RealtimeLoop(core, resolve, autostart=cfg.autostart, gate=CommandGate(cfg.dry_run),
+                        remote=RemoteMapper() if cfg.remote else None)
 
 
 def lockstep_loop(cfg: ControlCfg) -> LockstepLoop:
@@ -55,7 +77,7 @@ def control_status(core: ControllerCore, states_received: int, now: float, env: 
     return ControlStatus(
         time=float(now),
         mode=sm.mode.value,
-        fault=sm.fault.value if sm.fault else "",
+        fault=sm.fault.value if sm.fault else ("start_refused" if sm.refusal else ""),
         fault_time=float(fault_time),
         last_state_time=-1.0 if sm.last_state_time is None else float(sm.last_state_time),
         fault_counts=np.array([sm.faults.get(f, 0) for f in _FAULTS], np.int64),
@@ -161,22 +183,45 @@ class RealtimeLoop:
     superseded: int = 0
     """States skipped because a newer one had arrived before the loop got to them."""
     states_received: int = 0
+    gate: CommandGate = field(default_factory=lambda: CommandGate(False))
+    """Where commands leave (`send`): a dry-run gate keeps and counts them instead."""
+    remote: RemoteMapper | None = None
+    """The wireless remote's default mapping, read from each state (None: the remote is ignored)."""
+    remote_bad: int = 0
+    """States whose remote bytes did not decode (ignored for the remote, the state itself is used)."""
+    remote_actions: dict[str, int] = field(default_factory=dict)
+    """Remote button actions taken, by action."""
     _period: float = field(init=False)
 
     def __post_init__(self) -> None:
         self._period = self.core.safety_cfg.control_period
+
+    def operator(self, now: float, action: str, source: str = "") -> bool:
+        """One operator action (an `Operator` message's, or a remote button's); False for ``shutdown``.
+        ``band_on`` / ``band_off`` are the sim's and ignored here."""
+        if action == "start":
+            self.core.start(now)
+        elif action == "stop":
+            self.core.stop(now)
+        elif action == "damp":
+            self.core.damp(now)
+        elif action == "estop":
+            self.core.estop(now)
+        elif action == "reset":
+            self.core.operator_reset(now)
+        elif action == "shutdown":
+            return False
+        if action in ("damp", "estop", "reset") or self.core.refusal():
+            log.warning("operator %s (%s): mode %s%s", action, source or "?", self.core.mode().value,
+                        f", refused: {self.core.refusal()}" if self.core.refusal() else "")
+        return True
 
     def on_control(self, now: float, msgs: Sequence[Operator | Episode]) -> bool:
         """Operator and episode messages, in order; False if one of them was a shutdown."""
         keep_going = True
         for msg in msgs:
             if isinstance(msg, Operator):
-                if msg.action == "start":
-                    self.core.start(now)
-                elif msg.action == "stop":
-                    self.core.stop(now)
-                elif msg.action == "shutdown":
-                    keep_going = False
+                keep_going = self.operator(now, msg.action, msg.source) and keep_going
             elif isinstance(msg, Episode):
                 self.core.start_episode(now, 0, self.resolve(msg.clip_id), start_frame=msg.start_frame,
                                         episode_id=msg.episode_id, skip_ramp=False)
@@ -189,12 +234,34 @@ class RealtimeLoop:
         self.superseded += max(0, len(states) - 1)
         return states[-1] if states else None
 
-    def step(self, now: float, state: LowState | None) -> RealtimeOut:
-        """One wake-up at ``now``, with the newest state (or None when none came)."""
+    def send(self, cmd: LowCmd, publish: Callable[[LowCmd], None]) -> bool:
+        """Publish a command through the gate; False if it was withheld (dry run)."""
+        sent = self.gate(cmd, publish)
+        if not sent:
+            log.debug("dry run: withheld command, mode %s, q %s", self.core.mode().value,
+                      np.array2string(np.asarray(cmd.q[:29]), precision=3))
+        return sent
+
+    def _remote(self, now: float, state: LowState) -> None:
+        if self.remote is None:
+            return
+        try:
+            action = self.remote(decode_remote(state.wireless_remote))
+        except ValueError:
+            self.remote_bad += 1
+            return
+        if action is not None:
+            self.remote_actions[action] = self.remote_actions.get(action, 0) + 1
+            self.operator(now, action, "remote")
+
+    def step(self, now: float, state: LowState | None, *, state_age: float = 0.0) -> RealtimeOut:
+        """One wake-up at ``now``, with the newest state (or None when none came), received ``state_age``
+        seconds before ``now``."""
         core = self.core
         stamp = None
         if state is not None:
-            core.on_lowstate(now, state)
+            if core.on_lowstate(now, state, age=state_age):
+                self._remote(now, state)
             stamp = lockstep_stamp(int(state.tick), 0)  # echoed: lets `ddc bench loop` pair commands with states
         if self.autostart and not self.started and core.mode() is Mode.HOLD:
             core.start(now)

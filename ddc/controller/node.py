@@ -6,6 +6,9 @@ Realtime (plain topics of one robot): every valid `LowState` (500 Hz) is answere
 targets, so the robot's 2 ms loop always has a fresh command. A watchdog wakes the loop when states
 stop, so a silent robot still gets damping after 3 control periods. The command echoes the state's
 ``tick`` in ``reserve[0]`` (ignored by the robot; it lets `ddc bench loop` pair commands with states).
+The deploy safeguards of ``--guard.*`` apply; ``--dry-run`` computes every command and publishes none;
+the wireless remote's buttons in each state act like operator commands; every ``--report-every``
+seconds one status line (`guard.status_line`): mode, fault or refused start, state age, counters.
 
 Lockstep (batched topics of a lockstep worker): each `LowStateBatch` is answered with one
 `LowCmdBatch` stamped with the states' (tick, epoch). A state whose epoch is newer than the last
@@ -26,11 +29,11 @@ import numpy as np
 
 from ddc.controller.config import ControlCfg
 from ddc.controller.core import ControllerCore
-from ddc.controller.loops import Answer, RealtimeLoop, control_status, lockstep_loop, make_core
-from ddc.motions.reference import resolve_reference
+from ddc.controller.guard import status_line
+from ddc.controller.loops import Answer, RealtimeLoop, control_status, lockstep_loop, make_core, realtime_loop
 from ddc.runtime.role import stop_event
 from ddc.runtime.topics import Node
-from ddc.schemas.messages import Episode, LowState, LowStateBatch, Operator
+from ddc.schemas.messages import Episode, LowStateBatch, Operator
 
 log = logging.getLogger("ddc.control")
 
@@ -52,14 +55,24 @@ class ControlStats:
     compute_us: list[float] = field(default_factory=list)
     superseded: int = 0
     """Realtime: LowStates skipped because a newer one had arrived before the loop got to them."""
+    withheld: int = 0
+    """Realtime dry run: commands computed and not published."""
+    guard: dict[str, int] = field(default_factory=dict)
+    """Realtime: the safeguards' counters (clipped observations / actions, rate-limited commands, ...)."""
+    remote: dict[str, int] = field(default_factory=dict)
+    """Realtime: wireless-remote actions taken, by action."""
 
     def summary(self) -> str:
         comp = np.asarray(self.compute_us) if self.compute_us else np.zeros(1)
+        extra = ""
+        if self.mode == "realtime":
+            extra = (f"{f'DRY RUN: {self.withheld} commands withheld, ' if self.withheld else ''}"
+                     f"guard {self.guard or 'off'}, remote {self.remote}, ")
         return (
             f"control[{self.mode}] {self.wall_time:.1f} s, {self.states_received} states in, "
             f"{self.commands_sent} commands out, {self.policy_steps} policy steps, {self.superseded} superseded, "
             f"state drops {self.state_drops}, undecodable {self.undecodable}, faults {self.faults}, "
-            f"mode {self.final_mode}, compute p50 {np.percentile(comp, 50):.0f} µs / p99 "
+            f"{extra}mode {self.final_mode}, compute p50 {np.percentile(comp, 50):.0f} µs / p99 "
             f"{np.percentile(comp, 99):.0f} µs"
         )
 
@@ -101,38 +114,57 @@ def _drain(inbox: queue.SimpleQueue[Any], timeout: float) -> list[Any]:
             return batch
 
 
+def _status_line(loop: RealtimeLoop, node: Node, now: float) -> str:
+    core = loop.core
+    sm = core.slots[0].safety
+    fault = " / ".join(x for x in (sm.fault.value if sm.fault else "", sm.refusal) if x)
+    counters = {**{k: v for k, v in vars(core.drops).items() if k != "undecodable"}, **node.drop_counts,
+                **core.guard_counters(), "superseded": loop.superseded, "remote_bad": loop.remote_bad,
+                "withheld" if loop.gate.dry_run else "sent": loop.gate.withheld or loop.gate.sent}
+    age = np.inf if sm.last_state_time is None else now - sm.last_state_time
+    return status_line(sm.mode.value, fault, counters, dry_run=loop.gate.dry_run, state_age=age)
+
+
 def _run_realtime(cfg: ControlCfg, node: Node, stop: threading.Event) -> ControlStats:
-    loop = RealtimeLoop(make_core(cfg, 1, resolve_reference(cfg.clip, cfg.motions or None)),
-                        lambda clip: resolve_reference(clip, cfg.motions or None), autostart=cfg.autostart)
+    loop = realtime_loop(cfg)
     core = loop.core
     stats = ControlStats(mode="realtime")
     inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
-    node.subscribe("lowstate", inbox.put)
+    t0 = time.perf_counter()
+    # each state with its arrival time: the start check refuses a state that waited too long in the queue
+    node.subscribe("lowstate", lambda st: inbox.put((time.perf_counter() - t0, st)))
     node.subscribe("operator", inbox.put)
     node.subscribe("episode", inbox.put)
     node.declare_alive("control", cfg.robot_name)  # after subscribing: alive means listening
-    t0 = time.perf_counter()
+    if cfg.dry_run:
+        log.warning("DRY RUN: every command is computed and logged (debug level), none is published")
     next_report = cfg.report_every
+
+    def publish(cmd: Any) -> None:
+        node.publish("lowcmd", cmd)
+
     while not stop.is_set():
         batch = _drain(inbox, 0.002)
-        state = loop.on_states([m for m in batch if isinstance(m, LowState)])
+        arrived = [m for m in batch if isinstance(m, tuple)]
+        state = loop.on_states([st for _, st in arrived])
         now = time.perf_counter() - t0
-        if not loop.on_control(now, [m for m in batch if not isinstance(m, LowState)]):
+        if not loop.on_control(now, [m for m in batch if not isinstance(m, tuple)]):
             break
-        out = loop.step(now, state)
+        out = loop.step(now, state, state_age=now - arrived[-1][0] if arrived else 0.0)
         if out.policy_ran:
             stats.compute_us.append(out.compute_us)
             core.drops.undecodable = sum(node.drop_counts.values())
             node.publish("control_status", control_status(core, loop.states_received, now))
         if out.cmd is not None:
-            node.publish("lowcmd", out.cmd)
+            loop.send(out.cmd, publish)
         if cfg.report_every and now >= next_report:
             next_report += cfg.report_every
-            log.info("mode %s  states %d  commands %d  drops %s", core.modes()[0], loop.states_received,
-                     core.commands_sent, vars(core.drops))
+            log.info("%s", _status_line(loop, node, now))
         if cfg.duration and now >= cfg.duration:
             break
     stats.states_received, stats.superseded = loop.states_received, loop.superseded
+    stats.withheld, stats.guard = loop.gate.withheld, core.guard_counters()
+    stats.remote = dict(loop.remote_actions)
     return _finish(stats, core, node, t0)
 
 

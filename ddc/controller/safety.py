@@ -16,6 +16,17 @@ States and transitions::
   action. A stale fault recovers on the next valid state (ramp again from the measured pose, then the
   policy resumes if it was running and ``resume_after_fault``); a tilt or action fault is latched until
   `reset` (a new episode or an operator command).
+
+Operator commands (realtime): `damp` — damping until the next `start` (which ramps from the measured
+pose first); `estop` — damping latched against everything (faults, episodes, `start`) until an explicit
+`operator_reset`; `operator_reset` also clears a latched tilt / action fault and ramps, then holds.
+
+With a ``start_guard`` (the deploy safeguards, realtime only) every ramp from the measured pose —
+leaving WAIT, recovering from a stale state, an operator start or reset — first passes
+`guard.check_start`: the newest state fresh and the pose near the default. A refusal for the pose stays
+(``start_blocked``, reason in ``refusal``) until the operator sends `start` or `operator_reset`: the
+robot never starts moving by itself while someone places its limbs. Without one (lockstep scoring)
+the machine behaves exactly as before.
 """
 
 from __future__ import annotations
@@ -27,6 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from ddc.controller.guard import GuardCfg, check_start
 from ddc.robot import g1
 
 
@@ -42,6 +54,10 @@ class Fault(enum.Enum):
     STALE_STATE = "stale_state"
     TILT = "tilt"
     BAD_ACTION = "bad_action"
+    DAMP = "damp"
+    """Operator damping (``damp``): recovers on the next ``start``."""
+    ESTOP = "estop"
+    """Operator / remote e-stop: damping until an explicit operator reset."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -120,34 +136,78 @@ class SafetyMachine:
     ramp_start_time: float = 0.0
     ramp_from: npt.NDArray[np.float64] | None = None
     transitions: list[tuple[float, str, str]] = field(default_factory=list)
+    start_guard: GuardCfg | None = None
+    """The start check's limits (None: every ramp starts unchecked, as in lockstep scoring)."""
+    refusal: str = ""
+    """Why the machine does not start (ramp) now, for the status line; empty if nothing is refused."""
+    start_blocked: bool = False
+    """A start was refused for the pose: no ramp until the operator's next `start` / `operator_reset`."""
+    estopped: bool = False
+    """An e-stop is latched: damping whatever happens, until `operator_reset`."""
 
     def _go(self, now: float, mode: Mode) -> None:
+        if self.estopped and mode is not Mode.DAMPING:
+            return
         if mode is not self.mode:
             self.transitions.append((now, self.mode.value, mode.value))
             self.mode = mode
 
     def _raise(self, now: float, fault: Fault) -> None:
-        self.fault = fault
+        if not self.estopped:  # the e-stop stays the active fault
+            self.fault = fault
         self.faults[fault.value] = self.faults.get(fault.value, 0) + 1
         self._go(now, Mode.DAMPING)
+
+    def _try_ramp(self, now: float, age: float) -> bool:
+        """Start the ramp from the measured pose, unless the start check refuses it."""
+        if self.estopped:
+            return False
+        if self.start_guard is not None:
+            if self.start_blocked:
+                return False
+            assert self.last_q is not None
+            verdict = check_start(age, self.last_q, self.start_guard)
+            if not verdict.ok:
+                if not self.refusal:
+                    self.faults["start_refused"] = self.faults.get("start_refused", 0) + 1
+                self.refusal = verdict.reason
+                # a stale state clears with the next one; a pose far from the default waits for the operator
+                self.start_blocked = age <= self.start_guard.start_max_age
+                return False
+        self.refusal = ""
+        self._start_ramp(now)
+        return True
+
+    def _resume(self, now: float) -> None:
+        """The operator asks to move again: re-check and ramp from the measured pose (a refused start,
+        operator damping, a stale or a latched fault)."""
+        self.start_blocked = False
+        if self.last_state_time is None:
+            self.fault = None
+            self.refusal = ""
+            self._go(now, Mode.WAIT)
+            return
+        if self._try_ramp(now, now - self.last_state_time):
+            self.fault = None
 
     def _start_ramp(self, now: float) -> None:
         self.ramp_from = None if self.last_q is None else self.last_q.copy()
         self.ramp_start_time = now
         self._go(now, Mode.RAMP if self.cfg.ramp_time > 0 else Mode.HOLD)
 
-    def on_state(self, now: float, q: npt.ArrayLike, quat: npt.ArrayLike) -> None:
-        """A valid LowState arrived (decoded, CRC checked, finite)."""
+    def on_state(self, now: float, q: npt.ArrayLike, quat: npt.ArrayLike, *, age: float = 0.0) -> None:
+        """A valid LowState arrived (decoded, CRC checked, finite); ``age``: how long before ``now`` it
+        was received (for the start check's freshness)."""
         self.last_state_time = now
         self.last_q = np.asarray(q, dtype=np.float64).copy()
-        if tilt_of(quat) > self.cfg.max_tilt and self.mode is not Mode.WAIT and self.fault is not Fault.TILT:
+        if (tilt_of(quat) > self.cfg.max_tilt and self.mode is not Mode.WAIT and self.fault is not Fault.TILT
+                and not self.estopped):
             self._raise(now, Fault.TILT)
             return
         if self.mode is Mode.WAIT:
-            self._start_ramp(now)
-        elif self.mode is Mode.DAMPING and self.fault is Fault.STALE_STATE:
+            self._try_ramp(now, age)
+        elif self.mode is Mode.DAMPING and self.fault is Fault.STALE_STATE and self._try_ramp(now, age):
             self.fault = None
-            self._start_ramp(now)
 
     def on_action(self, now: float, action: npt.ArrayLike) -> bool:
         """Check a policy action; a non-finite one sends the loop to damping. Returns True if usable."""
@@ -172,9 +232,43 @@ class SafetyMachine:
         return self.mode
 
     def start(self, now: float) -> None:
-        """The explicit start: the policy takes over once the ramp has ended."""
+        """The explicit start: the policy takes over once the ramp has ended. From operator damping or a
+        refused start it first ramps again from the measured pose (if the start check passes); during an
+        e-stop it is refused."""
+        if self.estopped:
+            self.refusal = "e-stop latched: send reset first"
+            return
         self.policy_requested = True
+        resumable = self.mode is Mode.WAIT or self.fault in (None, Fault.DAMP, Fault.STALE_STATE)
+        if resumable and (self.fault is Fault.DAMP or self.start_blocked):
+            self._resume(now)
         self.tick(now)
+
+    def damp(self, now: float) -> None:
+        """Operator damping: the policy stops, the motors damp until the next `start` (a latched fault
+        stays the active one)."""
+        self.policy_requested = False
+        if self.fault not in (Fault.TILT, Fault.BAD_ACTION):
+            self._raise(now, Fault.DAMP)
+
+    def estop(self, now: float) -> None:
+        """E-stop: damping, latched until `operator_reset`."""
+        self.policy_requested = False
+        self._raise(now, Fault.ESTOP)
+        self.fault = Fault.ESTOP
+        self.estopped = True
+
+    def operator_reset(self, now: float) -> None:
+        """The operator's reset: clear an e-stop, a latched fault or a refused start, then ramp from the
+        measured pose (start check permitting) and hold until the next `start`. Nothing to clear: no-op."""
+        if not (self.estopped or self.fault is not None or self.start_blocked or self.refusal):
+            return
+        self.estopped = False
+        self.policy_requested = False
+        self.refusal = ""
+        if self.fault is not None:
+            self.fault = Fault.DAMP  # acknowledged: damping until the ramp below (or a later start) succeeds
+        self._resume(now)
 
     def stop(self, now: float) -> None:
         """Back to holding the default pose."""
@@ -184,7 +278,9 @@ class SafetyMachine:
 
     def reset(self, now: float, *, skip_ramp: bool = False) -> None:
         """Clear a latched fault (new episode / operator). ``skip_ramp`` goes straight to POLICY if
-        requested (lockstep episodes start from a consistent sim reset)."""
+        requested (lockstep episodes start from a consistent sim reset). An e-stop is not cleared."""
+        if self.estopped:
+            return
         self.fault = None
         if self.last_state_time is None:
             self._go(now, Mode.WAIT)
