@@ -3,9 +3,11 @@
     ddc op start | stop | damp | estop | band-on | band-off | reset | shutdown   [--robot g1]
     ddc op keys        keyboard: s start, x stop, d damp, SPACE or e e-stop, b/B band off/on, q quit
 
-``estop`` latches damping in the bridge (see ``ddc.deploy.bridge``); ``damp`` sends the controller to
-damping until the next ``start``. In a secured stack run it with the operator certificate
-(``--zenoh.config-file <security folder>/operator.json5``): no other role may publish operator commands.
+``estop`` latches damping in the bridge (see ``ddc.deploy.bridge``) and in the controller (until
+``reset``); ``damp`` sends the controller to damping until the next ``start``; ``reset`` also clears the
+controller's latched faults and refused starts (then it ramps and holds). In a secured stack run it
+with the operator certificate (``--zenoh.config-file <security folder>/operator.json5``): no other role
+may publish operator commands.
 """
 
 from __future__ import annotations

@@ -295,7 +295,8 @@ class ControlStatus(Message):
     mode: str = field(metadata=str_spec(choices=("wait", "ramp", "hold", "policy", "damping")))
     """Safety state machine mode."""
     fault: str = field(metadata=str_spec())
-    """Active fault (``stale_state``, ``tilt``, ``bad_action``) or empty."""
+    """Active fault (``stale_state``, ``tilt``, ``bad_action``, operator ``damp`` / ``estop``), ``start_refused``
+    (mode ``wait``: the deploy start check refuses to ramp) or empty."""
     fault_time: float = field(metadata=float_spec())
     """Controller clock when the active fault fired (−1 if none)."""
     last_state_time: float = field(metadata=float_spec())

@@ -285,3 +285,25 @@ def test_the_config_switches_the_safeguards_and_lockstep_never_has_them() -> Non
     assert lockstep.core is not None and lockstep.core.guard is None
     with pytest.raises(ValueError, match="dry-run"):
         ControlCfg(mode="lockstep", dry_run=True)
+
+
+def test_the_estop_outranks_faults_and_a_reset_far_from_default_waits_for_start() -> None:
+    from ddc.controller.safety import SafetyMachine
+
+    upright, tipped = np.array([1.0, 0.0, 0.0, 0.0]), np.array([math.cos(0.7), math.sin(0.7), 0.0, 0.0])
+    sm = SafetyMachine(cfg=SafetyCfg(ramp_time=0.0), start_guard=GuardCfg())
+    sm.on_state(0.0, g1.DEFAULT_POSE, upright)
+    sm.estop(0.01)
+    sm.on_state(0.02, g1.DEFAULT_POSE, tipped)  # 1.4 rad tilt while e-stopped
+    assert sm.fault is not None and sm.fault.value == "estop" and sm.faults == {"estop": 1}
+    sm.reset(0.03)  # an episode's reset
+    assert sm.mode.value == "damping" and sm.estopped
+    far = g1.DEFAULT_POSE.copy()
+    far[18] -= 0.9  # the left elbow hangs straight
+    sm.on_state(0.04, far, upright)
+    sm.operator_reset(0.05)
+    assert sm.mode.value == "damping" and not sm.estopped and "left_elbow_joint" in sm.refusal
+    sm.on_state(0.06, g1.DEFAULT_POSE, upright)  # placed: still damping until the operator says so
+    assert sm.mode.value == "damping"
+    sm.start(0.07)
+    assert sm.mode.value == "policy" and sm.fault is None and sm.refusal == ""
