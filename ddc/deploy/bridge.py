@@ -21,7 +21,7 @@ command that answers it, matched by the tick the controller echoes in ``reserve[
 ``report_every`` seconds and in the final summary.
 
 E-stop: an operator ``estop`` (``ddc op estop``) or the remote's e-stop button (``B``, see
-`ddc.deploy.remote`) latches damping *in the bridge*: from then on every controller command is dropped
+`ddc.robot.remote`) latches damping *in the bridge*: from then on every controller command is dropped
 (reason ``estop``) and the bridge itself answers each robot state with a damping command (kp 0, kd
 ``estop_kd``, no torque) until it is restarted — it does not depend on the controller being alive.
 
@@ -44,7 +44,7 @@ import numpy as np
 
 from ddc.deploy.dds import convert, wire
 from ddc.deploy.dds.transport import LOWCMD_TOPIC, LOWSTATE_TOPIC, DdsCfg, DdsLink
-from ddc.deploy.remote import RemoteMapper, decode_remote
+from ddc.robot.remote import RemoteMapper, decode_remote
 from ddc.runtime.role import stop_event
 from ddc.runtime.topics import Node
 from ddc.schemas import crc

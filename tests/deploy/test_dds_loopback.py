@@ -18,8 +18,8 @@ import pytest
 from ddc.deploy.dds import wire
 from ddc.deploy.dds.transport import LOWCMD_TOPIC, LOWSTATE_TOPIC, DdsCfg, DdsLink, cyclone_xml
 from ddc.deploy.dds.unitree_hg import hg_types
-from ddc.deploy.remote import encode_remote
 from ddc.robot import g1
+from ddc.robot.remote import encode_remote
 from ddc.schemas import crc
 from ddc.schemas.build import lowcmd_from_targets
 from ddc.schemas.messages import ControlStatus, LowCmd, Operator, SimStatus

@@ -7,7 +7,7 @@ import struct
 import numpy as np
 import pytest
 
-from ddc.deploy.remote import BUTTONS, RemoteMapper, decode_remote, encode_remote
+from ddc.robot.remote import BUTTONS, RemoteMapper, decode_remote, encode_remote
 
 
 def test_decoder_reads_the_published_layout() -> None:
