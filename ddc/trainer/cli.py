@@ -6,6 +6,7 @@
     ddc train --rollout.workers -1 --rollout.env ddc.trainer.tasks:make_pendulum --sac.action-bound 2
     ddc train --rollout.workers 0 --rollout.listen tcp/0.0.0.0:7447    # workers on other machines:
     ddc train worker --connect tcp/<learner-host>:7447 --id box2 --num-envs 64
+    ddc train distill --name bc1 --motions <set>           # warm start: DAgger from the balance controller
 """
 
 from __future__ import annotations
@@ -37,9 +38,16 @@ def _preset(argv: list[str]) -> tuple[str, list[str]]:
 
 
 def parse(argv: list[str]) -> tuple[str, Any]:
-    """(``"train"`` or ``"worker"``, the parsed config); raises `verbs.UsageError`."""
+    """(``"train"``, ``"worker"`` or ``"distill"``, the parsed config); raises `verbs.UsageError`."""
     from ddc.trainer.config import TrainCfg
     from ddc.trainer.rollout import WorkerCfg
+
+    if argv and argv[0] == "distill":
+        from ddc.trainer.distill import DistillCfg
+
+        return "distill", verbs.parse(DistillCfg, argv[1:], prog=f"{PROG} distill",
+                                      description="Warm-start the actor by DAgger from the default-gain balance "
+                                      "controller (a distilled policy: report it as its own row).")
 
     if argv and argv[0] == "worker":
         return "worker", verbs.parse(WorkerCfg, argv[1:], prog=f"{PROG} worker",
@@ -47,7 +55,8 @@ def parse(argv: list[str]) -> tuple[str, Any]:
     preset, rest = _preset(argv)
     return "train", verbs.parse(TrainCfg, rest, prog=PROG, default=PRESETS[preset](),
                                 description=f"FastSAC learner (preset {preset}; --preset cpu|paper). "
-                                "`ddc train worker --help` for rollout workers.")
+                                "`ddc train worker --help` for rollout workers, `ddc train distill --help` for the "
+                                "behaviour-cloning warm start.")
 
 
 def _worker(cfg: Any) -> int:
@@ -75,6 +84,15 @@ def main(argv: list[str]) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     if what == "worker":
         return _worker(cfg)
+    if what == "distill":
+        from ddc.trainer import distill
+
+        try:
+            result = distill.run(cfg)
+        except (ValueError, FileNotFoundError, FileExistsError) as exc:
+            raise verbs.UsageError(str(exc), prog=f"{PROG} distill") from None
+        print(result.summary(), flush=True)
+        return 0
     from ddc.trainer.rollout import env_kwargs, load_env_factory
     from ddc.trainer.run import run
 

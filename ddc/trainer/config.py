@@ -15,7 +15,9 @@ import dataclasses
 import json
 import pathlib
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
+
+from ddc import verbs
 
 DEFAULT_ENV = "ddc.trainer.env:make_env"
 """The G1 training environment's factory (``MODULE:FACTORY`` returning a `VecEnv`)."""
@@ -81,6 +83,9 @@ class SacCfg:
     """Vector env steps collected before the first update."""
     max_grad_norm: float = 0.0
     """Clip each network's gradient norm to this (0: no clipping)."""
+    actor_delay: int = 0
+    """Updates at the start of a run in which only the critics (and their targets) learn: a warm-started
+    actor (``--init-from``) is kept as it is until the critics have learnt its values."""
     action_bound: str = "joint_limits"
     """Per-dimension bound b of the squashed action ``a = b * tanh(u)`` in the env's units: ``joint_limits``
     (G1: per joint, the largest |limit - default| / ACTION_SCALE, so every joint can reach both of its URDF
@@ -172,6 +177,10 @@ class TrainCfg:
     """Clips of the validation probe."""
     probe_split: Literal["train", "val", "test"] = "val"
     """Split of the validation probe (select on val; report on test)."""
+    init_from: Annotated[pathlib.Path | None, verbs.OPT_PATH] = None
+    """Start the actor and its observation normalizer from this checkpoint (e.g. the last one of a ``ddc train
+    distill`` run; the actor widths must match), the critics, temperature and optimizers fresh. Ignored when
+    resuming (the run's own checkpoint wins)."""
     net: NetCfg = field(default_factory=NetCfg)
     """Networks."""
     sac: SacCfg = field(default_factory=SacCfg)
@@ -254,7 +263,7 @@ def cfg_from_dict(data: dict[str, Any]) -> TrainCfg:
             raise ValueError(f"saved config has an unknown field {k!r}")
         if k in sub:
             kwargs[k] = sub[k](**v)
-        elif k == "runs_dir":
+        elif k == "runs_dir" or (k == "init_from" and v is not None):
             kwargs[k] = pathlib.Path(v)
         else:
             kwargs[k] = v

@@ -67,6 +67,7 @@ from ddc.controller.obs import (
     critic_from_actor,
     privileged_obs,
 )
+from ddc.controller.policies import StepInput
 from ddc.motions.reference import Reference
 from ddc.robot import feet, g1, kinematics, plant
 from ddc.robot.rotations import quat_wxyz_to_matrix
@@ -637,6 +638,13 @@ class G1TrainEnv:
         ``playback`` policy sends), e.g. a sane action for benches and tests."""
         q = np.stack([t.reference.joint_pos[t.reference.clamp(int(f))] for t, f in zip(self._track, self._frame)])
         return ((q - g1.DEFAULT_POSE) / g1.ACTION_SCALE).astype(np.float32)
+
+    def step_inputs(self) -> list[StepInput]:
+        """What a controller runner (`controller.policies.Policy`) reads for each env now: the LowState's
+        proprioception, the env's reference clip and frame (no actor observation), e.g. for a teacher."""
+        proprios = self._proprios(np.arange(self.num_envs))
+        return [StepInput(proprio=p, reference=t.reference, frame=int(f), obs=None, env=i)
+                for i, (p, t, f) in enumerate(zip(proprios, self._track, self._frame))]
 
     @property
     def frames(self) -> npt.NDArray[np.int64]:

@@ -85,15 +85,24 @@ def latest_checkpoint(run_dir: pathlib.Path) -> pathlib.Path | None:
 
 def save_checkpoint(state: TrainState) -> pathlib.Path:
     """Write ``checkpoints/ckpt_<update>.pt`` atomically (temp file + rename)."""
-    folder = checkpoint_dir(state.run_dir)
+    return write_checkpoint(state.run_dir, state.learner, state.cfg, policy_version=state.policy_version,
+                            mean_return=state.mean_return)
+
+
+def write_checkpoint(run_dir: pathlib.Path, learner: Learner, cfg: TrainCfg, *, policy_version: int = 0,
+                     mean_return: float = math.nan, extra: dict[str, Any] | None = None) -> pathlib.Path:
+    """Write ``run_dir/checkpoints/ckpt_<learner.updates>.pt`` atomically (temp file + rename): the format
+    `learner_from_checkpoint`, ``ddc export`` and ``--resume`` read; ``extra`` adds plain-data entries."""
+    folder = checkpoint_dir(run_dir)
     folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"ckpt_{state.learner.updates:09d}.pt"
+    path = folder / f"ckpt_{learner.updates:09d}.pt"
     payload = {
-        "learner": state.learner.state_dict(),
-        "config": json.dumps(cfg_to_dict(state.cfg)),
-        "policy_version": state.policy_version,
-        "mean_return": state.mean_return,
+        "learner": learner.state_dict(),
+        "config": json.dumps(cfg_to_dict(cfg)),
+        "policy_version": policy_version,
+        "mean_return": mean_return,
         "torch_rng": torch.get_rng_state(),
+        **(extra or {}),
     }
     tmp = path.with_suffix(".tmp")
     torch.save(payload, tmp)
@@ -121,6 +130,22 @@ def learner_from_checkpoint(path: pathlib.Path, device: str = "cpu") -> tuple[Le
                       device=device, bound=state["actor"]["bound"].cpu().numpy())
     learner.load_state_dict(state)
     return learner, cfg, payload
+
+
+def warm_start(learner: Learner, ckpt: pathlib.Path) -> None:
+    """Load a checkpoint's actor and observation normalizer into ``learner`` (``--init-from``)."""
+    from ddc.trainer.nets import ActorSpec
+
+    if not ckpt.is_file():
+        raise FileNotFoundError(f"--init-from {ckpt}: no such checkpoint")
+    state = load_checkpoint(ckpt, learner.device)["learner"]
+    spec = ActorSpec.from_json(state["actor_spec"])
+    if spec != learner.spec:
+        raise ValueError(f"--init-from {ckpt}: its actor {state['actor_spec']} differs from this run's "
+                         f"{learner.spec.to_json()} (match --net.actor-width)")
+    learner.actor.load_state_dict(state["actor"])
+    learner.obs_norm.load_state_dict(state["obs_norm"])
+    log.info("actor and observation normalizer from %s", ckpt)
 
 
 def _cfg_from_json(text: str) -> TrainCfg:
@@ -401,6 +426,8 @@ def run(cfg: TrainCfg, *, callbacks: Sequence[Callback] = (), stop: threading.Ev
         state.policy_version = int(payload["policy_version"])
         state.mean_return = float(payload["mean_return"])
         log.info("resumed %s at update %d", ckpt, learner.updates)
+    elif cfg.init_from is not None:
+        warm_start(learner, cfg.init_from)
     if cfg.probe_every > 0:
         from ddc.trainer.probe import ValidationProbe
 

@@ -22,6 +22,7 @@ makes the bit-identical next update.
 from __future__ import annotations
 
 import contextlib
+import math
 from collections.abc import Iterator
 from typing import Any
 
@@ -231,6 +232,15 @@ class Learner:
         critic_loss.backward()
         self._clip(self.critic.parameters())
         self.critic_opt.step()
+
+        if self.updates < cfg.actor_delay:  # a warm-started actor waits for the critics
+            with torch.no_grad():
+                for p, tp in zip(self.critic.parameters(), self.critic_target.parameters()):
+                    tp.lerp_(p, cfg.tau)
+            self.updates += 1
+            q0 = torch.minimum(self._expected(q1.detach()), self._expected(q2.detach())).mean()
+            return {"critic_loss": float(critic_loss.detach()), "actor_loss": math.nan, "alpha": float(alpha),
+                    "entropy": math.nan, "q_mean": float(q0)}
 
         # -- actor and temperature (the critics' weights are constants here)
         self.critic.requires_grad_(False)

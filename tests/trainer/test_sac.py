@@ -142,6 +142,49 @@ def test_run_resumes_from_its_latest_checkpoint(tmp_path: pathlib.Path) -> None:
     assert not torch.equal(w, fresh.actor.state_dict()["mean.weight"])
 
 
+def test_actor_delay_keeps_the_actor_and_temperature_while_the_critics_learn() -> None:
+    import dataclasses
+
+    a = _filled_learner("cpu")
+    a.sac_cfg = dataclasses.replace(a.sac_cfg, actor_delay=3)
+    actor0 = [p.detach().clone() for p in a.actor.parameters()]
+    critic0 = [p.detach().clone() for p in a.critic.parameters()]
+    alpha0 = a.log_alpha.detach().clone()
+    for _ in range(3):
+        out = a.update()
+        assert math.isnan(out["actor_loss"]) and math.isfinite(out["critic_loss"])
+    assert all(torch.equal(p, q) for p, q in zip(a.actor.parameters(), actor0))
+    assert torch.equal(a.log_alpha.detach(), alpha0)
+    assert not all(torch.equal(p, q) for p, q in zip(a.critic.parameters(), critic0))
+    assert math.isfinite(a.update()["actor_loss"])  # the 4th update moves the actor
+    assert not all(torch.equal(p, q) for p, q in zip(a.actor.parameters(), actor0))
+
+
+def test_init_from_loads_the_actor_and_normalizer_only(tmp_path: pathlib.Path) -> None:
+    src = run(pendulum_cfg(tmp_path, name="src", total_updates=100, checkpoint_every=100))
+    ckpt = latest_checkpoint(tmp_path / "src")
+    assert ckpt is not None
+    warm = run(pendulum_cfg(tmp_path, name="warm", total_updates=0, seed=11, init_from=ckpt)).learner
+    for k, v in src.learner.actor.state_dict().items():
+        assert torch.equal(warm.actor.state_dict()[k], v)
+    assert torch.equal(warm.obs_norm.mean, src.learner.obs_norm.mean)
+    fresh = run(pendulum_cfg(tmp_path, name="fresh2", total_updates=0, seed=11)).learner
+    for k, v in fresh.critic.state_dict().items():  # the critics start fresh (this seed's init)
+        assert torch.equal(warm.critic.state_dict()[k], v)
+    with pytest.raises(FileNotFoundError, match="init-from"):
+        run(pendulum_cfg(tmp_path, name="bad", total_updates=0, init_from=tmp_path / "nope.pt"))
+    wide = pendulum_cfg(tmp_path, name="wide", total_updates=0, init_from=ckpt)
+    wide = dataclasses_replace_net(wide, actor_width=64)
+    with pytest.raises(ValueError, match="actor-width"):
+        run(wide)
+
+
+def dataclasses_replace_net(cfg, **net):  # type: ignore[no-untyped-def]
+    import dataclasses
+
+    return dataclasses.replace(cfg, net=dataclasses.replace(cfg.net, **net))
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
 def test_update_runs_on_cuda_with_bf16() -> None:
     learner = _filled_learner("cuda")

@@ -1,0 +1,121 @@
+"""The behaviour-cloning warm start (`ddc.trainer.distill`): the teacher's labels are its exact commands in
+the actor's action language, the DAgger schedule, the regression, and a tiny end-to-end run that exports."""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+import pytest
+import torch
+
+from ddc.controller.balance import BalanceCfg
+from ddc.controller.safety import MotorTargets
+from ddc.robot import g1
+from ddc.trainer import distill as D
+from ddc.trainer.env import EnvTrainCfg, G1TrainEnv
+from ddc.trainer.randomization import DomainRandCfg, ObsNoiseCfg, PushCfg
+
+CLEAN = dict(domain=DomainRandCfg(enabled=False), push=PushCfg(enabled=False), noise=ObsNoiseCfg(enabled=False))
+
+
+def test_teacher_cfg_has_the_default_gains_everywhere() -> None:
+    cfg = D.teacher_cfg()
+    stance, swing = cfg.gains((True, False)), cfg.gains((False, True))
+    for kp, kd in (stance, swing, cfg.gains((True, True))):
+        np.testing.assert_allclose(kp, g1.KP)
+        np.testing.assert_allclose(kd, g1.KD)
+    assert cfg.dcm_gain == BalanceCfg().dcm_gain  # only the gains change
+
+
+def test_pose_action_reproduces_the_command_torque() -> None:
+    rng = np.random.default_rng(0)
+    for gains in ("default", "stiff"):
+        kp = g1.KP if gains == "default" else 3.0 * g1.KP
+        kd = g1.KD if gains == "default" else 2.0 * g1.KD
+        t = MotorTargets(q=rng.normal(0, 0.5, 29), dq=rng.normal(0, 1, 29), kp=kp.copy(), kd=kd.copy(),
+                         tau=rng.normal(0, 5, 29), enable=True)
+        q, dq = rng.normal(0, 0.5, 29), rng.normal(0, 2, 29)
+        a = D.pose_action(t, q, dq)
+        q_star = g1.DEFAULT_POSE + g1.ACTION_SCALE * a
+        want = t.kp * (t.q - q) + t.kd * (t.dq - dq) + t.tau
+        np.testing.assert_allclose(g1.KP * (q_star - q) - g1.KD * dq, want, atol=1e-9)
+        if gains == "default":  # then the action does not depend on the state: exact over the whole hold
+            np.testing.assert_allclose(D.pose_action(t, q + 0.3, dq - 1.0), a, atol=1e-9)
+
+
+def test_teacher_labels_drive_the_env_as_its_own_commands(motions: str) -> None:
+    """Two copies of the env from one state: one applies the teacher's command with its gains and
+    torques through the sim's motor model, the other the pose action of the same command. After 10 ticks
+    the robots agree to float32 rounding (the stock balance gains would not: a different command)."""
+    cfg = EnvTrainCfg(motions=motions, num_envs=1, random_start=False, **CLEAN)  # type: ignore[arg-type]
+    a_env, b_env = G1TrainEnv(cfg, seed=1), G1TrainEnv(cfg, seed=1)
+    a_env.reset(1)
+    b_env.reset(1)
+    ta, tb = D.Teacher(), D.Teacher()
+    a_env._plants[0].set_ctrl = lambda ctrl: None  # type: ignore[method-assign]  # the motor model writes it
+    for _ in range(10):
+        step = a_env.step_inputs()
+        targets, _ = ta.controller.compute(step[0])
+        a_env._plants[0].sim.apply_targets(targets.q, targets.dq, targets.kp, targets.kd, targets.tau)
+        a_env.step(np.zeros((1, 29)))
+        b_env.step(tb.actions(b_env.step_inputs()))
+    qa, qb = a_env._plants[0].data.qpos.copy(), b_env._plants[0].data.qpos.copy()
+    assert np.abs(qa - qb).max() < 1e-3
+    assert np.abs(qa - a_env._track[0].qpos[0]).max() > 1e-3  # the robot moved: the check is not vacuous
+
+
+def test_beta_schedule_and_dataset_cap() -> None:
+    cfg = D.DistillCfg(beta=0.6, beta_decay=0.5)
+    assert [D.beta_of(cfg, i) for i in range(4)] == [1.0, 0.6, 0.3, 0.15]
+    data = D.Dataset(3, 2, cap=5)
+    for k in range(3):
+        data.add(np.full((2, 3), k, np.float32), np.full((2, 2), k, np.float32))
+    assert len(data) == 5 and data.obs[0, 0] == 0 and data.obs[-1, 0] == 2
+    for bad in (dict(beta=1.5), dict(iterations=0), dict(epochs=0.0), dict(name="a/b")):
+        with pytest.raises(ValueError):
+            D.DistillCfg(**bad)  # type: ignore[arg-type]
+
+
+def test_fit_learns_a_known_map() -> None:
+    """Labels from a fixed linear map of the observations inside the bound: the regression gets them."""
+    from ddc.trainer.config import NetCfg, SacCfg
+    from ddc.trainer.sac import Learner
+
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    learner = Learner(NetCfg(actor_width=64, critic_width=16, num_atoms=11), SacCfg(batch_size=8, buffer_size=8,
+                      action_bound="2.0"), obs_dim=6, critic_dim=4, action_dim=3, seed=0)
+    w = rng.normal(0, 0.3, (6, 3))
+    obs = (rng.normal(0, 1, (4000, 6)) * [1, 5, 0.1, 1, 2, 1] + 3).astype(np.float32)
+    act = np.tanh(((obs - 3) / [1, 5, 0.1, 1, 2, 1]) @ w).astype(np.float32)
+    data = D.Dataset(6, 3, cap=10_000)
+    data.add(obs, act)
+    gen = torch.Generator().manual_seed(0)
+    before = float(((act - learner.act(obs, deterministic=True)) ** 2).mean())
+    D.fit(learner, data, epochs=1.0, batch_size=256, lr=1e-3, generator=gen)
+    loss = D.fit(learner, data, epochs=30.0, batch_size=256, lr=1e-3, generator=gen)
+    after = float(((act - learner.act(obs, deterministic=True)) ** 2).mean())
+    assert after < 0.05 * before and loss < 0.01
+    np.testing.assert_allclose(learner.obs_norm.mean.numpy(), obs.mean(0), rtol=1e-4)  # normalizer from the data
+
+
+def test_tiny_run_writes_a_run_that_exports(motions: str, tmp_path: pathlib.Path) -> None:
+    from ddc.controller.policies import OnnxPolicy
+    from ddc.trainer.export import export_checkpoint
+    from ddc.trainer.run import learner_from_checkpoint
+
+    cfg = D.DistillCfg(name="bc", runs_dir=tmp_path, motions=motions, num_envs=2, iterations=2, ticks=8,
+                       actor_width=32, batch_size=16, progress=False)
+    result = D.run(cfg)
+    assert result.checkpoint.is_file() and len(result.rows) == 2
+    assert [r["beta"] for r in result.rows] == [1.0, 0.5]
+    assert result.rows[-1]["samples"] == 2 * 2 * 8
+    assert (tmp_path / "bc" / "curves.csv").is_file() and (tmp_path / "bc" / "curves.png").is_file()
+    _, tcfg, payload = learner_from_checkpoint(result.checkpoint)
+    assert tcfg.net.actor_width == 32 and payload["distill"]["iteration"] == 1.0
+    onnx = export_checkpoint(result.checkpoint, tmp_path / "bc.onnx")
+    policy = OnnxPolicy(onnx)  # the controller's loader: metadata and graph shapes checked
+    assert policy.run(np.zeros((1, 463), np.float32)).shape == (1, 29)
+    with pytest.raises(FileExistsError):
+        D.run(cfg)  # never overwrites a run
