@@ -3,7 +3,10 @@
 - `LockstepLoop`: a `LowStateBatch` of a lockstep sim worker in, one stamped `LowCmdBatch` out; the
   episode/epoch bookkeeping is the controller side of the lockstep protocol (`runtime.lockstep.ControlSync`):
   a batch waits for the episodes it depends on, and each episode starts with the first state of its epoch.
-  Time is the simulated time (one control period per answered batch), so a run is deterministic.
+  Time is the simulated time (one control period per answered batch), so a run is deterministic. An
+  episode of a clip ends with its clip: a batch in which every env is past its clip's last frame is not
+  answered, so a finished pair blocks (the sim steps only on commands) until the next episodes arrive
+  (``hold`` / ``stand`` and an operator ``reset`` are open-ended: answered for as long as they run).
 - `RealtimeLoop`: the robot's loop — each `LowState` answered at once with a `LowCmd`, the policy at the
   control rate and the commands in between repeating its targets, operator start / stop / damp / e-stop
   / reset (from `Operator` messages and from the wireless-remote bytes of each state), new episodes,
@@ -32,7 +35,7 @@ from ddc.motions.reference import Reference, resolve_reference
 from ddc.robot.remote import RemoteMapper, decode_remote
 from ddc.runtime.lockstep import ControlSync
 from ddc.schemas import crc
-from ddc.schemas.build import LOCKSTEP_EPOCH_WORD, lockstep_stamp
+from ddc.schemas.build import LOCKSTEP_EPOCH_WORD, LOCKSTEP_TICK_WORD, lockstep_stamp
 from ddc.schemas.messages import ControlStatus, Episode, LowCmd, LowCmdBatch, LowState, LowStateBatch, Operator
 
 __all__ = ["Answer", "LockstepLoop", "RealtimeLoop", "control_status", "lockstep_loop", "make_core",
@@ -41,6 +44,8 @@ __all__ = ["Answer", "LockstepLoop", "RealtimeLoop", "control_status", "lockstep
 log = logging.getLogger("ddc.control")
 
 _FAULTS = ("stale_state", "tilt", "bad_action")
+OPEN_ENDED_CLIPS = ("hold", "stand", "")
+"""Clip ids of episodes without an end (the default stand held): a lockstep pair runs them until told."""
 
 
 def make_core(cfg: ControlCfg, num_envs: int, reference: Reference | None = None, *,
@@ -115,6 +120,13 @@ class LockstepLoop:
         self.sim_time = 0.0
         self.compute_us: list[float] = []
         """Per answered batch: the core's compute time (µs)."""
+        self.ends: dict[int, int | None] = {}
+        """Per env: the tick (of its epoch) at which its episode is over (its clip's frames from the start
+        frame), None when open-ended (a stand held, an operator reset); an env never given one is open."""
+        self.answered = 0
+        """State batches answered."""
+        self.finished = 0
+        """State batches left unanswered because every env's episode was over (the pair then idles)."""
 
     def on_episode(self, ep: Episode) -> Answer | None:
         """A new episode for env ``ep.env``; the answer to a held batch it releases, if any."""
@@ -126,18 +138,35 @@ class LockstepLoop:
         """The worker reset every env (operator ``reset``): a new epoch each."""
         if self.core is not None:
             self.sync.on_reset_all(self.core.num_envs)
+            self.ends = dict.fromkeys(range(self.core.num_envs))
 
     def on_states(self, batch: LowStateBatch) -> Answer | None:
-        """A state batch; its answer, or None if it waits for an episode."""
+        """A state batch; its answer, or None if it waits for an episode or every env's episode is over."""
         if self.core is None or self.core.num_envs != batch.k:
             self.core = self._make_core(batch.k)
         if not self.sync.offer(batch, batch.reserve[:, LOCKSTEP_EPOCH_WORD]):
             return None
         return self._answer(batch)
 
-    def _answer(self, batch: LowStateBatch) -> Answer:
+    def over(self, batch: LowStateBatch) -> bool:
+        """Whether every env of ``batch`` is past the end of its episode (the batch is then not answered)."""
+        ticks = batch.reserve[:, LOCKSTEP_TICK_WORD]
+        for env in range(batch.k):
+            end = self.ends.get(env)
+            if end is None or int(ticks[env]) < end:
+                return False
+        return True
+
+    def _answer(self, batch: LowStateBatch) -> Answer | None:
         core = self.core
         assert core is not None
+        due = self.sync.take(batch.reserve[:, LOCKSTEP_EPOCH_WORD])
+        refs = [(env, ep, self._resolve(ep.clip_id)) for env, ep in due]
+        for env, ep, ref in refs:
+            self.ends[env] = None if ep.clip_id in OPEN_ENDED_CLIPS else max(1, ref.num_frames - ep.start_frame)
+        if self.over(batch):
+            self.finished += 1
+            return None
         states = batch.unbatch()
         now = self.sim_time
         crc_good = crc.crc_ok(batch)  # one vectorized CRC for the K states
@@ -146,13 +175,14 @@ class LockstepLoop:
                 core.on_lowstate(now, st, env=i, crc_checked=True)
             else:
                 core.drops.crc += 1
-        for env, ep in self.sync.take(batch.reserve[:, LOCKSTEP_EPOCH_WORD]):
-            core.start_episode(now, env, self._resolve(ep.clip_id), start_frame=ep.start_frame,
+        for env, ep, ref in refs:
+            core.start_episode(now, env, ref, start_frame=ep.start_frame,
                                episode_id=ep.episode_id, skip_ramp=True, seed=int(ep.seed))
         c0 = time.perf_counter()
         cmds = core.step(now, stamps=[np.asarray(st.reserve, np.uint32) for st in states], with_crc=False)
         self.compute_us.append((time.perf_counter() - c0) * 1e6)
         self.sim_time += core.safety_cfg.control_period
+        self.answered += 1
         out = [c for c in cmds if c is not None]
         return Answer(now=now, cmds=crc.with_crc(LowCmdBatch.from_messages(out)) if len(out) == len(cmds) else None)
 

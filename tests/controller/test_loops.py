@@ -3,6 +3,8 @@ in this process, and `RealtimeLoop` on a clock the test drives."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -26,7 +28,7 @@ def bend(frames: int = 30) -> Reference:
                      support=ref.support, clip_id="bend")
 
 
-REFS = {"bend": bend(), "hold": Reference.hold()}
+REFS = {"bend": bend(), "short": bend(12), "hold": Reference.hold()}
 
 
 def loop(policy: str = "playback") -> LockstepLoop:
@@ -107,6 +109,55 @@ def test_a_stale_answer_after_a_reset_is_refused_by_the_sim() -> None:
     sims.reset(0, plant.stand_qpos())  # the scorer started a new episode before that answer arrived
     assert answer is not None and answer.cmds is not None
     assert sims.step(answer.cmds) is Verdict.STALE
+
+
+def free_run(sims: SimBatch, ctl: LockstepLoop, eps: list[Episode], limit: int = 200) -> int:
+    """The two nodes' message loop without Zenoh: episodes in, then states and commands ping-pong for as
+    long as each side answers (at most ``limit`` exchanges); the number of exchanges."""
+    due = False
+    answer = None
+    for ep in eps:
+        due = sims.reset(ep.env, ep.init_qpos, ep.init_qvel, episode_id=ep.episode_id) or due
+        answer = ctl.on_episode(ep) or answer
+    n = 0
+    while due and n < limit:
+        answer = ctl.on_states(sims.lowstate())
+        if answer is None:  # the controller did not answer: the sim waits for a command, nothing ticks
+            break
+        assert answer.cmds is not None
+        due = sims.step(answer.cmds) is Verdict.APPLY
+        n += 1
+    return n
+
+
+def test_a_finished_pair_stops_stepping_until_the_next_episodes() -> None:
+    sims, ctl = SimBatch(num_envs=2), loop()
+    first = [episode(0, "bend", name="a0"), episode(1, "short", x=0.2, name="a1")]
+    assert free_run(sims, ctl, first) == 30  # the longer clip's 30 frames, then nothing
+    assert sims.ticks_applied == 30 and ctl.answered == 30 and ctl.finished == 1
+    assert [int(t) for t in sims.lowstate().reserve[:, 0]] == [30, 30]
+    # a new round of episodes wakes the pair; a start frame shortens the episode by as many frames
+    later = [dataclasses.replace(episode(i, "bend", x=0.2 * i, name=f"b{i}"), start_frame=20) for i in range(2)]
+    assert free_run(sims, ctl, later) == 10
+    assert sims.ticks_applied == 40 and ctl.answered == 40 and ctl.finished == 2
+    assert sims.stale == 0
+
+
+def test_held_stands_and_operator_resets_are_open_ended() -> None:
+    sims, ctl = SimBatch(num_envs=2), loop()
+    eps = [episode(0, "hold"), episode(1, "short", x=0.2)]
+    assert free_run(sims, ctl, eps, limit=50) == 50  # one env holds the stand: the batch runs on
+    assert ctl.finished == 0
+    sims2, ctl2 = SimBatch(num_envs=1), loop()
+    assert free_run(sims2, ctl2, [episode(0, "short")]) == 12
+    sims2.reset_all()  # an operator reset starts an epoch without an episode: no end
+    ctl2.on_reset_all()
+    n = 0
+    answer = ctl2.on_states(sims2.lowstate())
+    while answer is not None and answer.cmds is not None and n < 40:
+        assert sims2.step(answer.cmds) is Verdict.APPLY
+        answer, n = ctl2.on_states(sims2.lowstate()), n + 1
+    assert n == 40 and ctl2.finished == 1
 
 
 # -- realtime --------------------------------------------------------------------------------------
