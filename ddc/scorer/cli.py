@@ -79,17 +79,37 @@ def make_jobs(cfg: ScoreCfg, clips: Sequence[Any], cfg_hash: str) -> tuple[list[
     return jobs, names
 
 
-def start_workers(cfg: ScoreCfg, endpoint: str, log_dir: pathlib.Path) -> list[subprocess.Popen[bytes]]:
+def split_jobs(jobs: int, workers: int, envs: int) -> tuple[int, int]:
+    """(workers to start, envs per worker) for ``jobs`` trials on at most ``workers`` local workers of at
+    most ``envs`` envs each: every worker gets work (no more workers than jobs), and the batches are as
+    even as the fewest rounds of batches allow — 24 jobs on 2 × 24 envs become 2 × 12, 90 become 2 × 23
+    (two rounds each), not one worker with everything and the other idle. Nothing to do: (0, 0)."""
+    if jobs < 0 or workers < 0 or envs < 1:
+        raise ValueError(f"split_jobs needs jobs ≥ 0, workers ≥ 0, envs ≥ 1; got {jobs}, {workers}, {envs}")
+    if jobs == 0:
+        return 0, 0
+    if workers == 0:  # remote workers only: they bring their own capacity
+        return 0, envs
+    used = min(workers, jobs)
+    rounds = -(-jobs // (used * envs))
+    return used, -(-jobs // (used * rounds))
+
+
+def start_workers(cfg: ScoreCfg, endpoint: str, log_dir: pathlib.Path, *, workers: int | None = None,
+                  envs: int | None = None) -> list[subprocess.Popen[bytes]]:
+    """Start the local scoring workers (default: ``cfg.workers`` of ``cfg.envs`` envs each)."""
     from ddc.runtime.spawn import spawn_role
 
-    kwargs = json.dumps({"num_envs": cfg.envs, "motions_dir": cfg.motions or None})
+    workers = cfg.workers if workers is None else workers
+    envs = cfg.envs if envs is None else envs
+    kwargs = json.dumps({"num_envs": envs, "motions_dir": cfg.motions or None})
     procs = []
     log_dir.mkdir(parents=True, exist_ok=True)
-    for i in range(cfg.workers):
+    for i in range(workers):
         log = (log_dir / f"worker{i}.log").open("wb")
         procs.append(spawn_role(
             ["score", "worker", "--executor", "ddc.scorer.runner:make_executor", "--executor-kwargs", kwargs,
-             "--batch", "--capacity", str(cfg.envs), "--worker-id", f"local{i}"], endpoint, stdout=log))
+             "--batch", "--capacity", str(envs), "--worker-id", f"local{i}"], endpoint, stdout=log))
         log.close()
     return procs
 
@@ -116,16 +136,12 @@ def records_from_store(store: Any, jobs: Sequence[Any], names: dict[str, str], c
 
 
 def run(cfg: ScoreCfg, *, quiet: bool = False) -> tuple[list[Any], Any]:
-    """Score every policy of ``cfg``; returns the trial records and the report files."""
-    from tqdm import tqdm
-
-    from ddc.runtime.session import ZenohCfg, free_tcp_endpoint, open_session, start_router, wait_for_endpoint
+    """Score every policy of ``cfg``; returns the trial records and the report files. The jobs are split
+    over the local workers by `split_jobs`; a run whose results are all stored starts no process."""
     from ddc.scorer.clips import motion_set_id, split_clips
-    from ddc.scorer.distributed.coordinator import run_coordinator
     from ddc.scorer.report import write_report
     from ddc.scorer.runner import config_hash
     from ddc.scorer.store import ResultStore
-    from ddc.scorer.viewer.live import LiveScoreView
 
     clips = split_clips(cfg.split, cfg.motions or None)
     if cfg.limit:
@@ -140,18 +156,49 @@ def run(cfg: ScoreCfg, *, quiet: bool = False) -> tuple[list[Any], Any]:
         shutil.rmtree(store_dir)
     store = ResultStore(store_dir)
     version = code_version()
+    todo = sum(not store.has(job.key) for job in jobs)
+    workers, envs = split_jobs(todo, cfg.workers, cfg.envs)
+    summary = None
+    t0 = time.monotonic()
+    if todo == 0:  # every result is stored already: no router, no workers, straight to the report
+        if not quiet:
+            print(f"ddc score: nothing to do, all {len(jobs)} results are in {store_dir}", flush=True)
+    else:
+        summary = _score(cfg, jobs, names, store, workers=workers, envs=envs, quiet=quiet)
+    if summary is not None and summary.failed:
+        print(f"ddc score: {len(summary.failed)} trial(s) failed: {list(summary.failed.values())[:3]}",
+              file=sys.stderr)
+    records = records_from_store(store, jobs, names, cfg, version)
+    meta = {"command": " ".join(["ddc", "score", *sys.argv[2:]]) if sys.argv[1:2] == ["score"] else "",
+            "wall_time_s": round(time.monotonic() - t0, 1), "envs_per_worker": envs or cfg.envs,
+            "workers": workers if cfg.workers else 0,
+            **({"noise_overrides": " ".join(cfg.noise_overrides)} if cfg.noise_overrides else {})}
+    files = write_report(records, cfg.out, title=f"Single-leg balance benchmark — {cfg.split}, {cfg.protocol}",
+                         meta=meta)
+    return records, files
+
+
+def _score(cfg: ScoreCfg, jobs: Sequence[Any], names: dict[str, str], store: Any, *, workers: int, envs: int,
+           quiet: bool) -> Any:
+    """Run the coordinator over ``workers`` local workers of ``envs`` envs (plus any remote ones); its summary."""
+    from tqdm import tqdm
+
+    from ddc.runtime.session import ZenohCfg, free_tcp_endpoint, open_session, start_router, wait_for_endpoint
+    from ddc.scorer.distributed.coordinator import run_coordinator
+    from ddc.scorer.viewer.live import LiveScoreView
+
+    store_dir = cfg.out / "store"
     endpoint = cfg.listen or free_tcp_endpoint()
     router = start_router(endpoint)
     if cfg.workers == 0:
         print(f"waiting for scoring workers: ddc score worker --executor ddc.scorer.runner:make_executor "
               f"--batch --capacity {cfg.envs} --zenoh.connect {endpoint}", flush=True)
     procs: list[subprocess.Popen[bytes]] = []
-    t0 = time.monotonic()
     try:
         local = endpoint.replace("0.0.0.0", "127.0.0.1")
         if not wait_for_endpoint(local, 30.0):
             raise RuntimeError("the scoring router did not come up")
-        procs = start_workers(cfg, local, cfg.out / "logs")
+        procs = start_workers(cfg, local, cfg.out / "logs", workers=workers, envs=envs)
         with open_session(ZenohCfg(connect=(local,))) as session:
             live = LiveScoreView(session, cfg, names) if (cfg.rrd or cfg.serve) else None
             bar = tqdm(total=len(jobs), desc=f"scoring {cfg.split}/{cfg.protocol}", unit="trial",
@@ -178,16 +225,7 @@ def run(cfg: ScoreCfg, *, quiet: bool = False) -> tuple[list[Any], Any]:
                 proc.kill()
                 proc.wait()
         router.close()
-    if summary.failed:
-        print(f"ddc score: {len(summary.failed)} trial(s) failed: {list(summary.failed.values())[:3]}",
-              file=sys.stderr)
-    records = records_from_store(store, jobs, names, cfg, version)
-    meta = {"command": " ".join(["ddc", "score", *sys.argv[2:]]) if sys.argv[1:2] == ["score"] else "",
-            "wall_time_s": round(time.monotonic() - t0, 1), "envs_per_worker": cfg.envs, "workers": cfg.workers,
-            **({"noise_overrides": " ".join(cfg.noise_overrides)} if cfg.noise_overrides else {})}
-    files = write_report(records, cfg.out, title=f"Single-leg balance benchmark — {cfg.split}, {cfg.protocol}",
-                         meta=meta)
-    return records, files
+    return summary
 
 
 PROG = "ddc score"

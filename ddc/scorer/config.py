@@ -36,11 +36,11 @@ class ScoreCfg:
     out: pathlib.Path = DEFAULT_OUT
     """Output folder: results.json, results.csv, report.md, PNGs, and the per-trial result store."""
     envs: int = DEFAULT_ENVS
-    """Envs per lockstep sim worker (one batched message per tick for all of them); `ddc bench score`
-    measures what suits a machine."""
+    """Envs per lockstep sim worker, at most (one batched message per tick for all of them); a run with
+    fewer jobs spreads them evenly over the workers with fewer envs each (`scorer.cli.split_jobs`)."""
     workers: int = DEFAULT_WORKERS
-    """Local scoring workers (each a sim worker + controller pair, about one CPU core each); 0 starts none
-    and waits for workers on other machines (`ddc score worker`, see --listen)."""
+    """Local scoring workers, at most (each a sim worker + controller pair, about one CPU core each; never
+    more than jobs); 0 starts none and waits for workers on other machines (`ddc score worker`, see --listen)."""
     listen: Annotated[str, verbs.DOC_DEFAULT] = ""
     """Zenoh endpoint of this run's router (default: a free loopback port); e.g. tcp/0.0.0.0:7447 so that
     workers on other machines can join with --zenoh.connect tcp/<this-host>:7447."""

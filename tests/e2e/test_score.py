@@ -76,6 +76,14 @@ def test_an_interrupted_run_resumes_from_its_store(motions: pathlib.Path, tmp_pa
     after = sorted((out / "store").glob("*.json"))
     assert len(after) == 4
     assert all(p.stat().st_mtime_ns == before[p.name] for p in after if p.name in before)  # not redone
+    # everything stored: the third run starts no worker and writes the same report
+    import shutil
+
+    shutil.rmtree(out / "logs")
+    trials = rows(out)
+    again = score(motions, out, "--policy", "playback", "--envs", "4")
+    assert "nothing to do, all 4 results" in again.stdout and not (out / "logs").exists()
+    assert rows(out) == trials
 
 
 def test_checkpoint_sweep_scores_onnx_checkpoints_and_picks_one(motions: pathlib.Path,
