@@ -10,11 +10,17 @@ Speed: the CRC register update is linear over GF(2), so for a fixed image length
 register contribution of byte value ``v`` at image position ``i`` followed by zeros to the end. ``C`` is
 a (n, 256) uint32 table built lazily once per length (about 2 MB and a few ms for LowState), after which
 one CRC is a numpy gather plus an XOR reduction, and K images (a batch) cost one gather of K rows.
+
+Faster still, and what `crc32_words` uses: this CRC (MSB first, no reflection) of a byte stream equals the
+bit-reversed zlib CRC-32 (reflected, same polynomial, final XOR undone) of the stream with every byte's
+bits reversed, so one C pass does it — the words' bytes reordered b3 b2 b1 b0 and bit-reversed by one
+`bytes.translate`, then `zlib.crc32`. The table method stays as the reference the tests compare with.
 """
 
 from __future__ import annotations
 
 import functools
+import zlib
 from typing import Any, overload
 
 import numpy as np
@@ -240,6 +246,32 @@ def _as_u8(image: bytes | bytearray | memoryview | NDArray[np.uint8]) -> NDArray
     return np.frombuffer(image, dtype=np.uint8)
 
 
+_BIT_REVERSED = bytes(int(f"{v:08b}"[::-1], 2) for v in range(256))
+"""``bytes.translate`` table: each byte with its bits in reverse order."""
+
+
+def _reverse32(v: int) -> int:
+    return int(f"{v:032b}"[::-1], 2)
+
+
+def _crc_stream(words: NDArray[np.uint8]) -> int:
+    """The CRC of ``words`` (a contiguous uint8 array of whole little-endian u32 words, CRC word excluded)."""
+    stream = words.view("<u4").astype(">u4").tobytes().translate(_BIT_REVERSED)  # b3 b2 b1 b0, bits reversed
+    return _reverse32(zlib.crc32(stream) ^ _MASK)
+
+
+def crc32_words_table(image: bytes | bytearray | memoryview | NDArray[np.uint8]) -> int:
+    """`crc32_words` by the position-table method (the reference implementation; slower)."""
+    data = _as_u8(image)
+    if data.ndim != 1 or data.size % 4 or data.size < 4:
+        raise ValueError(f"image must be a 1-d multiple of 4 bytes, got shape {data.shape}")
+    n = data.size - 4
+    if n == 0:
+        return _INIT
+    flat, offsets, init_term = _position_tables(n)
+    return int(np.bitwise_xor.reduce(flat[offsets + data[:n]])) ^ init_term
+
+
 def crc32_words(image: bytes | bytearray | memoryview | NDArray[np.uint8]) -> int:
     """CRC32 of a packed image: all u32 words but the last (which holds the CRC itself).
 
@@ -252,11 +284,9 @@ def crc32_words(image: bytes | bytearray | memoryview | NDArray[np.uint8]) -> in
     data = _as_u8(image)
     if data.ndim != 1 or data.size % 4 or data.size < 4:
         raise ValueError(f"image must be a 1-d multiple of 4 bytes, got shape {data.shape}")
-    n = data.size - 4
-    if n == 0:
+    if data.size == 4:
         return _INIT
-    flat, offsets, init_term = _position_tables(n)
-    return int(np.bitwise_xor.reduce(flat[offsets + data[:n]])) ^ init_term
+    return _crc_stream(np.ascontiguousarray(data[:-4]))
 
 
 def crc32_words_batch(images: NDArray[np.uint8]) -> NDArray[np.uint32]:
@@ -264,12 +294,10 @@ def crc32_words_batch(images: NDArray[np.uint8]) -> NDArray[np.uint32]:
     data = _as_u8(images)
     if data.ndim != 2 or data.shape[1] % 4 or data.shape[1] < 4:
         raise ValueError(f"images must be (K, multiple of 4 bytes), got shape {data.shape}")
-    n = data.shape[1] - 4
-    if n == 0:
+    if data.shape[1] == 4:
         return np.full(data.shape[0], _INIT, np.uint32)
-    flat, offsets, init_term = _position_tables(n)
-    out = np.bitwise_xor.reduce(flat[offsets + data[:, :n]], axis=1) ^ np.uint32(init_term)
-    return out.astype(np.uint32, copy=False)
+    body = np.ascontiguousarray(data[:, :-4])
+    return np.fromiter((_crc_stream(row) for row in body), np.uint32, count=data.shape[0])
 
 
 @overload

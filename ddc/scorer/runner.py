@@ -222,6 +222,10 @@ class TrialRunner:
         if not _wait(up, 120.0, poll=0.1):
             raise RuntimeError(f"sim worker / controller for {self.policy} did not come up")
 
+    def pids(self) -> list[int]:
+        """Process ids of the sim worker and the controller (none in process)."""
+        return [p.pid for p in self._procs]
+
     def _check_procs(self) -> None:
         for name, proc, log in zip(("sim worker", "controller"), self._procs, self._logs):
             if proc.poll() is not None:

@@ -10,6 +10,7 @@ from typing import Annotated, Any
 
 from ddc import verbs
 from ddc.scorer.config import DEFAULT_ENVS, DEFAULT_WORKERS
+from ddc.tools.bench.all import AllBenchCfg
 
 PROG = "ddc bench"
 DESCRIPTION = ("Speed figures printed as ratios against a baseline measured in the same run; never a pass/fail "
@@ -91,6 +92,7 @@ class MotionsBenchCfg:
 
 
 SUBCOMMANDS: dict[str, tuple[type, str]] = {
+    "all": (AllBenchCfg, "every figure of the scoring and control paths with its goal, vs raw mj_step"),
     "model": (ModelBenchCfg, "raw mj_step rate, dynamic-CoM, CRC, LowState encode/decode"),
     "loop": (LoopBenchCfg, "LowState→LowCmd latency over Zenoh; lockstep ticks/s for K envs"),
     "score": (ScoreBenchCfg, "wall time to score the test split vs its physics-only lower bound"),
@@ -108,6 +110,10 @@ def parse(argv: list[str]) -> tuple[str, Any]:
 @verbs.entry(PROG)
 def main(argv: list[str]) -> int:
     what, cfg = parse(argv)
+    if what == "all":
+        import ddc.tools.bench.all as all_
+
+        return all_.main(cfg)
     if what == "score":
         import ddc.tools.bench.score as score
 
