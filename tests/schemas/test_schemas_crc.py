@@ -136,6 +136,18 @@ def test_fast_crc_matches_reference_on_lowstate(st_: LowState) -> None:
     assert lowstate_crc(st_) == reference_crc(pack_lowstate(st_))
 
 
+def test_the_zlib_and_table_methods_agree_on_full_size_images() -> None:
+    from ddc.schemas.crc import crc32_words_table
+
+    rng = np.random.default_rng(7)
+    for size in (LOWCMD_IMAGE_SIZE, LOWSTATE_IMAGE_SIZE, 8):
+        images = rng.integers(0, 256, (6, size), dtype=np.uint8)
+        want = [crc32_words_table(row) for row in images]
+        assert [crc32_words(row) for row in images] == want
+        assert crc32_words_batch(images).tolist() == want
+    assert crc32_words(images[0]) == reference_crc(images[0].tobytes())
+
+
 def test_crc_input_forms_agree() -> None:
     image = pack_lowstate(LowState.zeros())
     as_array = np.frombuffer(image, np.uint8)
