@@ -66,6 +66,7 @@ import functools
 import hashlib
 import json
 import math
+import weakref
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -560,8 +561,9 @@ class BalanceController:
         self._poly = _sole_polygon(self.cfg.cop_margin)
         edge = self._poly[_next_vertex(len(self._poly))] - self._poly
         self._poly_normal = np.stack([-edge[:, 1], edge[:, 0]], axis=1) / np.linalg.norm(edge, axis=1)[:, None]
-        self._tables: OrderedDict[int, tuple[Reference, ReferenceTable]] = OrderedDict()
+        self._tables: OrderedDict[int, tuple[weakref.ref[Reference], ReferenceTable]] = OrderedDict()
         self._table_cache = table_cache
+        """Tables kept for references no longer alive elsewhere (those in use are always kept)."""
         self._gains = {st: self.cfg.gains(st) for st in ((True, True), (True, False), (False, True),
                                                            (False, False))}
         self._limit = self.cfg.effort_fraction * g1.EFFORT_LIMIT
@@ -608,18 +610,23 @@ class BalanceController:
 
     # -- the control law ------------------------------------------------------------------------
     def table(self, reference: Reference) -> ReferenceTable:
-        """The (cached) `ReferenceTable` of a clip."""
+        """The (cached) `ReferenceTable` of a clip.
+
+        The cache holds the table of every reference still alive (K envs on K clips never evict each
+        other, whatever K: an LRU of fixed size would recompute every table on every tick once K exceeds
+        it), and drops those of references gone."""
         key = id(reference)
         hit = self._tables.get(key)
-        if hit is not None and hit[0] is reference:
+        if hit is not None and hit[0]() is reference:
             self._tables.move_to_end(key)
             return hit[1]
         table = reference_table(reference, gravity=self.cfg.gravity, cop_margin=self.cfg.cop_margin,
                                 momentum_preview=self.cfg.momentum_preview,
                                 momentum_cap=self.cfg.momentum_preview_cap)
-        self._tables[key] = (reference, table)
-        while len(self._tables) > self._table_cache:
-            self._tables.popitem(last=False)
+        self._tables[key] = (weakref.ref(reference), table)
+        if len(self._tables) > self._table_cache:
+            for k in [k for k, (ref, _) in self._tables.items() if ref() is None]:
+                del self._tables[k]
         return table
 
     def compute(self, step: StepInput) -> tuple[MotorTargets, BalanceDiagnostics]:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -44,6 +45,8 @@ __all__ = ["Answer", "LockstepLoop", "RealtimeLoop", "control_status", "lockstep
 log = logging.getLogger("ddc.control")
 
 _FAULTS = ("stale_state", "tilt", "bad_action")
+REFERENCE_CACHE = 64
+"""Clips whose references a lockstep loop keeps resolved."""
 OPEN_ENDED_CLIPS = ("hold", "stand", "")
 """Clip ids of episodes without an end (the default stand held): a lockstep pair runs them until told."""
 
@@ -115,6 +118,7 @@ class LockstepLoop:
         """
         self._make_core = make_core
         self._resolve = resolve
+        self._refs: OrderedDict[str, Reference] = OrderedDict()
         self.core: ControllerCore | None = None
         self.sync: ControlSync[LowStateBatch, Episode] = ControlSync()
         self.sim_time = 0.0
@@ -148,6 +152,17 @@ class LockstepLoop:
             return None
         return self._answer(batch)
 
+    def reference(self, clip_id: str) -> Reference:
+        """The reference of a clip, resolved once for the last `REFERENCE_CACHE` clips: the envs and the
+        episodes (seeds) of one clip share one object, and so the per-clip tables policies derive from it."""
+        ref = self._refs.get(clip_id)
+        if ref is None:
+            ref = self._refs[clip_id] = self._resolve(clip_id)
+            while len(self._refs) > REFERENCE_CACHE:
+                self._refs.popitem(last=False)
+        self._refs.move_to_end(clip_id)
+        return ref
+
     def over(self, batch: LowStateBatch) -> bool:
         """Whether every env of ``batch`` is past the end of its episode (the batch is then not answered)."""
         ticks = batch.reserve[:, LOCKSTEP_TICK_WORD]
@@ -161,7 +176,7 @@ class LockstepLoop:
         core = self.core
         assert core is not None
         due = self.sync.take(batch.reserve[:, LOCKSTEP_EPOCH_WORD])
-        refs = [(env, ep, self._resolve(ep.clip_id)) for env, ep in due]
+        refs = [(env, ep, self.reference(ep.clip_id)) for env, ep in due]
         for env, ep, ref in refs:
             self.ends[env] = None if ep.clip_id in OPEN_ENDED_CLIPS else max(1, ref.num_frames - ep.start_frame)
         if self.over(batch):
