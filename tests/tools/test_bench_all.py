@@ -4,6 +4,7 @@ motion set built for the run), checking that every row is there and every figure
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 import sys
 
@@ -36,7 +37,7 @@ def test_bench_all_quick_prints_every_row_with_finite_values() -> None:
     assert len(body) == len(ROWS), "\n".join(table)
     for name, line in zip(ROWS, body):
         assert name in line, (name, line)
-        cells = [c for c in line.split("  ") if c.strip()]
+        cells = re.split(r"\s{2,}", line.strip())
         now = float(cells[1].split()[0].replace(",", ""))
         assert math.isfinite(now) and now >= 0.0, line
         assert cells[2].startswith(("≤", "≥", "—")), line
