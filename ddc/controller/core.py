@@ -31,8 +31,8 @@ from ddc.controller.safety import Mode, MotorTargets, SafetyCfg, SafetyMachine
 from ddc.motions.reference import Reference
 from ddc.robot import g1
 from ddc.schemas import crc
-from ddc.schemas.build import lowcmd_from_targets
-from ddc.schemas.messages import LowCmd, LowState
+from ddc.schemas.build import lowcmd_batch_from_targets, lowcmd_from_targets
+from ddc.schemas.messages import LowCmd, LowCmdBatch, LowState, LowStateBatch
 
 
 @dataclass
@@ -123,9 +123,34 @@ class ControllerCore:
         if reason is not None:
             setattr(self.drops, reason, getattr(self.drops, reason) + 1)
             return False
+        self._take(now, env, proprio_of(st), int(st.mode_machine), age)
+        return True
+
+    def on_lowstate_batch(self, now: float, batch: LowStateBatch, crc_good: npt.NDArray[np.bool_]) -> None:
+        """Take the K LowStates of a lockstep batch at once (env i from row i; ``crc_good``: the batch's
+        per-env CRC verdicts): the checks of `validate_lowstate` and the float64 conversion for the whole
+        batch, no per-env message objects."""
+        n = g1.NUM_DOF
+        finite = (np.isfinite(batch.q).all(axis=1) & np.isfinite(batch.dq).all(axis=1)
+                  & np.isfinite(batch.imu_gyroscope).all(axis=1) & np.isfinite(batch.imu_quaternion).all(axis=1))
+        q = batch.q[:, :n].astype(np.float64)
+        dq = batch.dq[:, :n].astype(np.float64)
+        gyro = batch.imu_gyroscope.astype(np.float64)
+        quat = batch.imu_quaternion.astype(np.float64)
+        machines = batch.mode_machine.tolist()
+        for i in range(batch.k):
+            if not crc_good[i]:
+                self.drops.crc += 1
+            elif not finite[i]:
+                self.drops.non_finite += 1
+            elif abs(float(np.linalg.norm(batch.imu_quaternion[i])) - 1.0) > 1e-3:
+                self.drops.bad_quaternion += 1
+            else:
+                self._take(now, i, Proprio(q=q[i], dq=dq[i], gyro=gyro[i], quat=quat[i]), machines[i], 0.0)
+
+    def _take(self, now: float, env: int, proprio: Proprio, mode_machine: int, age: float) -> None:
         slot = self.slots[env]
-        slot.mode_machine = int(st.mode_machine)
-        proprio = proprio_of(st)
+        slot.mode_machine = mode_machine
         if slot.guard is not None:
             last = slot.safety.last_state_time
             gap = last is not None and now - last > self.safety_cfg.stale_periods * self.safety_cfg.control_period
@@ -133,7 +158,6 @@ class ControllerCore:
             proprio = dataclasses.replace(proprio, q=q, dq=dq)
         slot.proprio = proprio
         slot.safety.on_state(now, proprio.q, proprio.quat, age=age)
-        return True
 
     def start_episode(self, now: float, env: int, reference: Reference, *, start_frame: int = 0,
                       episode_id: str = "", skip_ramp: bool = True, seed: int = 0) -> None:
@@ -219,6 +243,35 @@ class ControllerCore:
         50 Hz policy steps) while the safety machine still decides the mode. ``stamps`` (per env, 4 reserve
         words) are echoed in the commands' reserve words (lockstep ticks,
         or the realtime state tick for latency measurement)."""
+        out: list[LowCmd | None] = []
+        for i, t in enumerate(self._step_targets(now, run_policy)):
+            slot = self.slots[i]
+            if t is None or slot.mode_machine is None:
+                out.append(None)
+                continue
+            out.append(lowcmd_from_targets(t.q, t.dq, t.kp, t.kd, t.tau, mode_machine=slot.mode_machine,
+                                           enable=t.enable, reserve=None if stamps is None else stamps[i],
+                                           with_crc=with_crc))
+            self.commands_sent += 1
+        return out
+
+    def step_batch(self, now: float, stamps: npt.NDArray[np.uint32]) -> LowCmdBatch | None:
+        """`step` for a lockstep batch: the K commands as one `LowCmdBatch` (CRCs set, ``stamps`` (K, 4)
+        echoed), built from the K targets at once — the same bytes as `step`'s K commands stacked; None
+        when some env may not be sent a command."""
+        targets = self._step_targets(now, True)
+        machines = [slot.mode_machine for slot in self.slots]
+        if any(t is None for t in targets) or any(m is None for m in machines):
+            return None
+        ts = [t for t in targets if t is not None]
+        self.commands_sent += len(ts)
+        return lowcmd_batch_from_targets(
+            np.stack([t.q for t in ts]), np.stack([t.dq for t in ts]), np.stack([t.kp for t in ts]),
+            np.stack([t.kd for t in ts]), np.stack([t.tau for t in ts]), mode_machine=machines,
+            enable=[t.enable for t in ts], reserve=stamps)
+
+    def _step_targets(self, now: float, run_policy: bool) -> list[MotorTargets | None]:
+        """The policy step (if due) and, per env, the motor targets to send now (None: nothing)."""
         modes = [slot.safety.tick(now) for slot in self.slots]
         active = [i for i, m in enumerate(modes) if m is Mode.POLICY and self.slots[i].proprio is not None]
         if not run_policy:
@@ -252,19 +305,13 @@ class ControllerCore:
                 elif slot.safety.mode is not Mode.DAMPING:
                     slot.safety.on_action(now, np.array([np.nan]))
                 slot.frame += 1
-        out: list[LowCmd | None] = []
+        out: list[MotorTargets | None] = []
         for i, slot in enumerate(self.slots):
             t = slot.safety.targets(now, policy_targets.get(i))
-            if t is None or slot.mode_machine is None:
-                out.append(None)
-                continue
-            if slot.guard is not None:
+            if t is not None and slot.guard is not None and slot.mode_machine is not None:
                 measured = None if slot.proprio is None else slot.proprio.q
                 t = dataclasses.replace(t, q=slot.guard.target(t.q, slot.safety.mode.value, measured))
-            out.append(lowcmd_from_targets(t.q, t.dq, t.kp, t.kd, t.tau, mode_machine=slot.mode_machine,
-                                           enable=t.enable, reserve=None if stamps is None else stamps[i],
-                                           with_crc=with_crc))
-            self.commands_sent += 1
+            out.append(t)
         return out
 
     def modes(self) -> list[str]:

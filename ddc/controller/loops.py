@@ -182,24 +182,17 @@ class LockstepLoop:
         if self.over(batch):
             self.finished += 1
             return None
-        states = batch.unbatch()
         now = self.sim_time
-        crc_good = crc.crc_ok(batch)  # one vectorized CRC for the K states
-        for i, st in enumerate(states):
-            if crc_good[i]:
-                core.on_lowstate(now, st, env=i, crc_checked=True)
-            else:
-                core.drops.crc += 1
+        core.on_lowstate_batch(now, batch, crc.crc_ok(batch))  # one vectorized CRC and check for the K states
         for env, ep, ref in refs:
             core.start_episode(now, env, ref, start_frame=ep.start_frame,
                                episode_id=ep.episode_id, skip_ramp=True, seed=int(ep.seed))
         c0 = time.perf_counter()
-        cmds = core.step(now, stamps=[np.asarray(st.reserve, np.uint32) for st in states], with_crc=False)
+        cmds = core.step_batch(now, batch.reserve)
         self.compute_us.append((time.perf_counter() - c0) * 1e6)
         self.sim_time += core.safety_cfg.control_period
         self.answered += 1
-        out = [c for c in cmds if c is not None]
-        return Answer(now=now, cmds=crc.with_crc(LowCmdBatch.from_messages(out)) if len(out) == len(cmds) else None)
+        return Answer(now=now, cmds=cmds)
 
 
 @dataclass

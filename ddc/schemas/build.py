@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import numpy.typing as npt
 
 from ddc.schemas import crc
-from ddc.schemas.messages import NUM_DOF, NUM_MOTORS, LowCmd
+from ddc.schemas.messages import NUM_DOF, NUM_MOTORS, LowCmd, LowCmdBatch
 
 
 def lowcmd_from_targets(q: npt.ArrayLike, dq: npt.ArrayLike, kp: npt.ArrayLike, kd: npt.ArrayLike,
@@ -26,6 +28,33 @@ def lowcmd_from_targets(q: npt.ArrayLike, dq: npt.ArrayLike, kp: npt.ArrayLike, 
         reserve=np.zeros(4, np.uint32) if reserve is None else np.asarray(reserve, np.uint32).copy(), crc=0,
     )
     return crc.with_crc(msg) if with_crc else msg
+
+
+def lowcmd_batch_from_targets(q: npt.ArrayLike, dq: npt.ArrayLike, kp: npt.ArrayLike, kd: npt.ArrayLike,
+                              tau: npt.ArrayLike, *, mode_machine: Sequence[int] | npt.ArrayLike,
+                              enable: Sequence[bool] | npt.ArrayLike, reserve: npt.ArrayLike) -> LowCmdBatch:
+    """A `LowCmdBatch` (CRCs set) from (K, 29) targets, per-env ``mode_machine`` / ``enable`` and (K, 4)
+    ``reserve`` words: the same bytes as K `lowcmd_from_targets` commands stacked, built at once."""
+    qs = [np.asarray(a, dtype=np.float64) for a in (q, dq, kp, kd, tau)]
+    k = qs[0].shape[0]
+
+    def slots(values: npt.NDArray[np.float64]) -> npt.NDArray[np.float32]:
+        if values.shape != (k, NUM_DOF):
+            raise ValueError(f"targets must be (K, {NUM_DOF}) = ({k}, {NUM_DOF}), got {values.shape}")
+        out = np.zeros((k, NUM_MOTORS), np.float32)
+        out[:, :NUM_DOF] = values
+        return out
+
+    q_, dq_, kp_, kd_, tau_ = (slots(a) for a in qs)
+    mode = np.zeros((k, NUM_MOTORS), np.uint8)
+    mode[:, :NUM_DOF] = np.asarray(enable, dtype=bool).reshape(k, 1)
+    words = np.array(reserve, dtype=np.uint32).reshape(k, 4)
+    msg = LowCmdBatch.make_unchecked(
+        mode_pr=np.zeros(k, np.uint8), mode_machine=np.asarray(mode_machine, dtype=np.int64).astype(np.uint8),
+        mode=mode, q=q_, dq=dq_, tau=tau_, kp=kp_, kd=kd_, motor_reserve=np.zeros((k, NUM_MOTORS), np.uint32),
+        reserve=words, crc=np.zeros(k, np.uint32),
+    )
+    return crc.with_crc(msg)
 
 
 LOCKSTEP_TICK_WORD = 0

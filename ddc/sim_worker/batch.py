@@ -96,12 +96,25 @@ class SimBatch:
         if verdict is Verdict.STALE:
             self.stale += 1
             return verdict
+        # the robot's checks for the K commands at once (the order `SimEnv.check_lowcmd` takes them: CRC,
+        # mode_machine, finite values), then each valid command through its env's motor model
+        n = g1.NUM_DOF
         crc_good = crc.crc_ok(cmds)  # one vectorized CRC for the K commands
-        for env, cmd, good in zip(self.envs, cmds.unbatch(), crc_good):
-            if not good:
+        machine_ok = cmds.mode_machine == self.cfg.mode_machine
+        targets = np.stack([cmds.q[:, :n], cmds.dq[:, :n], cmds.kp[:, :n], cmds.kd[:, :n], cmds.tau[:, :n]],
+                           axis=1).astype(np.float64)  # (K, 5, 29)
+        finite = np.isfinite(targets).all(axis=(1, 2))
+        enabled = cmds.mode[:, :n] == 1
+        for i, env in enumerate(self.envs):
+            if not crc_good[i]:
                 env.drops.crc += 1
-            elif env.check_lowcmd(cmd, crc_checked=True):
-                env.apply_lowcmd(cmd, checked=True)
+            elif not machine_ok[i]:
+                env.drops.mode_machine += 1
+            elif not finite[i]:
+                env.drops.malformed += 1
+            else:
+                q, dq, kp, kd, tau = targets[i]
+                env.apply_targets(q, dq, kp, kd, tau, enabled=enabled[i])
         self._physics()
         return verdict
 

@@ -73,3 +73,43 @@ def test_repeat_between_policy_steps_does_not_run_the_policy() -> None:
         core.on_lowstate(0.002 * i, env.lowstate())
         assert core.step(0.002 * i, run_policy=False)[0] is not None
     assert core.policy_steps == n
+
+
+def test_the_batched_lockstep_path_gives_the_same_bytes_and_drops() -> None:
+    """`on_lowstate_batch` + `step_batch` (the lockstep loop's path) against `on_lowstate` + `step` per env,
+    stacked: the same command bytes, the same drops, bad envs included."""
+    from ddc.schemas import codec
+    from ddc.schemas.messages import LowCmdBatch, LowStateBatch
+
+    envs = [SimEnv() for _ in range(4)]
+    for i, e in enumerate(envs):
+        e.data.qpos[7 + i] += 0.1 * (i + 1)  # distinct states
+    states = [crc.with_crc(e.lowstate().replace_unchecked(mode_machine=5 + i)) for i, e in enumerate(envs)]
+    q = np.array(states[2].q)
+    q[0] = np.inf
+    states[2] = crc.with_crc(states[2].replace_unchecked(q=q))  # env 2: non-finite
+    states[3] = crc.with_crc(states[3].replace_unchecked(imu_quaternion=np.array([0.9, 0, 0, 0], np.float32)))
+    batch = LowStateBatch.from_messages(states)
+    stamps = np.stack([lockstep_stamp(7, i) for i in range(4)])
+    ref = Reference.hold(frames=20)
+    one, many = (ControllerCore(policy=PlaybackPolicy(), num_envs=4, reference=ref) for _ in range(2))
+    for t in range(3):
+        for i, st in enumerate(states):
+            one.on_lowstate(0.02 * t, st, env=i)
+        many.on_lowstate_batch(0.02 * t, batch, crc.crc_ok(batch))
+        assert many.step_batch(0.02 * t, stamps) is None  # envs 2 and 3 never had a valid state
+        one.step(0.02 * t)
+    assert vars(one.drops) == vars(many.drops) == {"undecodable": 0, "crc": 0, "non_finite": 3, "bad_quaternion": 3}
+    good = LowStateBatch.from_messages(states[:2])
+    two_a, two_b = (ControllerCore(policy=PlaybackPolicy(), num_envs=2, reference=ref,
+                                   safety_cfg=SafetyCfg(ramp_time=0.04)) for _ in range(2))
+    for t in range(5):  # through the ramp into the policy
+        for i, st in enumerate(states[:2]):
+            two_a.on_lowstate(0.02 * t, st, env=i)
+        cmds = two_a.step(0.02 * t, stamps=list(stamps[:2]), with_crc=False)
+        want = crc.with_crc(LowCmdBatch.from_messages([c for c in cmds if c is not None]))
+        two_b.on_lowstate_batch(0.02 * t, good, crc.crc_ok(good))
+        got = two_b.step_batch(0.02 * t, stamps[:2])
+        assert got is not None and codec.encode(got) == codec.encode(want)
+    assert two_b.modes() == two_a.modes() and two_b.commands_sent == two_a.commands_sent == 10
+    assert list(got.mode_machine) == [5, 6]

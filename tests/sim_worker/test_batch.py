@@ -131,3 +131,23 @@ def test_bad_arguments() -> None:
         SimBatch(num_envs=1, threads=0)
     with pytest.raises(ValueError, match="env 3"):
         SimBatch(num_envs=2).reset(3)
+
+
+def test_each_refusal_is_counted_in_its_env_and_the_others_apply() -> None:
+    sims = start(4)
+    batch = answer(sims, 0)
+    machine = batch.mode_machine.copy()
+    machine[1] = 3  # env 1: another robot's mode_machine
+    q = batch.q.copy()
+    q[2, 5] = np.nan  # env 2: a NaN target
+    batch = crc.with_crc(batch.replace_unchecked(mode_machine=machine, q=q))
+    crcs = batch.crc.copy()
+    crcs[3] ^= 4  # env 3: a bad CRC
+    assert sims.step(batch.replace_unchecked(crc=crcs)) is Verdict.APPLY
+    drops = [(e.drops.crc, e.drops.mode_machine, e.drops.malformed) for e in sims.envs]
+    assert drops == [(0, 0, 0), (0, 1, 0), (0, 0, 1), (1, 0, 0)]
+    assert [e.commands_applied for e in sims.envs] == [1, 0, 0, 0]
+    ref = start(1)
+    ref.envs[0].apply_lowcmd(batch.unbatch()[0])
+    ref.envs[0].step(ref.cfg.decimation)
+    np.testing.assert_array_equal(ref.envs[0].data.qpos, sims.envs[0].data.qpos)  # env 0 as a single env
