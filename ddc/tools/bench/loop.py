@@ -116,7 +116,8 @@ def lockstep_rate(session: Any, endpoint: str, k: int, ticks: int) -> float:
                 count[2] = time.perf_counter()
 
         node.subscribe("truth_batch", on_truth)
-        ok = _wait(lambda: {"sim", "control"} <= {r for r, i in list_alive(session, timeout_s=0.5) if i == robot})
+        ok = _wait(lambda: {"sim", "control"} <= {r for r, i in list_alive(session, timeout_s=0.5) if i == robot},
+                   timeout=180.0)  # role start-up on a loaded machine
         if not ok:
             raise RuntimeError("lockstep worker/controller did not come up")
         qpos = plant.stand_qpos()
