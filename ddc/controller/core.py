@@ -131,8 +131,9 @@ class ControllerCore:
         per-env CRC verdicts): the checks of `validate_lowstate` and the float64 conversion for the whole
         batch, no per-env message objects."""
         n = g1.NUM_DOF
-        finite = (np.isfinite(batch.q).all(axis=1) & np.isfinite(batch.dq).all(axis=1)
-                  & np.isfinite(batch.imu_gyroscope).all(axis=1) & np.isfinite(batch.imu_quaternion).all(axis=1))
+        finite = np.asarray(np.isfinite(batch.q).all(axis=1) & np.isfinite(batch.dq).all(axis=1)
+                            & np.isfinite(batch.imu_gyroscope).all(axis=1)
+                            & np.isfinite(batch.imu_quaternion).all(axis=1))
         q = batch.q[:, :n].astype(np.float64)
         dq = batch.dq[:, :n].astype(np.float64)
         gyro = batch.imu_gyroscope.astype(np.float64)
@@ -260,10 +261,10 @@ class ControllerCore:
         echoed), built from the K targets at once — the same bytes as `step`'s K commands stacked; None
         when some env may not be sent a command."""
         targets = self._step_targets(now, True)
-        machines = [slot.mode_machine for slot in self.slots]
-        if any(t is None for t in targets) or any(m is None for m in machines):
-            return None
         ts = [t for t in targets if t is not None]
+        machines = [slot.mode_machine for slot in self.slots if slot.mode_machine is not None]
+        if len(ts) < len(targets) or len(machines) < len(targets):
+            return None
         self.commands_sent += len(ts)
         return lowcmd_batch_from_targets(
             np.stack([t.q for t in ts]), np.stack([t.dq for t in ts]), np.stack([t.kp for t in ts]),

@@ -103,7 +103,7 @@ class SimBatch:
         machine_ok = cmds.mode_machine == self.cfg.mode_machine
         targets = np.stack([cmds.q[:, :n], cmds.dq[:, :n], cmds.kp[:, :n], cmds.kd[:, :n], cmds.tau[:, :n]],
                            axis=1).astype(np.float64)  # (K, 5, 29)
-        finite = np.isfinite(targets).all(axis=(1, 2))
+        finite = np.asarray(np.isfinite(targets).all(axis=(1, 2)))
         enabled = cmds.mode[:, :n] == 1
         for i, env in enumerate(self.envs):
             if not crc_good[i]:
