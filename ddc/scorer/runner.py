@@ -98,6 +98,11 @@ class _Collect:
         with self.lock:
             return all(len(self.truths[e]) >= self.frames[e] for e in self.want)
 
+    def finished_envs(self) -> list[int]:
+        """The envs that have every tick of their episode."""
+        with self.lock:
+            return [e for e in self.want if len(self.truths[e]) >= self.frames[e]]
+
 
 def episode_message(ep: ClipEpisode, *, env: int, seed: int, episode_id: str) -> Episode:
     """The `Episode` message that starts clip ``ep`` from its first frame in env ``env``."""
@@ -271,14 +276,28 @@ class TrialRunner:
             self._clips[clip_id] = episode_data(clip_id, self.motions_dir)
         return self._clips[clip_id]
 
-    def run(self, jobs: Sequence[tuple[str, int]]) -> list[Trial]:
-        """Play the (clip_id, seed) jobs, up to K at a time; one `Trial` per job, in order."""
+    def run(self, jobs: Sequence[tuple[str, int]],
+            on_trial: Callable[[int, Trial], None] | None = None) -> list[Trial]:
+        """Play the (clip_id, seed) jobs, up to K at a time; one `Trial` per job, in order. ``on_trial(i,
+        trial)`` is called for each job as soon as its trial is complete (an env whose clip is shorter than
+        its batch's longest finishes first)."""
         out: list[Trial] = []
         for i in range(0, len(jobs), self.num_envs):
-            out += self._run_batch(jobs[i : i + self.num_envs])
+            def batch_trial(j: int, trial: Trial, base: int = i) -> None:
+                if on_trial is not None:
+                    on_trial(base + j, trial)
+
+            out += self._run_batch(jobs[i : i + self.num_envs], batch_trial)
         return out
 
-    def _run_batch(self, jobs: Sequence[tuple[str, int]]) -> list[Trial]:
+    def _trial(self, env: int, job: tuple[str, int], ep: ClipEpisode) -> Trial:
+        truths = [self._collect.truths[env][t] for t in range(ep.num_frames)]
+        return Trial.from_truths(truths, ep.ref_keypoint_pos, support_side=ep.support_side, ss_window=ep.ss_window,
+                                 nominal_base_height=nominal_base_height(), clip_id=job[0], seed=int(job[1]),
+                                 policy=self.policy)
+
+    def _run_batch(self, jobs: Sequence[tuple[str, int]],
+                   on_trial: Callable[[int, Trial], None] | None = None) -> list[Trial]:
         assert (self._node is not None or self._local is not None) and 0 < len(jobs) <= self.num_envs
         padded = list(jobs) + [jobs[-1]] * (self.num_envs - len(jobs))  # every env gets an episode
         eps = [self.episode(c) for c, _ in padded]
@@ -292,6 +311,15 @@ class TrialRunner:
                 c.truths[env] = {}
         msgs = [episode_message(ep, env=env, seed=seed, episode_id=c.want[env])
                 for env, ((_, seed), ep) in enumerate(zip(padded, eps))]
+        trials: dict[int, Trial] = {}
+
+        def emit_finished() -> None:  # each trial as soon as its env has every tick
+            for env in c.finished_envs():
+                if env < len(jobs) and env not in trials:
+                    trials[env] = self._trial(env, jobs[env], eps[env])
+                    if on_trial is not None:
+                        on_trial(env, trials[env])
+
         if self._local is not None:
             self._local.play(msgs, c, c.done)
         else:
@@ -300,18 +328,13 @@ class TrialRunner:
 
             def finished() -> bool:
                 self._check_procs()
+                emit_finished()
                 return c.done()
 
             if not _wait(finished, self.timeout_s, poll=0.02):
                 raise RuntimeError(f"trials {list(jobs)} did not finish within {self.timeout_s:.0f} s")
-        height = nominal_base_height()
-        trials = []
-        for env, ((clip_id, seed), ep) in enumerate(zip(jobs, eps)):
-            truths = [c.truths[env][t] for t in range(ep.num_frames)]
-            trials.append(Trial.from_truths(truths, ep.ref_keypoint_pos, support_side=ep.support_side,
-                                            ss_window=ep.ss_window, nominal_base_height=height, clip_id=clip_id,
-                                            seed=int(seed), policy=self.policy))
-        return trials
+        emit_finished()
+        return [trials[env] for env in range(len(jobs))]
 
 
 def policy_hash(policy: str) -> str:
@@ -343,7 +366,11 @@ class TrialExecutor:
             self.runners[key] = r
         return self.runners[key]
 
-    def __call__(self, jobs: Sequence[Any]) -> list[dict[str, Any]]:
+    streams_results = True
+    """The scoring worker may pass ``on_result``: each trial's result goes out as soon as it is scored."""
+
+    def __call__(self, jobs: Sequence[Any],
+                 on_result: Callable[[int, dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
         from ddc.scorer.metrics import score_trial
         from ddc.scorer.report import json_safe
 
@@ -354,11 +381,15 @@ class TrialExecutor:
             groups.setdefault((job.policy, job.protocol, noise), []).append(i)
         for (policy, protocol, noise), idx in groups.items():
             runner = self.runner(policy, protocol, noise)
-            trials = runner.run([(jobs[i].clip_id, int(jobs[i].seed)) for i in idx])
-            for i, trial in zip(idx, trials):
+
+            def scored(j: int, trial: Trial, idx: list[int] = idx, runner: TrialRunner = runner) -> None:
                 ep = runner.episode(trial.clip_id)
-                out[i] = {"metrics": json_safe(score_trial(trial).to_dict()), "clip_class": ep.clip_class,
-                          "support_side": ep.support_side}
+                out[idx[j]] = {"metrics": json_safe(score_trial(trial).to_dict()), "clip_class": ep.clip_class,
+                               "support_side": ep.support_side}
+                if on_result is not None:
+                    on_result(idx[j], out[idx[j]])
+
+            runner.run([(jobs[i].clip_id, int(jobs[i].seed)) for i in idx], on_trial=scored)
         return [out[i] for i in range(len(jobs))]
 
     def close(self) -> None:

@@ -484,3 +484,46 @@ def test_run_worker_closes_its_executor(zenoh_net: Any) -> None:
     summary = run_worker(WorkerCfg(executor="unused:unused", wait_coordinator_s=0.2, heartbeat_s=0.1),
                          zenoh_net(), executor=executor)
     assert summary.exit_reason == "no coordinator" and executor.closed
+
+
+class _Streaming:
+    """A batch executor that reports job 0 first and finishes the batch only once the coordinator has
+    stored that result: it can only finish if a streamed result goes out before the batch returns."""
+
+    streams_results = True
+
+    def __init__(self) -> None:
+        self.stored_first = threading.Event()
+        self.calls: list[int] = []
+
+    def __call__(self, jobs: list[ScoreJob], on_result: Any = None) -> list[dict[str, Any]]:
+        self.calls.append(len(jobs))
+        values = [{"clip": j.clip_id, "value": 3} for j in jobs]
+        on_result(0, values[0])
+        on_result(0, values[0])  # a repeat is ignored
+        assert self.stored_first.wait(30), "the streamed result never reached the coordinator"
+        return values
+
+
+def test_a_streaming_batch_executor_publishes_each_result_as_it_is_done(zenoh_net: Any,
+                                                                         tmp_path: pathlib.Path) -> None:
+    jobs = _jobs(3)
+    store = ResultStore(tmp_path)
+    ex = _Streaming()
+    worker = ScoringWorker(zenoh_net(), ex, worker_id="stream", capacity=3, batch=True, batch_wait_s=0.3,
+                           heartbeat_s=0.2)
+    threads, done = _serve([worker])
+
+    def progress(p: ScoreProgress) -> None:
+        if p.done >= 1:
+            ex.stored_first.set()
+
+    coord = Coordinator(zenoh_net(), jobs, store, lease_s=5, heartbeat_timeout_s=3, progress=progress,
+                        stop_workers=True, coordinator_id="co-stream")
+    summary = coord.run(timeout=60)
+    for t in threads:
+        t.join(30)
+    assert summary.complete and summary.stored == 3 and summary.duplicates_ignored == 0
+    assert ex.calls == [3] and done["stream"].completed == 3  # one batch; job 0 counted once
+    for job in jobs:
+        assert store.get(ResultKey.of(job)) == {"protocol": "clean", "result": {"clip": job.clip_id, "value": 3}}

@@ -337,56 +337,52 @@ class ScoringWorker:
         ).start()
 
     def _execute(self, jobs: list[ScoreJob]) -> None:
-        """Worker thread: run the executor, turn the outcome into results, hand them to the main loop."""
+        """Worker thread: run the executor, turn the outcome into results, hand them to the main loop.
+
+        A batch executor with ``streams_results = True`` is called as ``executor(jobs, on_result=f)`` and may
+        call ``f(i, value)`` as soon as job ``i`` is done: that result is published at once (the sweep's
+        progress advances per finished trial, not per batch) and not again when the batch returns."""
         t0 = time.perf_counter()
+        sent: set[int] = set()
+        lock = threading.Lock()
+
+        def result(job: ScoreJob, value: Any) -> ScoreResult:
+            elapsed = time.perf_counter() - t0
+            try:
+                if isinstance(value, BaseException):  # a batch executor failing just this job
+                    raise value
+                return ScoreResult.for_job(job, worker_id=self.worker_id, ok=True, result_json=_result_json(value),
+                                           elapsed_s=elapsed, time=time.time())
+            except Exception as exc:
+                return ScoreResult.for_job(job, worker_id=self.worker_id, ok=False, error=_one_line(exc),
+                                           elapsed_s=elapsed, time=time.time())
+
+        def on_result(i: int, value: Any) -> None:
+            with lock:
+                if not 0 <= i < len(jobs) or i in sent:
+                    return
+                sent.add(i)
+            self._inbox.put(("done", [(jobs[i], result(jobs[i], value))]))
+
         out: list[tuple[ScoreJob, ScoreResult]] = []
         try:
             if self.batch:
-                values = list(self.executor(list(jobs)))
+                if getattr(self.executor, "streams_results", False):
+                    values = list(self.executor(list(jobs), on_result=on_result))
+                else:
+                    values = list(self.executor(list(jobs)))
                 if len(values) != len(jobs):
                     raise ValueError(f"batch executor returned {len(values)} results for {len(jobs)} jobs")
             else:
                 values = [self.executor(jobs[0])]
-            elapsed = time.perf_counter() - t0
-            for job, value in zip(jobs, values):
-                try:
-                    if isinstance(value, BaseException):  # a batch executor failing just this job
-                        raise value
-                    res = ScoreResult.for_job(
-                        job,
-                        worker_id=self.worker_id,
-                        ok=True,
-                        result_json=_result_json(value),
-                        elapsed_s=elapsed,
-                        time=time.time(),
-                    )
-                except Exception as exc:
-                    res = ScoreResult.for_job(
-                        job,
-                        worker_id=self.worker_id,
-                        ok=False,
-                        error=_one_line(exc),
-                        elapsed_s=elapsed,
-                        time=time.time(),
-                    )
-                out.append((job, res))
+            with lock:
+                out = [(job, result(job, value)) for i, (job, value) in enumerate(zip(jobs, values)) if i not in sent]
+                sent.update(range(len(jobs)))
         except Exception as exc:
             log.exception("executor failed on %s", ", ".join(j.job_id for j in jobs))
-            elapsed = time.perf_counter() - t0
-            out = [
-                (
-                    job,
-                    ScoreResult.for_job(
-                        job,
-                        worker_id=self.worker_id,
-                        ok=False,
-                        error=_one_line(exc),
-                        elapsed_s=elapsed,
-                        time=time.time(),
-                    ),
-                )
-                for job in jobs
-            ]
+            with lock:
+                out = [(job, result(job, exc)) for i, job in enumerate(jobs) if i not in sent]
+                sent.update(range(len(jobs)))
         self._inbox.put(("done", out))
 
     # -- publishing ------------------------------------------------------------------------------
