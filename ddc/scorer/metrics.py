@@ -62,6 +62,7 @@ __all__ = [
     "com_margin",
     "contact_threshold",
     "fall_mask",
+    "fallen",
     "first_fall_tick",
     "foot_contact",
     "hop_count",
@@ -78,6 +79,7 @@ __all__ = [
     "support_polygons_3d",
     "support_polygons_xy",
     "support_slip",
+    "tilt_of",
     "time_to_boundary",
     "time_to_boundary_series",
     "time_to_fall",
@@ -161,10 +163,16 @@ def foot_contact(trial: Trial, cfg: MetricCfg = DEFAULT_CFG) -> BoolArray:
     return trial.foot_force_z > contact_threshold(trial, cfg)
 
 
+def tilt_of(base_quat: npt.ArrayLike) -> Array:
+    """(...,) tilt of (..., 4) pelvis orientations (w, x, y, z): the angle between the pelvis z axis and
+    the world vertical, rad."""
+    R = quat_wxyz_to_matrix(np.asarray(base_quat, dtype=np.float64))
+    return np.arccos(np.clip(R[..., 2, 2], -1.0, 1.0))
+
+
 def base_tilt(trial: Trial) -> Array:
     """(T,) base tilt: the angle between the pelvis z axis and the world vertical, rad."""
-    R = quat_wxyz_to_matrix(trial.base_quat)
-    return np.arccos(np.clip(R[:, 2, 2], -1.0, 1.0))
+    return tilt_of(trial.base_quat)
 
 
 FALL_RULE = "reference-pelvis"
@@ -192,8 +200,16 @@ def fall_mask(trial: Trial, cfg: MetricCfg = DEFAULT_CFG) -> BoolArray:
     whereas against the reference that squat falls only below ≈ 0.20 m — the robot has collapsed
     (docs/metrics.md §4). Base height = pelvis z in the world, floor at z = 0.
     """
-    low = trial.base_pos[:, 2] < cfg.fall_height_fraction * reference_pelvis_height(trial)
-    return low | (base_tilt(trial) > cfg.fall_tilt_rad)
+    return fallen(trial.base_pos[:, 2], trial.base_quat, reference_pelvis_height(trial), cfg)
+
+
+def fallen(base_height: npt.ArrayLike, base_quat: npt.ArrayLike, ref_pelvis_height: npt.ArrayLike,
+           cfg: MetricCfg = DEFAULT_CFG) -> BoolArray:
+    """(...,) the fall rule of `fall_mask` on arrays: the pelvis below ``fall_height_fraction`` × the
+    reference pelvis height, or tilted more than ``fall_tilt_rad`` (what a live view or the demo checks
+    tick by tick, before a whole trial exists)."""
+    low = np.asarray(base_height, dtype=np.float64) < cfg.fall_height_fraction * np.asarray(ref_pelvis_height)
+    return np.asarray(low | (tilt_of(base_quat) > cfg.fall_tilt_rad))
 
 
 def first_fall_tick(trial: Trial, cfg: MetricCfg = DEFAULT_CFG) -> int | None:

@@ -23,7 +23,7 @@ def test_demo_writes_a_recording_with_the_expected_entities(tmp_path: pathlib.Pa
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     summary = (out / "summary.txt").read_text()
-    assert "real-time factor" in summary and "modes wait → ramp → hold → policy" in summary
+    assert "real-time factor" in summary and "hold → policy" in summary
     rec = rv.read_rrd(out / "demo.rrd")
     entities = rec.entities()
     for expected in ("world/robot/pelvis", "world/robot/left_ankle_roll_link", "world/com", "world/capture_point",
@@ -34,3 +34,38 @@ def test_demo_writes_a_recording_with_the_expected_entities(tmp_path: pathlib.Pa
     assert len(com_z) > 50  # over a second of truth at 50 Hz (the viewer starts last, after loading meshes)
     assert np.all((com_z > 0.4) & (com_z < 1.0))  # a standing robot in the band: CoM at hip height
     assert "world/robot/pelvis" in rec.static  # the mesh is logged once, statically
+
+
+@pytest.fixture(scope="module")
+def one_clip_set(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    from ddc.motions.config import MotionsCfg
+    from ddc.motions.dataset import build
+
+    out = tmp_path_factory.mktemp("demo-motions") / "set"
+    return build(MotionsCfg(per_class=2, classes=("P2F0",), out=out, workers=2, progress=False))
+
+
+def test_demo_plays_a_clip_and_exits_nonzero_when_the_robot_falls(one_clip_set: pathlib.Path,
+                                                                   tmp_path: pathlib.Path) -> None:
+    from ddc.motions.dataset import open_motion_set
+
+    clip = open_motion_set(one_clip_set).ids("test")[0]
+    out = tmp_path / "clip"
+    proc = subprocess.run(
+        [sys.executable, "-m", "ddc", "demo", "--clip", clip, "--motions", str(one_clip_set), "--policy", "playback",
+         "--out", str(out)],
+        capture_output=True, text=True, timeout=240,
+    )
+    summary = (out / "summary.txt").read_text()
+    # naive playback cannot hold the robot once the band lets go (docs/robot.md §1): a fall, exit 1
+    assert proc.returncode == 1, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "hold → policy" in summary and "band off" in summary, summary  # the band let go at the start
+    assert "verdict      FELL" in summary, summary
+    assert f"trial        {clip}" in summary and "tier FAILURE; fall yes" in summary, summary
+
+
+def test_demo_refuses_an_unknown_clip(one_clip_set: pathlib.Path, tmp_path: pathlib.Path) -> None:
+    proc = subprocess.run([sys.executable, "-m", "ddc", "demo", "--clip", "P9F9-999", "--motions", str(one_clip_set),
+                           "--out", str(tmp_path / "x")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "P9F9-999" in proc.stderr, proc.stderr
+    assert not (tmp_path / "x").exists()  # refused before any process started

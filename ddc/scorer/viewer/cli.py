@@ -7,6 +7,10 @@ default; ``rerun --connect <uri>``) and a running viewer (``--connect URL``).
 
 LowState (500 Hz in realtime) and LowCmd (repeated at 500 Hz) are thinned to ``--max-rate-hz`` on their
 own clock; SimTruth arrives once per control tick and is always logged.
+
+With ``--clip ID`` (the clip the controller tracks) the view also draws the reference pose as a ghost
+at the frame the controller reports, and the verdict as it happens: the fall when it happens (the
+scorer's fall rule) and the trial's tier and metrics once the clip has played (the scorer's metrics).
 """
 
 from __future__ import annotations
@@ -57,6 +61,11 @@ class ViewCfg:
     """Rows buffered per entity before sending (fewer, larger sends; adds batch_rows ticks of latency)."""
     recording_id: Annotated[str | None, verbs.OPT_ID] = None
     """Rerun recording id (fresh if unset); loggers sharing one id merge in the viewer."""
+    clip: Annotated[str, verbs.DOC_DEFAULT] = ""
+    """The clip the controller tracks (its --clip): draw its reference as a ghost and the live verdict
+    (default: none)."""
+    motions: Annotated[str, verbs.DOC_DEFAULT] = ""
+    """Motion-set folder of --clip (default: the built default set)."""
 
     def __post_init__(self) -> None:
         if self.duration < 0 or self.max_rate_hz < 0:
@@ -118,6 +127,24 @@ class _RateLimit:
         return True
 
 
+def _clip_overlays(cfg: ViewCfg, logger: RobotLogger) -> tuple[Any, Any]:
+    """(reference, `VerdictLog`) of ``cfg.clip``, or (None, None) without a clip."""
+    if not cfg.clip:
+        return None, None
+    from ddc.motions.dataset import episode_data
+    from ddc.motions.reference import resolve_reference
+    from ddc.scorer.live_trial import LiveTrial
+    from ddc.scorer.runner import nominal_base_height
+    from ddc.scorer.viewer.overlays import VerdictLog
+
+    reference = resolve_reference(cfg.clip, cfg.motions or None)
+    if cfg.clip in ("hold", "stand"):
+        return reference, None
+    live = LiveTrial(episode_data(cfg.clip, cfg.motions or None), nominal_base_height=nominal_base_height(),
+                     mass=logger.mass)
+    return reference, VerdictLog(logger, live)
+
+
 def serve_topics(
     session: zenoh.Session,
     logger: RobotLogger,
@@ -133,10 +160,17 @@ def serve_topics(
     lock = threading.Lock()  # Zenoh calls back on its own threads; the logger is single-threaded
     state_rate, cmd_rate = _RateLimit(cfg.max_rate_hz), _RateLimit(cfg.max_rate_hz)
 
+    reference, verdict = _clip_overlays(cfg, logger)
+    frame = [0]
+
     def on_truth(msg: SimTruth) -> None:
         with lock:
             logger.log_truth(msg)
             summary.logged["truth"] += 1
+            if reference is not None:
+                logger.log_reference(reference, frame[0])
+            if verdict is not None:
+                verdict.log(msg, *logger.now)
 
     def on_lowstate(msg: LowState) -> None:
         with lock:
@@ -158,12 +192,17 @@ def serve_topics(
         with lock:  # the controller's mode on the robot's clock (its status carries no sim time)
             logger.log_control(msg.mode)
             summary.logged["control_status"] += 1
+            if msg.mode == "policy":
+                frame[0] = int(msg.frame)
+                if verdict is not None:
+                    verdict.on_frame(frame[0])
 
     with node_cls(session, robot=cfg.robot) as node:
         node.subscribe("truth", on_truth)
         node.subscribe("control_status", on_status)
         node.subscribe("lowstate", on_lowstate)
         node.subscribe("lowcmd", on_lowcmd)
+        node.declare_alive("view", cfg.robot)  # after subscribing: alive means logging
         if ready is not None:
             ready.set()
         with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C ends the view cleanly

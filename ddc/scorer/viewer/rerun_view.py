@@ -38,6 +38,10 @@ entity                              archetype     from
 ``events``                          TextLog       a new episode (SimTruth ``episode_id`` changed)
 ==================================  ============  =================================================
 
+Plus, from `ddc.scorer.viewer.overlays`: the joint torques against their limits (``torques/...``, every
+LowState), and on request the reference pose as a ghost (`RobotLogger.log_reference`) and the live
+verdict (``verdict/...``).
+
 Contact is the benchmark's: a foot supports when its vertical force exceeds 0.05 · m · g (docs/metrics.md §2).
 
 Cost
@@ -72,6 +76,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from ddc.controller.dyncom import DynamicCom, DynComResult
+from ddc.motions.reference import Reference
 from ddc.robot import feet, g1, plant
 from ddc.schemas.messages import LowCmd, LowState, SimTruth
 from ddc.scorer.viewer.geometry import (  # noqa: F401  (re-exported: the view's public helpers)
@@ -89,6 +94,7 @@ from ddc.scorer.viewer.geometry import (  # noqa: F401  (re-exported: the view's
     foot_polygons,
     support_polygon,
 )
+from ddc.scorer.viewer.overlays import ReferenceGhost, TorquePlot
 from ddc.scorer.viewer.rrd import (  # noqa: F401  (re-exported)
     TIMELINE_SIM,
     TIMELINE_TICK,
@@ -196,15 +202,18 @@ def default_blueprint(joints: Sequence[int] = JOINT_GROUPS["balance"]) -> rrb.Bl
     plots: list[rrb.Container | rrb.View] = [
         rrb.TimeSeriesView(origin="truth", name="CoM height, foot forces, MoS"),
         rrb.TimeSeriesView(origin="dyncom", name="dynamic CoM rᴮ, ṙᴮ (heading frame)"),
+        rrb.TimeSeriesView(origin="torques", name="joint torques and limits"),
+        rrb.TimeSeriesView(origin="verdict", name="verdict"),
     ]
     if joint_tabs:
         plots.append(rrb.Tabs(*joint_tabs, name="joint tracking"))
-    plots.append(rrb.TextLogView(origin="/", contents=["/control/**", "/dyncom/support_mode", "/events"],
+    plots.append(rrb.TextLogView(origin="/", contents=["/control/**", "/dyncom/support_mode", "/events",
+                                                               "/verdict/**", "/score/**"],
                                  name="modes and events"))
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(origin="world", name="robot"),
-            rrb.Vertical(*plots, row_shares=[2, 2, 2, 1][: len(plots)]),
+            rrb.Vertical(*plots, row_shares=[2, 2, 2, 1, 2, 1][: len(plots)]),
             column_shares=[3, 2],
         ),
         collapse_panels=True,
@@ -406,6 +415,8 @@ class RobotLogger:
 
         start = time.perf_counter()
         self._log_static(meshes)
+        self.torques = TorquePlot(self)
+        self._ghost: ReferenceGhost | None = None
         self.timing["static"].add(time.perf_counter() - start)
 
     # -- static ---------------------------------------------------------------------------------
@@ -457,15 +468,17 @@ class RobotLogger:
 
     # -- per message ----------------------------------------------------------------------------
 
-    def log_truth(self, truth: SimTruth, *, tick: int | None = None) -> None:
+    def log_truth(self, truth: SimTruth, *, tick: int | None = None, sim_time: float | None = None) -> None:
         """One control tick of ground truth: body poses, CoM, capture point, support, balance series.
 
         Args:
             truth: the sample; its ``sim_time`` and ``tick`` place it on the timelines.
             tick: override the ``tick`` timeline value.
+            sim_time: override the ``sim_time`` timeline value (s).
         """
         start = time.perf_counter()
-        t, s = self._set_time(int(truth.tick) if tick is None else tick, float(truth.sim_time))
+        t, s = self._set_time(int(truth.tick) if tick is None else tick,
+                              float(truth.sim_time) if sim_time is None else sim_time)
         rows, rec = self._rows, self.rec
         if truth.episode_id != self._episode:
             self._episode = truth.episode_id
@@ -537,6 +550,7 @@ class RobotLogger:
         rows.add("dyncom/rdot_x", "scalar", float(res.rdot_h[0]), t, s)
         rows.add("dyncom/rdot_y", "scalar", float(res.rdot_h[1]), t, s)
         rows.add("dyncom/support", "scalar", float(SUPPORT_IDS[res.support_mode]), t, s)
+        self.torques.log(st, t, s)
         if res.support_mode != self._support:
             self._support = res.support_mode
             self.rec.log("dyncom/support_mode", rr.TextLog(f"support: {res.support_mode}", level="INFO"))
@@ -566,6 +580,12 @@ class RobotLogger:
             level = "WARN" if mode != "position" else "INFO"
             self.rec.log("control/command", rr.TextLog(f"command: {mode}", level=level))
         self.timing["lowcmd"].add(time.perf_counter() - start)
+
+    def log_reference(self, reference: Reference, frame: int) -> None:
+        """The reference pose at ``frame`` as a translucent ghost, at the time of the latest message."""
+        if self._ghost is None:
+            self._ghost = ReferenceGhost(self)
+        self._ghost.log(reference, frame, *self._now)
 
     def log_control(self, mode: str, *, sim_time: float | None = None, tick: int | None = None) -> None:
         """The controller's mode (``wait``, ``ramp``, ``hold``, ``policy``, ``damping``, or any other name):
