@@ -79,17 +79,22 @@ def make_jobs(cfg: ScoreCfg, clips: Sequence[Any], cfg_hash: str) -> tuple[list[
     return jobs, names
 
 
-def start_workers(cfg: ScoreCfg, endpoint: str, log_dir: pathlib.Path) -> list[subprocess.Popen[bytes]]:
+def start_workers(cfg: ScoreCfg, endpoint: str, log_dir: pathlib.Path, *,
+                  stream: bool = False) -> list[subprocess.Popen[bytes]]:
+    """The local scoring workers; with ``stream`` their sim workers and controllers join the run's router
+    (``endpoint``) so the live view sees their robots; ``--watch`` runs one paced worker with one env."""
     from ddc.runtime.spawn import spawn_role
 
-    kwargs = json.dumps({"num_envs": cfg.envs, "motions_dir": cfg.motions or None})
+    envs, workers = (1, 1) if cfg.watch else (cfg.envs, cfg.workers)
+    kwargs = json.dumps({"num_envs": envs, "motions_dir": cfg.motions or None,
+                         **({"endpoint": endpoint} if stream else {}), **({"pace": 1.0} if cfg.watch else {})})
     procs = []
     log_dir.mkdir(parents=True, exist_ok=True)
-    for i in range(cfg.workers):
+    for i in range(workers):
         log = (log_dir / f"worker{i}.log").open("wb")
         procs.append(spawn_role(
             ["score", "worker", "--executor", "ddc.scorer.runner:make_executor", "--executor-kwargs", kwargs,
-             "--batch", "--capacity", str(cfg.envs), "--worker-id", f"local{i}"], endpoint, stdout=log))
+             "--batch", "--capacity", str(envs), "--worker-id", f"local{i}"], endpoint, stdout=log))
         log.close()
     return procs
 
@@ -120,14 +125,14 @@ def run(cfg: ScoreCfg, *, quiet: bool = False) -> tuple[list[Any], Any]:
     from tqdm import tqdm
 
     from ddc.runtime.session import ZenohCfg, free_tcp_endpoint, open_session, start_router, wait_for_endpoint
-    from ddc.scorer.clips import motion_set_id, split_clips
+    from ddc.scorer.clips import clip_info, motion_set_id, split_clips
     from ddc.scorer.distributed.coordinator import run_coordinator
     from ddc.scorer.report import write_report
     from ddc.scorer.runner import config_hash
     from ddc.scorer.store import ResultStore
     from ddc.scorer.viewer.live import LiveScoreView
 
-    clips = split_clips(cfg.split, cfg.motions or None)
+    clips = [clip_info(cfg.watch, cfg.motions or None)] if cfg.watch else split_clips(cfg.split, cfg.motions or None)
     if cfg.limit:
         clips = clips[: cfg.limit]
     motions = motion_set_id(cfg.motions or None)  # results on another motion set never mix with these
@@ -151,9 +156,12 @@ def run(cfg: ScoreCfg, *, quiet: bool = False) -> tuple[list[Any], Any]:
         local = endpoint.replace("0.0.0.0", "127.0.0.1")
         if not wait_for_endpoint(local, 30.0):
             raise RuntimeError("the scoring router did not come up")
-        procs = start_workers(cfg, local, cfg.out / "logs")
+        serve = cfg.serve or (bool(cfg.watch) and cfg.rrd is None)
+        stream = bool(cfg.rrd) or serve
         with open_session(ZenohCfg(connect=(local,))) as session:
-            live = LiveScoreView(session, cfg, names) if (cfg.rrd or cfg.serve) else None
+            # the view subscribes before any worker starts: it sees the first robot from its first tick
+            live = LiveScoreView(session, names, rrd=cfg.rrd, serve=serve, motions=cfg.motions) if stream else None
+            procs = start_workers(cfg, local, cfg.out / "logs", stream=stream)
             bar = tqdm(total=len(jobs), desc=f"scoring {cfg.split}/{cfg.protocol}", unit="trial",
                        disable=quiet, dynamic_ncols=True)
 

@@ -25,6 +25,17 @@ def split_clips(split: str, motions_dir: str | None = None) -> list[ClipInfo]:
     return [ClipInfo(clip_id=e.clip_id, clip_class=e.clip_class, support_side=e.side) for e in ms.split(split)]
 
 
+def clip_info(clip_id: str, motions_dir: str | None = None) -> ClipInfo:
+    """One clip of the motion set, whatever its split; a `ValueError` naming the set if it is not there."""
+    from ddc.motions import open_motion_set
+
+    ms = open_motion_set(motions_dir or None)
+    for e in ms:
+        if e.clip_id == clip_id:
+            return ClipInfo(clip_id=e.clip_id, clip_class=e.clip_class, support_side=e.side)
+    raise ValueError(f"no clip {clip_id!r} in the motion set at {ms.root}")
+
+
 def motion_set_id(motions_dir: str | None = None) -> str:
     """Identity of the motion set (its build's config hash, which carries the generator version): part
     of the scorer's config hash, so results on one set never mix with results on another whose clips

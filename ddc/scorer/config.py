@@ -49,9 +49,13 @@ class ScoreCfg:
     limit: int = 0
     """Score only the first N clips of the split (0: all) — for quick looks, never for reports."""
     rrd: Annotated[pathlib.Path | None, verbs.OPT_PATH] = None
-    """Stream per-trial metrics and env 0's robot to this .rrd file while scoring."""
+    """Stream the robot of env 0 of the first scoring worker (with its reference ghost, CoM, capture point,
+    support polygon) and every trial's tier and metrics to this .rrd file while scoring."""
     serve: bool = False
-    """Also host a Rerun gRPC server for a live viewer while scoring."""
+    """Also host a Rerun gRPC server for a live viewer while scoring (the same stream as --rrd)."""
+    watch: Annotated[str, verbs.DOC_DEFAULT] = ""
+    """Score only this clip id (of any split) with one worker and one env, paced to real time, its robot
+    streamed for a person to watch (to --rrd; without --rrd, to a --serve server); default: the split."""
     resume: bool = True
     """Reuse results already in the output folder's store (same policy hash, clip, seed, config hash)."""
 

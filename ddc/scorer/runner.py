@@ -152,7 +152,7 @@ class TrialRunner:
 
     def __init__(self, policy: str, protocol: str = "clean", *, num_envs: int = 8, endpoint: str | None = None,
                  motions_dir: str | None = None, timeout_s: float = 600.0, noise: Sequence[str] = (),
-                 in_process: bool = False) -> None:
+                 in_process: bool = False, pace: float = 0.0) -> None:
         if protocol not in PROTOCOL_SEEDS:
             raise ValueError(f"unknown protocol {protocol!r}: expected one of {sorted(PROTOCOL_SEEDS)}")
         self.policy = policy
@@ -161,6 +161,7 @@ class TrialRunner:
         self.num_envs = num_envs
         self.motions_dir = motions_dir
         self.timeout_s = timeout_s
+        self.pace = pace
         self.robot = f"score-{uuid.uuid4().hex[:8]}"
         self._endpoint = endpoint
         self._router: Any = None
@@ -186,7 +187,7 @@ class TrialRunner:
         """The ``ddc`` arguments of the sim worker and the controller this runner starts."""
         common = ["--mode", "lockstep", "--robot", self.robot]
         return [
-            ["sim", *common, "--num-envs", str(self.num_envs)],
+            ["sim", *common, "--num-envs", str(self.num_envs)] + (["--pace", str(self.pace)] if self.pace else []),
             ["control", *common, "--policy", self.policy, "--protocol", self.protocol, "--report-every", "0"]
             + [f"--noise={item}" for item in self.noise]
             + (["--motions", self.motions_dir] if self.motions_dir else []),
@@ -324,9 +325,12 @@ class TrialExecutor:
     """The scoring workers' executor: runs batches of `ScoreJob`s through `TrialRunner`s (one per
     (policy, protocol), kept alive across batches) and returns one JSON-able result per job."""
 
-    def __init__(self, num_envs: int = 8, motions_dir: str | None = None, in_process: bool = False) -> None:
+    def __init__(self, num_envs: int = 8, motions_dir: str | None = None, in_process: bool = False,
+                 endpoint: str | None = None, pace: float = 0.0) -> None:
         self.num_envs = num_envs
         self.motions_dir = motions_dir or None
+        self.endpoint = endpoint or None
+        self.pace = pace
         self.in_process = in_process
         self.runners: dict[tuple[str, str, tuple[str, ...]], TrialRunner] = {}
 
@@ -334,7 +338,7 @@ class TrialExecutor:
         key = (policy, protocol, noise)
         if key not in self.runners:
             r = TrialRunner(policy, protocol, num_envs=self.num_envs, motions_dir=self.motions_dir, noise=noise,
-                            in_process=self.in_process)
+                            in_process=self.in_process, endpoint=self.endpoint, pace=self.pace)
             r.start()
             self.runners[key] = r
         return self.runners[key]
@@ -363,7 +367,18 @@ class TrialExecutor:
         self.runners.clear()
 
 
-def make_executor(num_envs: int = 8, motions_dir: str | None = None, in_process: bool = False) -> TrialExecutor:
-    """Factory for ``ddc score worker --executor ddc.scorer.runner:make_executor`` (``in_process``: run the
-    sim and controller cores in the worker's process, `LocalPair`, instead of two role processes)."""
-    return TrialExecutor(num_envs=num_envs, motions_dir=motions_dir, in_process=in_process)
+def make_executor(num_envs: int = 8, motions_dir: str | None = None, in_process: bool = False,
+                  endpoint: str | None = None, pace: float = 0.0) -> TrialExecutor:
+    """Factory for ``ddc score worker --executor ddc.scorer.runner:make_executor``.
+
+    Args:
+        num_envs: envs per lockstep sim worker.
+        motions_dir: the motion set (None: the default build).
+        in_process: run the sim and controller cores in the worker's process (`LocalPair`) instead of two
+            role processes.
+        endpoint: the Zenoh router the sim workers and controllers join (None: a private one per runner).
+            The scoring run's own router lets ``ddc score --rrd/--serve`` stream the robots.
+        pace: cap the sim workers at this multiple of real time (0: as fast as possible).
+    """
+    return TrialExecutor(num_envs=num_envs, motions_dir=motions_dir, in_process=in_process, endpoint=endpoint,
+                         pace=pace)

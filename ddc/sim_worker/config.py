@@ -42,6 +42,9 @@ class SimCfg:
     """Stop after this many wall-clock seconds (0: run until SIGINT/SIGTERM or an operator shutdown)."""
     report_every: float = 5.0
     """Realtime: seconds between status lines (real-time factor, rates, drops); 0 for none."""
+    pace: float = 0.0
+    """Lockstep: at most this multiple of real time (1: a person can watch, `ddc score --watch`); 0: as fast
+    as the controller answers. Results do not depend on it."""
     dds: bool = False
     """Realtime: be the robot on DDS (``rt/lowstate`` out at state_hz, ``rt/lowcmd`` in, checked as the G1
     does) instead of on Zenoh lowstate/lowcmd; truth, status and operator stay on Zenoh."""
@@ -55,6 +58,8 @@ class SimCfg:
     """--dds: 8-bit member flavour of the unitree_hg types (byte: CycloneDDS 0.10.x peers, as the robot)."""
 
     def __post_init__(self) -> None:
+        if self.pace < 0:
+            raise ValueError(f"--pace must be ≥ 0, got {self.pace}")
         if self.num_envs < 1:
             raise ValueError(f"--num-envs must be ≥ 1, got {self.num_envs}")
         if self.mode == "realtime" and self.num_envs != 1:

@@ -173,6 +173,8 @@ def _run_lockstep(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
     node.subscribe("operator", inbox.put)
     node.declare_alive("sim", cfg.robot_name)  # after subscribing: alive means listening
     t0 = time.perf_counter()
+    tick_wall = sims.cfg.decimation * sims.envs[0].model.opt.timestep / cfg.pace if cfg.pace else 0.0
+    next_tick = t0
     while not stop.is_set():
         try:
             msg = inbox.get(timeout=0.1)
@@ -182,6 +184,9 @@ def _run_lockstep(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
         if due is None:
             break
         if due:
+            if tick_wall:  # paced for a watching person: each control tick takes at least tick_wall
+                next_tick = max(next_tick + tick_wall, time.perf_counter())
+                time.sleep(max(0.0, next_tick - time.perf_counter()))
             # truth first: a scorer holds tick n's truth before the controller can answer tick n
             node.publish("truth_batch", sims.truth())
             node.publish("lowstate_batch", sims.lowstate())

@@ -136,11 +136,12 @@ def _stack(cfg: DemoCfg, endpoint: str, rrd: pathlib.Path) -> Any:
 
     clip = ["--clip", cfg.clip] if cfg.clip else []
     motions = ["--motions", cfg.motions] if cfg.motions else []
-    view = ["ddc", "view", "--rrd", str(rrd), "--batch-rows", "10", "--joints", "legs", *clip, *motions]
+    view = ["ddc", "view", "--rrd", str(rrd), "--batch-rows", "10", "--max-rate-hz", "25", "--joints", "legs",
+            *clip, *motions]
     view += ["--serve"] if cfg.serve else ["--no-serve"]
     return parse_stack({
         "name": "demo",
-        "grace_s": 15.0,  # the viewer flushes its recording on the way out
+        "grace_s": 30.0,  # the viewer flushes its recording on the way out (slow on a loaded machine)
         "zenoh": {"router": True, "endpoint": endpoint},
         "role": [
             {"name": "sim", "argv": ["ddc", "sim", "--mode", "realtime", "--band.enabled", "--report-every", "0"],

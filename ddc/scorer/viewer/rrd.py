@@ -86,10 +86,11 @@ def vec3_values(table: Any, column: str) -> Array:
 
 
 def time_values(table: Any, timeline: str = TIMELINE_SIM) -> Array:
-    """(rows,) a timeline column as numbers: seconds for a duration timeline, the value for a sequence."""
+    """(rows,) a timeline column as numbers: seconds for a duration or timestamp timeline (``log_time``: s
+    since the epoch), the value for a sequence."""
     import pyarrow as pa
 
     column = table.column(timeline)
-    if pa.types.is_duration(column.type):
+    if pa.types.is_duration(column.type) or pa.types.is_timestamp(column.type):
         return column.cast(pa.int64()).to_numpy().astype(np.float64) * 1e-9
     return column.to_numpy().astype(np.float64)
