@@ -63,13 +63,18 @@ def policy_identity(policy: str) -> tuple[str, str, str]:
 def make_jobs(cfg: ScoreCfg, clips: Sequence[Any], cfg_hash: str) -> tuple[list[Any], dict[str, str]]:
     """One job per (policy, clip, seed), policy-major; and policy hash → display name."""
     from ddc.schemas.score import ScoreJob
+    from ddc.scorer.report.records import unique_policy_names
     from ddc.scorer.runner import PROTOCOL_SEEDS
 
     jobs, names = [], {}
     noise = {"noise": list(cfg.noise_overrides)} if cfg.noise_overrides else {}
-    for policy in cfg.policy:
+    identities: dict[str, tuple[str, str, str]] = {}
+    for policy in cfg.policy:  # the same policy given twice is scored once
         name, phash, arg = policy_identity(policy)
-        names[phash] = name
+        identities.setdefault(phash, (name, phash, arg))
+    shown = unique_policy_names(list(identities.values()))  # runA/policy.onnx, runB/policy.onnx: two names
+    for (_name, phash, arg), unique in zip(identities.values(), shown):
+        names[phash] = unique
         for clip in clips:
             for seed in PROTOCOL_SEEDS[cfg.protocol]:
                 jobs.append(ScoreJob.create(policy_hash=phash, clip_id=clip.clip_id, seed=seed, config_hash=cfg_hash,
@@ -116,7 +121,7 @@ def records_from_store(store: Any, jobs: Sequence[Any], names: dict[str, str], c
         flat.update(policy=names[job.policy_hash], policy_hash=job.policy_hash, pelvis_bin=pelvis, foot_bin=foot,
                     protocol=cfg.protocol, split=cfg.split, config_hash=job.config_hash, code_version=version)
         flat["class"] = rec["clip_class"]
-        records.append(TrialRecord.from_dict({k: flat[k] for k in CSV_COLUMNS}))
+        records.append(TrialRecord.from_dict({k: flat[k] for k in CSV_COLUMNS if k in flat}))
     return records
 
 

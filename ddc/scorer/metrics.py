@@ -50,6 +50,7 @@ from ddc.scorer.trial import Trial
 __all__ = [
     "AGGREGATE_KEYS",
     "DEFAULT_CFG",
+    "DERIVED_KEYS",
     "FALL_RULE",
     "MetricCfg",
     "Tier",
@@ -496,11 +497,39 @@ class TrialMetrics:
     jerk: float
     """RMS second difference of the joint velocities, rad/s per frame² (not divided by dt)."""
 
+    @property
+    def ttf_window_s(self) -> float:
+        """Time survived in the single-support window, s: `ttf_s` for a fall, the window length otherwise
+        (the mean over trials is `aggregate`'s ``ttf_window_s``)."""
+        return self.window_s if self.ttf_s is None else self.ttf_s
+
+    @property
+    def ttf_episode_s(self) -> float:
+        """Time survived from the episode start, s: `fall_time_s` for a fall, the episode length otherwise
+        (the mean over trials is `aggregate`'s ``ttf_episode_s``, the report's TTF column)."""
+        return self.episode_s if self.fall_time_s is None else self.fall_time_s
+
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-friendly dict (tier as its string, NaN left as float NaN)."""
-        out = asdict(self)
+        """Plain JSON-friendly dict (tier as its string, NaN left as float NaN), with the derived
+        `DERIVED_KEYS` after ``fall_time_s``."""
+        out: dict[str, Any] = {}
+        for key, value in asdict(self).items():
+            out[key] = value
+            if key == "fall_time_s":
+                out.update({k: getattr(self, k) for k in DERIVED_KEYS})
         out["tier"] = self.tier.value
         return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrialMetrics:
+        """Inverse of `to_dict` (the derived keys are recomputed, so they may be absent)."""
+        values = {k: v for k, v in data.items() if k not in DERIVED_KEYS}
+        values["tier"] = Tier(values["tier"])
+        return cls(**values)
+
+
+DERIVED_KEYS = ("ttf_window_s", "ttf_episode_s")
+"""`TrialMetrics` values computed from its fields (in `TrialMetrics.to_dict`, the CSV and the JSON)."""
 
 
 def score_trial(trial: Trial, cfg: MetricCfg = DEFAULT_CFG) -> TrialMetrics:
@@ -587,11 +616,12 @@ AGGREGATE_KEYS: tuple[str, ...] = (
     "n_clips",
     *_RATE_KEYS,
     *_MEAN_KEYS,
-    "ttf_s",
+    "ttf_window_s",
     "ttf_fail_s",
     "ttf_episode_s",
 )
-"""Keys of `aggregate`'s dict, in table order."""
+"""Keys of `aggregate`'s dict, in table order. Each name means one quantity everywhere: a trial's
+``ttf_window_s`` / ``ttf_episode_s`` (CSV, JSON) average to the aggregate's of the same name."""
 
 
 def _nanmean(values: Iterable[float]) -> float:
@@ -615,9 +645,9 @@ def _per_trial_values(m: TrialMetrics) -> dict[str, float]:
     for key in _MEAN_KEYS:
         row[key] = float(getattr(m, key))
     # time survived in the window (censored at the window length) and in the episode
-    row["ttf_s"] = m.window_s if m.ttf_s is None else m.ttf_s
+    row["ttf_window_s"] = m.ttf_window_s
     row["ttf_fail_s"] = math.nan if m.ttf_s is None else m.ttf_s
-    row["ttf_episode_s"] = m.episode_s if m.fall_time_s is None else m.fall_time_s
+    row["ttf_episode_s"] = m.ttf_episode_s
     return row
 
 
@@ -638,7 +668,7 @@ def aggregate(metrics: Sequence[TrialMetrics]) -> dict[str, float | int]:
     - ``mos_ml``, ``mos_ap``, ``mc_ml``, ``mc_ap``, ``mos_2d``, ``mc_2d`` (m), ``xcom_out_s`` (s),
       ``ttb_ml``, ``ttb_ap`` (s), ``e_pos_mm`` (mm), ``e_vel`` (mm/frame), ``e_acc`` (mm/frame²),
       ``slip_mm_s`` (mm/s), ``jerk`` (rad/s per frame²), ``hop_count`` (hops per trial): means.
-    - ``ttf_s``: mean time survived in the window, s — the time-to-fall for a Failure and the window
+    - ``ttf_window_s``: mean time survived in the window, s — the time-to-fall for a Failure and the window
       length for a trial that does not fall (a right-censored mean; defined for every policy, larger
       is better, and it cannot reward falling late over not falling).
       ``ttf_fail_s``: mean time-to-fall over the failed trials only (NaN without failures).

@@ -481,7 +481,10 @@ def test_aggregate_rates_and_means_over_clips() -> None:
     assert agg["hop_count"] == pytest.approx(1.0)
     assert not math.isnan(agg["slip_mm_s"])  # a NaN is left out, not propagated
     window = trials[0].window_s
-    assert agg["ttf_s"] == pytest.approx(((window + 0.4) / 2 + window + window) / 3)
+    assert agg["ttf_window_s"] == pytest.approx(((window + 0.4) / 2 + window + window) / 3)
+    # one name, one quantity: the aggregate of a name is the mean of the trials' values of that name
+    assert agg["ttf_episode_s"] == pytest.approx(((trials[0].episode_s + 0.4) / 2 + 2 * trials[0].episode_s) / 3)
+    assert trials[1].ttf_window_s == 0.4 and trials[0].ttf_window_s == window
     assert agg["ttf_fail_s"] == pytest.approx(0.4)
 
 
@@ -502,7 +505,8 @@ def test_to_dict_is_plain_json_and_rebuilds_the_metrics() -> None:
     assert d["tier"] == "perfect"
     back = json.loads(json.dumps(d))  # only JSON types: no numpy scalars, no enums
     assert all(isinstance(v, (str, int, float, bool)) or v is None for v in back.values())
-    rebuilt = TrialMetrics(**{**back, "tier": Tier(back["tier"])})
+    assert back["ttf_episode_s"] == m.episode_s and back["ttf_window_s"] == m.window_s  # no fall: censored
+    rebuilt = TrialMetrics.from_dict(back)
     assert json.dumps(rebuilt.to_dict(), sort_keys=True) == json.dumps(d, sort_keys=True)  # NaN == NaN here
     assert rebuilt.tier is m.tier and rebuilt.clip_id == m.clip_id
 

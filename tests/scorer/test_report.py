@@ -146,9 +146,7 @@ def build_records() -> list[TrialRecord]:
 
 
 def make_metrics_like(m: TrialMetrics, **values: Any) -> TrialMetrics:
-    d = {**m.to_dict(), **values}
-    d["tier"] = Tier(d["tier"])
-    return TrialMetrics(**d)
+    return TrialMetrics.from_dict({**m.to_dict(), **values})
 
 
 @pytest.fixture(scope="module")

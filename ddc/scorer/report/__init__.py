@@ -202,9 +202,16 @@ def load_results(results_json: str | Path) -> dict[str, Any]:
     data = json.loads(Path(results_json).read_text())
     if not isinstance(data, dict) or data.get("schema") != RESULTS_SCHEMA:
         raise ValueError(f"{results_json}: not a {RESULTS_SCHEMA} file")
+    if data.get("version") == 1:  # migration: the aggregate's ttf_s became ttf_window_s (one name per quantity)
+        for policy in data.get("policies", {}).values():
+            for row in (policy.get("aggregate", {}), *policy.get("per_class", {}).values()):
+                if "ttf_s" in row:
+                    row["ttf_window_s"] = row.pop("ttf_s")
+        data["version"] = RESULTS_VERSION
     if data.get("version") != RESULTS_VERSION:
         raise ValueError(
-            f"{results_json}: results version {data.get('version')!r}, this code reads version {RESULTS_VERSION}"
+            f"{results_json}: results version {data.get('version')!r}, this code reads versions 1 and "
+            f"{RESULTS_VERSION}"
         )
     return data
 

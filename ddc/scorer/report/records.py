@@ -5,14 +5,15 @@ from __future__ import annotations
 import json
 import math
 import typing
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from ddc.motions.classes import class_name
-from ddc.scorer.metrics import Tier, TrialMetrics
+from ddc.scorer.metrics import DERIVED_KEYS, Tier, TrialMetrics
 
 if TYPE_CHECKING:
     pass
@@ -23,8 +24,10 @@ Protocol = Literal["clean", "noisy"]
 
 RESULTS_SCHEMA = "ddc.scorer.results"
 """Schema name written into ``results.json``."""
-RESULTS_VERSION = 1
-"""Schema version of ``results.json``; `load_results` rejects any other."""
+RESULTS_VERSION = 2
+"""Schema version of ``results.json``; `load_results` migrates version 1 (its aggregate ``ttf_s`` is
+version 2's ``ttf_window_s``; its trials lack the derived ``ttf_window_s`` / ``ttf_episode_s``) and
+rejects any other."""
 
 BIN_LABELS: tuple[str, str, str] = ("low", "mid", "high")
 """Names of bins 0 / 1 / 2 on both axes (pelvis: low = deep squat; swing foot: low = barely lifted)."""
@@ -54,10 +57,39 @@ _RECORD_ID_KEYS = (
     "code_version",
 )
 _METRIC_VALUE_KEYS = tuple(f.name for f in fields(TrialMetrics) if f.name not in _ID_METRIC_FIELDS)
+_METRIC_COLUMNS = tuple(k for k in TrialMetrics.__dataclass_fields__ if k not in _ID_METRIC_FIELDS)
+_at = _METRIC_COLUMNS.index("fall_time_s") + 1
+_METRIC_COLUMNS = (*_METRIC_COLUMNS[:_at], *DERIVED_KEYS, *_METRIC_COLUMNS[_at:])
 
-CSV_COLUMNS: tuple[str, ...] = _RECORD_ID_KEYS + _METRIC_VALUE_KEYS
-"""Columns of ``results.csv`` (and keys of `TrialRecord.to_dict`), in order: ids, then metrics."""
+CSV_COLUMNS: tuple[str, ...] = _RECORD_ID_KEYS + _METRIC_COLUMNS
+"""Columns of ``results.csv`` (and keys of `TrialRecord.to_dict`), in order: ids, then metrics (with the
+derived ``ttf_window_s`` / ``ttf_episode_s``, whose means are the aggregate's of the same names)."""
 
+
+
+def unique_policy_names(policies: Sequence[tuple[str, str, str]]) -> list[str]:
+    """Report names for ``(name, policy hash, path or argument)`` triples that never collide.
+
+    A name shared by policies with different hashes (``runA/policy.onnx``, ``runB/policy.onnx``) gets
+    its parent folder (``runA/policy``); where that still collides, the hash's first 8 characters are
+    appended (``policy@3f2a9c1e``). Triples with the same hash keep one name. Order is kept.
+    """
+    def short(h: str) -> str:
+        return h.rpartition(":")[2][:8]
+
+    hashes_of: dict[str, set[str]] = {}
+    for name, h, _ in policies:
+        hashes_of.setdefault(name, set()).add(h)
+    names = []
+    for name, h, where in policies:
+        if len(hashes_of[name]) > 1:
+            parent = Path(where).parent.name if Path(where).is_absolute() or "/" in where else ""
+            name = f"{parent}/{name}" if parent else f"{name}@{short(h)}"
+        names.append(name)
+    by_name: dict[str, set[str]] = {}
+    for name, (_, h, _) in zip(names, policies):
+        by_name.setdefault(name, set()).add(h)
+    return [f"{n}@{short(h)}" if len(by_name[n]) > 1 else n for n, (_, h, _) in zip(names, policies)]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -223,7 +255,7 @@ class TrialRecord:
             "config_hash": self.config_hash,
             "code_version": self.code_version,
         }
-        return {**ids, **{k: m[k] for k in _METRIC_VALUE_KEYS}}
+        return {**ids, **{k: m[k] for k in _METRIC_COLUMNS}}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> TrialRecord:
@@ -233,7 +265,7 @@ class TrialRecord:
             ValueError: a missing or unknown key, a value of the wrong type, or a ``class`` that does not
                 match the bins.
         """
-        missing = [k for k in CSV_COLUMNS if k not in data]
+        missing = [k for k in CSV_COLUMNS if k not in data and k not in DERIVED_KEYS]  # derived: recomputed
         unknown = [k for k in data if k not in CSV_COLUMNS]
         if missing or unknown:
             raise ValueError(f"TrialRecord.from_dict: missing keys {missing}, unknown keys {unknown}")

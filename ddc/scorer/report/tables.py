@@ -175,7 +175,8 @@ _FULL_COLS = (
     _Col("ttf_episode_s", "TTF ↑", ".2f", "high"),
 )
 
-_BOLD_NOTE = " Best per column in **bold** (as printed; a column where all policies tie is not marked)."
+_BOLD_NOTE = (" Best per column in **bold** (as printed; a column where all policies tie is not marked), and only"
+              " where the best is a passing policy's: one that does not fail every trial.")
 
 _MAIN_CAPTION = (
     "Table 1. Outcome tiers are mutually exclusive and add to 100 %. Marginal sub-modes: hop = the stance foot "
@@ -224,6 +225,12 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]], align: Seque
     return [line(header), "| " + " | ".join(rule) + " |", *(line(r) for r in rows)]
 
 
+def passing(aggregate_row: Mapping[str, float | int]) -> bool:
+    """A policy passes when it does not fail every trial (its Failure rate is below 100 %): only a passing
+    policy's value is ever bold."""
+    return float(aggregate_row["failure"]) < 100.0
+
+
 def _metric_table(summaries: Sequence[_PolicySummary], cols: Sequence[_Col], extra: bool) -> list[str]:
     best = [_best_texts(c, [s.aggregate[c.key] for s in summaries]) for c in cols]
     header = ["Policy", *(c.header for c in cols)] + (["n trials / clips"] if extra else [])
@@ -232,7 +239,7 @@ def _metric_table(summaries: Sequence[_PolicySummary], cols: Sequence[_Col], ext
         cells = [s.name]
         for c, wins in zip(cols, best):
             t = c.text(s.aggregate[c.key])
-            cells.append(f"**{t}**" if t in wins else t)
+            cells.append(f"**{t}**" if t in wins and passing(s.aggregate) else t)
         if extra:
             cells.append(f"{s.aggregate['n_trials']} / {s.aggregate['n_clips']}")
         rows.append(cells)
