@@ -319,14 +319,35 @@ def parse_stack(data: Mapping[str, Any], *, path: pathlib.Path | None = None) ->
     return Stack(name=name, roles=roles, zenoh=zenoh_cfg, grace_s=grace_s, path=path)
 
 
-def load_stack(path: str | pathlib.Path) -> Stack:
-    """Read and parse a stack file; raises :class:`StackError` with the file name on any problem."""
+SHIPPED_STACKS = pathlib.Path(__file__).resolve().parents[2] / "stacks"
+"""The stack files that ship with the project (``stacks/`` at the repository root)."""
+
+
+def resolve_stack_path(path: str | pathlib.Path) -> pathlib.Path:
+    """The stack file ``path`` names, from any working directory: the path as given if it exists, else a
+    relative path or a bare name looked up among the shipped stacks (``stacks/stand_realtime.toml``,
+    ``stand_realtime.toml`` and ``stand_realtime`` all name the shipped one). Nothing found: the path as
+    given (`load_stack` then says it is missing and which stacks ship)."""
     p = pathlib.Path(path)
+    if p.exists() or p.is_absolute():
+        return p
+    name = p.name if p.suffix else f"{p.name}.toml"
+    for candidate in (SHIPPED_STACKS.parent / p, SHIPPED_STACKS / name):
+        if candidate.is_file():
+            return candidate
+    return p
+
+
+def load_stack(path: str | pathlib.Path) -> Stack:
+    """Read and parse a stack file (a path, or the name of a shipped stack: `resolve_stack_path`);
+    raises :class:`StackError` with the file name on any problem."""
+    p = resolve_stack_path(path)
     try:
         with p.open("rb") as f:
             data = tomllib.load(f)
     except FileNotFoundError:
-        raise StackError(f"stack file not found: {p}") from None
+        shipped = ", ".join(sorted(f.stem for f in SHIPPED_STACKS.glob("*.toml"))) or "none"
+        raise StackError(f"stack file not found: {p} (shipped stacks, by name from any folder: {shipped})") from None
     except tomllib.TOMLDecodeError as exc:
         raise StackError(f"{p}: not valid TOML: {exc}") from None
     except OSError as exc:

@@ -208,3 +208,25 @@ def test_example_toml_in_docstring_parses() -> None:
     text = "\n".join(line[4:] for line in block.splitlines())
     stack = parse_stack(tomllib.loads(text))
     assert stack.roles[0].name == "sim" and check_wiring(stack).ok
+
+
+def test_shipped_stacks_resolve_from_any_directory(tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from ddc.runtime.stack import SHIPPED_STACKS
+
+    monkeypatch.chdir(tmp_path)  # not the repository root: "stacks/..." is not under the working directory
+    for spelling in ("stacks/stand_realtime.toml", "stand_realtime.toml", "stand_realtime"):
+        stack = load_stack(spelling)
+        assert stack.name == "stand_realtime" and stack.path == SHIPPED_STACKS / "stand_realtime.toml", spelling
+    (tmp_path / "stand_realtime.toml").write_text('name = "mine"\n')  # a file where the user is wins
+    assert load_stack("stand_realtime.toml").name == "mine"
+    with pytest.raises(StackError, match=r"not found: nope\.toml .*stand_realtime"):
+        load_stack("nope.toml")
+
+
+def test_launch_check_finds_a_shipped_stack_from_another_directory(tmp_path: pathlib.Path) -> None:
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "ddc", "launch", "--check", "stacks/lockstep.toml"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
