@@ -31,8 +31,8 @@ def truths(f: dict[str, Any], ticks: range) -> dict[int, SimTruth]:
         i = tick - OFFSET
         j = min(max(i, 0), T - 1)  # before / after the clip: the first / last pose
         out[tick] = SimTruth(
-            sim_time=tick * 0.02, tick=tick, com_pos=f["com_pos"][j], com_vel=f["com_vel"][j], base_pos=f["base_pos"][j],
-            base_quat=f["base_quat"][j], base_lin_vel=np.zeros(3), base_ang_vel=np.zeros(3),
+            sim_time=tick * 0.02, tick=tick, com_pos=f["com_pos"][j], com_vel=f["com_vel"][j],
+            base_pos=f["base_pos"][j], base_quat=f["base_quat"][j], base_lin_vel=np.zeros(3), base_ang_vel=np.zeros(3),
             body_pos=np.zeros((14, 3)), body_quat=np.tile([1.0, 0, 0, 0], (14, 1)), keypoint_pos=f["keypoint_pos"][j],
             foot_force_z=f["foot_force_z"][j], foot_pos=f["foot_pos"][j], foot_quat=f["foot_quat"][j],
             qpos=f["qpos"][j], qvel=f["qvel"][j], episode_id="")
@@ -79,7 +79,7 @@ def test_a_fall_is_seen_at_its_frame_and_fails_the_trial() -> None:
 
 def test_missing_truths_and_a_policy_that_never_ran_are_refused() -> None:
     f = fields()
-    with pytest.raises(ValueError, match="1 of 60 frames have no SimTruth .*frame 30"):
+    with pytest.raises(ValueError, match=r"1 of 60 frames have no SimTruth .*frame 30"):
         live_of(f, skip=OFFSET + 30).trial()
     idle = LiveTrial(episode(f), mass=synthetic.MASS)
     for truth in truths(f, range(0, 10)).values():
