@@ -49,8 +49,8 @@ class ScoreCfg:
     limit: int = 0
     """Score only the first N clips of the split (0: all) — for quick looks, never for reports."""
     rrd: Annotated[pathlib.Path | None, verbs.OPT_PATH] = None
-    """Stream the robot of env 0 of the first scoring worker (with its reference ghost, CoM, capture point,
-    support polygon) and every trial's tier and metrics to this .rrd file while scoring."""
+    """Stream the robot of env 0 of the newest scoring pair (with its reference ghost, CoM, capture point,
+    support polygon) and every trial's tier and metrics to this .rrd file (its folder is created)."""
     serve: bool = False
     """Also host a Rerun gRPC server for a live viewer while scoring (the same stream as --rrd)."""
     watch: Annotated[str, verbs.DOC_DEFAULT] = ""

@@ -34,21 +34,24 @@ def score(motions: pathlib.Path, out: pathlib.Path, *args: str) -> subprocess.Co
 def test_the_scoring_recording_has_the_moving_robot_its_ghost_and_the_tiers(motions: pathlib.Path,
                                                                              tmp_path: pathlib.Path) -> None:
     out = tmp_path / "run"
-    score(motions, out, "--policy", "playback", "--envs", "2", "--workers", "1")
+    score(motions, out, "--policy", "playback", "--policy", "balance", "--envs", "2", "--workers", "1")
     clip = open_motion_set(motions).ids("test")[0]
     frames = open_motion_set(motions).clip(clip).num_frames
     rec = rv.read_rrd(out / "view" / "score.rrd")  # its folder was created on demand
     pelvis = rv.vec3_values(rec.temporal["world/robot/pelvis"], "Transform3D:translation")
     ghost = rv.vec3_values(rec.temporal["world/reference/pelvis"], "Transform3D:translation")
-    assert len(pelvis) == len(ghost) == frames  # env 0 played the one test clip, every tick logged once
+    # env 0 played the one test clip for each policy (the second policy's pair took over), every tick once
+    assert len(pelvis) == len(ghost) == 2 * frames
     assert "world/robot/pelvis" in rec.static and "world/reference/pelvis" in rec.static  # both meshes
-    # naive playback falls (docs/robot.md §1): the robot's pelvis drops far below the reference's
-    assert pelvis[-1, 2] < 0.5 * ghost[-1, 2]
+    # naive playback falls (docs/robot.md §1): its robot's pelvis drops far below the reference's
+    assert pelvis[frames - 1, 2] < 0.5 * ghost[frames - 1, 2]
+    np.testing.assert_allclose(ghost[:frames], ghost[frames:])  # one clip, one reference, twice
     assert abs(ghost[:, 2].max() - ghost[:, 2].min()) < 0.2  # the reference itself stays up
+    assert np.ptp(pelvis[frames:], axis=0).max() > 0.01  # the second robot moves too
     for entity in ("world/com", "world/capture_point", "world/support/polygon"):
         assert entity in rec.temporal, entity
-    tier = rv.scalar_values(rec.temporal["score/playback/tier"])
-    assert tier.tolist() == [0.0]  # one trial, a failure
+    assert rv.scalar_values(rec.temporal["score/playback/tier"]).tolist() == [0.0]  # one trial, a failure
+    assert len(rv.scalar_values(rec.temporal["score/balance/tier"])) == 1
 
 
 def test_watch_scores_one_clip_paced_for_a_person(motions: pathlib.Path, tmp_path: pathlib.Path) -> None:

@@ -1,13 +1,15 @@
-"""Live view of a scoring run in Rerun: the robot of env 0 of the first scoring worker as it plays its
-trials — meshes, CoM, capture point, support polygon, and the clip's reference pose as a ghost — and
-every trial's tier and metrics as they are stored, into an ``.rrd`` file and/or a gRPC server.
+"""Live view of a scoring run in Rerun: the robot of env 0 of the newest scoring pair (sim worker +
+controller; each worker starts one per policy) as it plays its trials — meshes, CoM, capture point,
+support polygon, and the clip's reference pose as a ghost — and every trial's tier and metrics as they
+are stored, into an ``.rrd`` file and/or a gRPC server.
 
 The scoring workers' sim workers and controllers join the scoring run's router for this (``ddc score
---rrd/--serve`` starts them so), so their ``truth_batch`` reaches the view. The robot stream is thinned
-to one env and batched (Rerun's per-call cost would otherwise dominate a lockstep run that plays many
-envs faster than real time). Trials follow each other on the ``tick`` timeline (a running count of env
-0's control ticks, ``sim_time`` = ticks × dt), so the whole run plays as one sequence; the per-trial
-scalars are on it too (at the tick the result arrived) and on a ``trial`` sequence of their own.
+--rrd/--serve`` starts them so), so their ``truth_batch`` reaches the view; only the followed pairs'
+stream is subscribed. The robot stream is thinned to one env and batched (Rerun's per-call cost would
+otherwise dominate a lockstep run that plays many envs faster than real time). Trials follow each other
+on the ``tick`` timeline (a running count of env 0's control ticks, ``sim_time`` = ticks × dt), so the
+whole run plays as one sequence; the per-trial scalars are on it too (at the tick the result arrived)
+and on a ``trial`` sequence of their own.
 
 Entities besides `RobotLogger`'s and the ghost: ``score/<policy>/tier`` (2 perfect, 1 marginal, 0
 failure), ``score/<policy>/<metric>``, ``score/trials`` (one text line per trial) and ``score/episode``
@@ -62,12 +64,15 @@ class LiveScoreView:
         self.count = 0
         self.lock = threading.Lock()
         self.robot: str | None = None
+        """The scoring pair whose env 0 is shown: the newest one (a new policy's pair takes over)."""
+        self._followed: set[str] = set()
         self.ticks = 0
         """Control ticks of env 0 logged so far (the running ``tick`` timeline)."""
         self._episode: str | None = None
         self._references: dict[str, Any] = {}
         self.node = Node(session, robot="*")
-        self.node.subscribe("truth_batch", self._on_truth, with_key=True)
+        # only the first scoring sim worker's stream travels here: the others' truth never reaches this process
+        self.node.watch_alive("sim", self._on_alive)
 
     def _reference(self, clip_id: str) -> Any:
         if clip_id not in self._references:
@@ -79,12 +84,18 @@ class LiveScoreView:
                 self._references[clip_id] = None
         return self._references[clip_id]
 
-    def _on_truth(self, key: str, batch: Any) -> None:
-        robot = key.split("/")[1]
+    def _on_alive(self, role: str, robot: str, alive: bool) -> None:
+        """A scoring pair came up: follow it (its policy's trials are the ones running now)."""
         with self.lock:
-            if self.robot is None:
-                self.robot = robot
-            if robot != self.robot:
+            if not alive or robot in self._followed or not robot.startswith("score-"):  # `TrialRunner.robot`
+                return
+            self._followed.add(robot)
+            self.robot = robot
+        self.node.subscribe("truth_batch", self._on_truth, robot=robot, with_key=True)
+
+    def _on_truth(self, key: str, batch: Any) -> None:
+        with self.lock:
+            if key.split("/")[1] != self.robot:
                 return
             truth = batch.unbatch()[0]
             reference = self._reference(clip_of_episode(truth.episode_id))
