@@ -121,13 +121,12 @@ class DemoResult:
             lines.append(f"trial        {self.clip}: not scored: {self.note}")
         elif self.metrics is not None:
             m = self.metrics
-            ttf = "—" if m.ttf_s is None else f"{m.ttf_s:.2f} s"
             lines.append(f"trial        {self.clip} ({m.support_side} stance): tier {m.tier.value.upper()}; "
                          f"fall {'yes' if m.fall else 'no'}, hop {'yes' if m.hop else 'no'}, "
                          f"touchdown {'yes' if m.touchdown else 'no'}, track fail {'yes' if m.track_fail else 'no'}")
-            lines.append(f"             TTF {ttf}, MoS ml {m.mos_ml * 1e3:+.1f} mm / ap {m.mos_ap * 1e3:+.1f} mm, "
-                         f"XCoM out {m.xcom_out_s:.2f} s, E_pos {m.e_pos_mm:.1f} mm, slip {m.slip_mm_s:.1f} mm/s, "
-                         f"jerk {m.jerk:.3g}")
+            lines.append(f"             TTF {m.ttf_episode_s:.2f} s, MoS ml {m.mos_ml * 1e3:+.1f} mm / "
+                         f"ap {m.mos_ap * 1e3:+.1f} mm, XCoM out {m.xcom_out_s:.2f} s, E_pos {m.e_pos_mm:.1f} mm, "
+                         f"slip {m.slip_mm_s:.1f} mm/s, jerk {m.jerk:.3g}")
         return lines
 
 

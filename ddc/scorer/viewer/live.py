@@ -28,7 +28,7 @@ import rerun as rr
 from ddc.robot.g1 import CONTROL_PERIOD
 from ddc.scorer.viewer.overlays import TIER_VALUES
 
-_METRICS = ("mos_ml", "mos_ap", "e_pos_mm", "xcom_out_s", "slip_mm_s", "jerk", "ttf_s")
+_METRICS = ("mos_ml", "mos_ap", "e_pos_mm", "xcom_out_s", "slip_mm_s", "jerk", "ttf_episode_s")
 
 
 def clip_of_episode(episode_id: str) -> str:

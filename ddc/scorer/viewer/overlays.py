@@ -153,6 +153,6 @@ class VerdictLog:
 
 def describe(m: Any) -> str:
     """One line for a `TrialMetrics`: tier and the headline metrics."""
-    ttf = "—" if m.ttf_s is None else f"{m.ttf_s:.2f} s"
-    return (f"{m.clip_id}: {m.tier.value.upper()} (fall {m.fall}, hop {m.hop}, touchdown {m.touchdown}); TTF {ttf}, "
+    return (f"{m.clip_id}: {m.tier.value.upper()} (fall {m.fall}, hop {m.hop}, touchdown {m.touchdown}); "
+            f"TTF {m.ttf_episode_s:.2f} s, "
             f"MoS ml {m.mos_ml * 1e3:+.1f} mm, E_pos {m.e_pos_mm:.1f} mm")
