@@ -3,6 +3,8 @@ process's command line; the standard protocols keep their hashes."""
 
 from __future__ import annotations
 
+import pathlib
+
 import pytest
 
 from ddc.controller.noise import NoiseCfg
@@ -46,3 +48,28 @@ def test_score_command_line_maps_noise_onto_the_nested_fields() -> None:
     assert nested == old == ("run", ScoreCfg(protocol="noisy", noise=NoiseCfg(orientation_std=0.0, gyro_bias_std=0.0)))
     with pytest.raises(UsageError, match="NAME one of"):
         parse(["--protocol", "noisy", "--noise", "nope=1"])
+
+
+def test_pacing_reaches_the_sim_worker_and_is_not_in_the_config_hash() -> None:
+    from ddc.sim_worker.config import SimCfg
+
+    sim, _ = TrialRunner("playback", pace=1.0).role_argvs()
+    assert sim[-2:] == ["--pace", "1.0"]
+    assert "--pace" not in TrialRunner("playback").role_argvs()[0]
+    assert SimCfg(mode="lockstep", pace=1.0).pace == 1.0
+    with pytest.raises(ValueError, match="--pace"):
+        SimCfg(mode="lockstep", pace=-1.0)
+
+
+def test_watch_names_a_clip_of_the_motion_set(tmp_path: pathlib.Path) -> None:
+    import subprocess
+    import sys
+
+    from ddc.scorer.cli import parse
+
+    what, cfg = parse(["--watch", "P2F0-001", "--policy", "balance"])
+    assert (what, cfg.watch, cfg.policy) == ("run", "P2F0-001", ("balance",))
+    # an unknown clip is a usage error before anything starts (an empty folder is no motion set at all)
+    proc = subprocess.run([sys.executable, "-m", "ddc", "score", "--watch", "P9F9-999", "--motions", str(tmp_path),
+                           "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "motion set" in proc.stderr, proc.stderr
