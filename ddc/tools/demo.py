@@ -1,9 +1,8 @@
 """``ddc demo`` — the main job on an embedded default: sim (realtime, elastic band on) + controller +
 Rerun logger as three processes over Zenoh, headless; writes an ``.rrd`` and prints what happened
-(rates achieved, faults, real-time factor) and a verdict: did the robot fall.
-
-    ddc demo                                          # hold the stand with the balance controller, 10 s
-    ddc demo --clip P2F0-001 --policy balance         # play a benchmark clip live, scored as the benchmark does
+(rates achieved, faults, real-time factor) and a verdict: did the robot fall. `ddc demo` holds the
+stand with the balance controller for 10 s; `ddc demo --clip P2F0-001 --policy balance` plays a
+benchmark clip live, scored as the benchmark scores it.
 
 No router, robot or GPU needed: the demo starts its own Zenoh router on a free loopback port, exactly as
 ``ddc launch`` does for a stack file, and drives the stack as an operator would. The band holds the
@@ -39,7 +38,8 @@ class DemoCfg:
     policy: str = "balance"
     """Controller policy: balance (model-based), hold, playback, or an exported .onnx actor."""
     clip: Annotated[str, verbs.DOC_DEFAULT] = ""
-    """Benchmark clip id to play live (e.g. P2F0-001, `ddc motions list`); default: hold the stand."""
+    """Benchmark clip id to play live (e.g. P2F0-001; the motion set's manifest.json lists them); default:
+    hold the stand."""
     motions: Annotated[str, verbs.DOC_DEFAULT] = ""
     """Motion-set folder the clip is in (default: the built default set)."""
     release_band: float = 5.0
