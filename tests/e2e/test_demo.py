@@ -62,6 +62,12 @@ def test_demo_plays_a_clip_and_exits_nonzero_when_the_robot_falls(one_clip_set: 
     assert "hold → policy" in summary and "band off" in summary, summary  # the band let go at the start
     assert "verdict      FELL" in summary, summary
     assert f"trial        {clip}" in summary and "tier FAILURE; fall yes" in summary, summary
+    # the viewer drew the clip's reference as a ghost and saw the fall as it happened
+    rec = rv.read_rrd(out / "demo.rrd")
+    assert len(rec.temporal["world/reference/pelvis"]) > 50 and "world/reference/pelvis" in rec.static
+    assert rv.scalar_values(rec.temporal["verdict/fallen"]).max() == 1.0
+    assert any("FALL at frame" in row[0] for row in rec.temporal["verdict/log"].column("TextLog:text").to_pylist())
+    assert "torques/left_knee/tau" in rec.temporal
 
 
 def test_demo_refuses_an_unknown_clip(one_clip_set: pathlib.Path, tmp_path: pathlib.Path) -> None:
