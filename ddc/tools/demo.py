@@ -69,7 +69,7 @@ class DemoResult:
     fell: bool | None = None
     """The robot fell (the scorer's fall rule) after the band let go; None: nothing to judge."""
     fall_time: float | None = None
-    """Seconds after the policy start (band release without --clip) of the first fallen sample."""
+    """Seconds from the policy start (with --clip) or the band release (without) to the first fallen sample."""
     clip: str = ""
     metrics: TrialMetrics | None = None
     """The clip's trial, scored by the benchmark's metric suite (with --clip, when it played fully)."""
@@ -114,7 +114,8 @@ class DemoResult:
     def _verdict(self) -> list[str]:
         if self.fell is None:
             return [f"verdict      none: {self.note}"]
-        what = (f"FELL {self.fall_time:.2f} s after the policy started" if self.fell and self.fall_time is not None
+        since = "the policy started" if self.clip else "the band let go"
+        what = (f"FELL {self.fall_time:.2f} s after {since}" if self.fell and self.fall_time is not None
                 else "FELL" if self.fell else "stayed up")
         lines = [f"verdict      {what} (exit {self.code})"]
         if self.clip and self.metrics is None:

@@ -29,7 +29,7 @@ def test_a_fall_after_the_band_let_go_is_the_verdict_and_exit_1() -> None:
     res = result()
     _judge(res, None, watch)
     assert res.fell and res.fall_time == pytest.approx(20 * 0.02) and res.code == 1
-    assert "verdict      FELL 0.40 s after the policy started (exit 1)" in res.summary()
+    assert "verdict      FELL 0.40 s after the band let go (exit 1)" in res.summary()
 
 
 def test_no_verdict_while_the_band_holds_and_the_stack_code_wins() -> None:
