@@ -63,13 +63,18 @@ def policy_identity(policy: str) -> tuple[str, str, str]:
 def make_jobs(cfg: ScoreCfg, clips: Sequence[Any], cfg_hash: str) -> tuple[list[Any], dict[str, str]]:
     """One job per (policy, clip, seed), policy-major; and policy hash → display name."""
     from ddc.schemas.score import ScoreJob
+    from ddc.scorer.report.records import unique_policy_names
     from ddc.scorer.runner import PROTOCOL_SEEDS
 
     jobs, names = [], {}
     noise = {"noise": list(cfg.noise_overrides)} if cfg.noise_overrides else {}
-    for policy in cfg.policy:
+    identities: dict[str, tuple[str, str, str]] = {}
+    for policy in cfg.policy:  # the same policy given twice is scored once
         name, phash, arg = policy_identity(policy)
-        names[phash] = name
+        identities.setdefault(phash, (name, phash, arg))
+    shown = unique_policy_names(list(identities.values()))  # runA/policy.onnx, runB/policy.onnx: two names
+    for (_name, phash, arg), unique in zip(identities.values(), shown):
+        names[phash] = unique
         for clip in clips:
             for seed in PROTOCOL_SEEDS[cfg.protocol]:
                 jobs.append(ScoreJob.create(policy_hash=phash, clip_id=clip.clip_id, seed=seed, config_hash=cfg_hash,
@@ -96,13 +101,18 @@ def split_jobs(jobs: int, workers: int, envs: int) -> tuple[int, int]:
 
 
 def start_workers(cfg: ScoreCfg, endpoint: str, log_dir: pathlib.Path, *, workers: int | None = None,
-                  envs: int | None = None) -> list[subprocess.Popen[bytes]]:
-    """Start the local scoring workers (default: ``cfg.workers`` of ``cfg.envs`` envs each)."""
+                  envs: int | None = None, stream: bool = False) -> list[subprocess.Popen[bytes]]:
+    """Start the local scoring workers (default: ``cfg.workers`` of ``cfg.envs`` envs each); with ``stream``
+    their sim workers and controllers join the run's router (``endpoint``) so the live view sees their
+    robots; ``--watch`` runs one paced worker with one env."""
     from ddc.runtime.spawn import spawn_role
 
     workers = cfg.workers if workers is None else workers
     envs = cfg.envs if envs is None else envs
-    kwargs = json.dumps({"num_envs": envs, "motions_dir": cfg.motions or None})
+    if cfg.watch:
+        envs, workers = 1, 1
+    kwargs = json.dumps({"num_envs": envs, "motions_dir": cfg.motions or None,
+                         **({"endpoint": endpoint} if stream else {}), **({"pace": 1.0} if cfg.watch else {})})
     procs = []
     log_dir.mkdir(parents=True, exist_ok=True)
     for i in range(workers):
@@ -131,19 +141,19 @@ def records_from_store(store: Any, jobs: Sequence[Any], names: dict[str, str], c
         flat.update(policy=names[job.policy_hash], policy_hash=job.policy_hash, pelvis_bin=pelvis, foot_bin=foot,
                     protocol=cfg.protocol, split=cfg.split, config_hash=job.config_hash, code_version=version)
         flat["class"] = rec["clip_class"]
-        records.append(TrialRecord.from_dict({k: flat[k] for k in CSV_COLUMNS}))
+        records.append(TrialRecord.from_dict({k: flat[k] for k in CSV_COLUMNS if k in flat}))
     return records
 
 
 def run(cfg: ScoreCfg, *, quiet: bool = False) -> tuple[list[Any], Any]:
     """Score every policy of ``cfg``; returns the trial records and the report files. The jobs are split
     over the local workers by `split_jobs`; a run whose results are all stored starts no process."""
-    from ddc.scorer.clips import motion_set_id, split_clips
+    from ddc.scorer.clips import clip_info, motion_set_id, split_clips
     from ddc.scorer.report import write_report
     from ddc.scorer.runner import config_hash
     from ddc.scorer.store import ResultStore
 
-    clips = split_clips(cfg.split, cfg.motions or None)
+    clips = [clip_info(cfg.watch, cfg.motions or None)] if cfg.watch else split_clips(cfg.split, cfg.motions or None)
     if cfg.limit:
         clips = clips[: cfg.limit]
     motions = motion_set_id(cfg.motions or None)  # results on another motion set never mix with these
@@ -198,9 +208,12 @@ def _score(cfg: ScoreCfg, jobs: Sequence[Any], names: dict[str, str], store: Any
         local = endpoint.replace("0.0.0.0", "127.0.0.1")
         if not wait_for_endpoint(local, 30.0):
             raise RuntimeError("the scoring router did not come up")
-        procs = start_workers(cfg, local, cfg.out / "logs", workers=workers, envs=envs)
+        serve = cfg.serve or (bool(cfg.watch) and cfg.rrd is None)
+        stream = bool(cfg.rrd) or serve
         with open_session(ZenohCfg(connect=(local,))) as session:
-            live = LiveScoreView(session, cfg, names) if (cfg.rrd or cfg.serve) else None
+            # the view subscribes before any worker starts: it sees the first robot from its first tick
+            live = LiveScoreView(session, names, rrd=cfg.rrd, serve=serve, motions=cfg.motions) if stream else None
+            procs = start_workers(cfg, local, cfg.out / "logs", workers=workers, envs=envs, stream=stream)
             bar = tqdm(total=len(jobs), desc=f"scoring {cfg.split}/{cfg.protocol}", unit="trial",
                        disable=quiet, dynamic_ncols=True)
 

@@ -50,6 +50,7 @@ from ddc.scorer.trial import Trial
 __all__ = [
     "AGGREGATE_KEYS",
     "DEFAULT_CFG",
+    "DERIVED_KEYS",
     "FALL_RULE",
     "MetricCfg",
     "Tier",
@@ -62,6 +63,7 @@ __all__ = [
     "com_margin",
     "contact_threshold",
     "fall_mask",
+    "fallen",
     "first_fall_tick",
     "foot_contact",
     "hop_count",
@@ -78,6 +80,7 @@ __all__ = [
     "support_polygons_3d",
     "support_polygons_xy",
     "support_slip",
+    "tilt_of",
     "time_to_boundary",
     "time_to_boundary_series",
     "time_to_fall",
@@ -161,10 +164,16 @@ def foot_contact(trial: Trial, cfg: MetricCfg = DEFAULT_CFG) -> BoolArray:
     return trial.foot_force_z > contact_threshold(trial, cfg)
 
 
+def tilt_of(base_quat: npt.ArrayLike) -> Array:
+    """(...,) tilt of (..., 4) pelvis orientations (w, x, y, z): the angle between the pelvis z axis and
+    the world vertical, rad."""
+    R = quat_wxyz_to_matrix(np.asarray(base_quat, dtype=np.float64))
+    return np.arccos(np.clip(R[..., 2, 2], -1.0, 1.0))
+
+
 def base_tilt(trial: Trial) -> Array:
     """(T,) base tilt: the angle between the pelvis z axis and the world vertical, rad."""
-    R = quat_wxyz_to_matrix(trial.base_quat)
-    return np.arccos(np.clip(R[:, 2, 2], -1.0, 1.0))
+    return tilt_of(trial.base_quat)
 
 
 FALL_RULE = "reference-pelvis"
@@ -192,8 +201,16 @@ def fall_mask(trial: Trial, cfg: MetricCfg = DEFAULT_CFG) -> BoolArray:
     whereas against the reference that squat falls only below ≈ 0.20 m — the robot has collapsed
     (docs/metrics.md §4). Base height = pelvis z in the world, floor at z = 0.
     """
-    low = trial.base_pos[:, 2] < cfg.fall_height_fraction * reference_pelvis_height(trial)
-    return low | (base_tilt(trial) > cfg.fall_tilt_rad)
+    return fallen(trial.base_pos[:, 2], trial.base_quat, reference_pelvis_height(trial), cfg)
+
+
+def fallen(base_height: npt.ArrayLike, base_quat: npt.ArrayLike, ref_pelvis_height: npt.ArrayLike,
+           cfg: MetricCfg = DEFAULT_CFG) -> BoolArray:
+    """(...,) the fall rule of `fall_mask` on arrays: the pelvis below ``fall_height_fraction`` × the
+    reference pelvis height, or tilted more than ``fall_tilt_rad`` (what a live view or the demo checks
+    tick by tick, before a whole trial exists)."""
+    low = np.asarray(base_height, dtype=np.float64) < cfg.fall_height_fraction * np.asarray(ref_pelvis_height)
+    return np.asarray(low | (tilt_of(base_quat) > cfg.fall_tilt_rad))
 
 
 def first_fall_tick(trial: Trial, cfg: MetricCfg = DEFAULT_CFG) -> int | None:
@@ -480,11 +497,39 @@ class TrialMetrics:
     jerk: float
     """RMS second difference of the joint velocities, rad/s per frame² (not divided by dt)."""
 
+    @property
+    def ttf_window_s(self) -> float:
+        """Time survived in the single-support window, s: `ttf_s` for a fall, the window length otherwise
+        (the mean over trials is `aggregate`'s ``ttf_window_s``)."""
+        return self.window_s if self.ttf_s is None else self.ttf_s
+
+    @property
+    def ttf_episode_s(self) -> float:
+        """Time survived from the episode start, s: `fall_time_s` for a fall, the episode length otherwise
+        (the mean over trials is `aggregate`'s ``ttf_episode_s``, the report's TTF column)."""
+        return self.episode_s if self.fall_time_s is None else self.fall_time_s
+
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-friendly dict (tier as its string, NaN left as float NaN)."""
-        out = asdict(self)
+        """Plain JSON-friendly dict (tier as its string, NaN left as float NaN), with the derived
+        `DERIVED_KEYS` after ``fall_time_s``."""
+        out: dict[str, Any] = {}
+        for key, value in asdict(self).items():
+            out[key] = value
+            if key == "fall_time_s":
+                out.update({k: getattr(self, k) for k in DERIVED_KEYS})
         out["tier"] = self.tier.value
         return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrialMetrics:
+        """Inverse of `to_dict` (the derived keys are recomputed, so they may be absent)."""
+        values = {k: v for k, v in data.items() if k not in DERIVED_KEYS}
+        values["tier"] = Tier(values["tier"])
+        return cls(**values)
+
+
+DERIVED_KEYS = ("ttf_window_s", "ttf_episode_s")
+"""`TrialMetrics` values computed from its fields (in `TrialMetrics.to_dict`, the CSV and the JSON)."""
 
 
 def score_trial(trial: Trial, cfg: MetricCfg = DEFAULT_CFG) -> TrialMetrics:
@@ -571,11 +616,12 @@ AGGREGATE_KEYS: tuple[str, ...] = (
     "n_clips",
     *_RATE_KEYS,
     *_MEAN_KEYS,
-    "ttf_s",
+    "ttf_window_s",
     "ttf_fail_s",
     "ttf_episode_s",
 )
-"""Keys of `aggregate`'s dict, in table order."""
+"""Keys of `aggregate`'s dict, in table order. Each name means one quantity everywhere: a trial's
+``ttf_window_s`` / ``ttf_episode_s`` (CSV, JSON) average to the aggregate's of the same name."""
 
 
 def _nanmean(values: Iterable[float]) -> float:
@@ -599,9 +645,9 @@ def _per_trial_values(m: TrialMetrics) -> dict[str, float]:
     for key in _MEAN_KEYS:
         row[key] = float(getattr(m, key))
     # time survived in the window (censored at the window length) and in the episode
-    row["ttf_s"] = m.window_s if m.ttf_s is None else m.ttf_s
+    row["ttf_window_s"] = m.ttf_window_s
     row["ttf_fail_s"] = math.nan if m.ttf_s is None else m.ttf_s
-    row["ttf_episode_s"] = m.episode_s if m.fall_time_s is None else m.fall_time_s
+    row["ttf_episode_s"] = m.ttf_episode_s
     return row
 
 
@@ -622,7 +668,7 @@ def aggregate(metrics: Sequence[TrialMetrics]) -> dict[str, float | int]:
     - ``mos_ml``, ``mos_ap``, ``mc_ml``, ``mc_ap``, ``mos_2d``, ``mc_2d`` (m), ``xcom_out_s`` (s),
       ``ttb_ml``, ``ttb_ap`` (s), ``e_pos_mm`` (mm), ``e_vel`` (mm/frame), ``e_acc`` (mm/frame²),
       ``slip_mm_s`` (mm/s), ``jerk`` (rad/s per frame²), ``hop_count`` (hops per trial): means.
-    - ``ttf_s``: mean time survived in the window, s — the time-to-fall for a Failure and the window
+    - ``ttf_window_s``: mean time survived in the window, s — the time-to-fall for a Failure and the window
       length for a trial that does not fall (a right-censored mean; defined for every policy, larger
       is better, and it cannot reward falling late over not falling).
       ``ttf_fail_s``: mean time-to-fall over the failed trials only (NaN without failures).
