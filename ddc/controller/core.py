@@ -116,12 +116,19 @@ class ControllerCore:
                                       builder=builder, reference=ref, noise=noise, guard=guard))
 
     # -- inputs ---------------------------------------------------------------------------------
-    def on_lowstate(self, now: float, st: LowState, env: int = 0, *, crc_checked: bool = False,
-                    age: float = 0.0) -> bool:
-        """Take one LowState (received ``age`` seconds before ``now``); returns False if it was dropped."""
+    def check_lowstate(self, st: LowState, *, crc_checked: bool = False) -> bool:
+        """Validate one LowState; a bad one is counted in `drops` by reason. True if it is usable."""
         reason = validate_lowstate(st, crc_checked=crc_checked)
         if reason is not None:
             setattr(self.drops, reason, getattr(self.drops, reason) + 1)
+            return False
+        return True
+
+    def on_lowstate(self, now: float, st: LowState, env: int = 0, *, crc_checked: bool = False,
+                    age: float = 0.0, validated: bool = False) -> bool:
+        """Take one LowState (received ``age`` seconds before ``now``); returns False if it was dropped
+        (``validated``: `check_lowstate` passed it already)."""
+        if not validated and not self.check_lowstate(st, crc_checked=crc_checked):
             return False
         slot = self.slots[env]
         slot.mode_machine = int(st.mode_machine)
@@ -220,7 +227,9 @@ class ControllerCore:
         words) are echoed in the commands' reserve words (lockstep ticks,
         or the realtime state tick for latency measurement)."""
         modes = [slot.safety.tick(now) for slot in self.slots]
-        active = [i for i, m in enumerate(modes) if m is Mode.POLICY and self.slots[i].proprio is not None]
+        # a stalled env (short stall) keeps its last targets: the policy never steps on an old state
+        active = [i for i, m in enumerate(modes)
+                  if m is Mode.POLICY and self.slots[i].proprio is not None and not self.slots[i].safety.stalled]
         if not run_policy:
             active = []
         policy_targets = self._last_targets

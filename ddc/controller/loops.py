@@ -28,15 +28,17 @@ from ddc.controller.core import ControllerCore
 from ddc.controller.guard import CommandGate, GuardCfg
 from ddc.controller.policies import load_policy
 from ddc.controller.safety import Mode
+from ddc.motions.clip import MotionError
 from ddc.motions.reference import Reference, resolve_reference
 from ddc.robot.remote import RemoteMapper, decode_remote
+from ddc.runtime.histogram import LogHistogram
 from ddc.runtime.lockstep import ControlSync
 from ddc.schemas import crc
 from ddc.schemas.build import LOCKSTEP_EPOCH_WORD, lockstep_stamp
 from ddc.schemas.messages import ControlStatus, Episode, LowCmd, LowCmdBatch, LowState, LowStateBatch, Operator
 
-__all__ = ["Answer", "LockstepLoop", "RealtimeLoop", "control_status", "lockstep_loop", "make_core",
-           "realtime_loop"]
+__all__ = ["Answer", "EpisodeRejects", "LockstepLoop", "RealtimeLoop", "control_status", "episode_reference",
+           "lockstep_loop", "make_core", "realtime_loop"]
 
 log = logging.getLogger("ddc.control")
 
@@ -68,8 +70,38 @@ def lockstep_loop(cfg: ControlCfg) -> LockstepLoop:
     return LockstepLoop(lambda k: make_core(cfg, k), lambda clip: resolve_reference(clip, cfg.motions or None))
 
 
-def control_status(core: ControllerCore, states_received: int, now: float, env: int = 0) -> ControlStatus:
-    """The status message of env ``env``."""
+@dataclass
+class EpisodeRejects:
+    """Episodes the controller refused (unknown clip, no motion set, malformed), never crashing the loop."""
+
+    count: int = 0
+    last: str = ""
+    """The last one: which episode and why (the status message carries it)."""
+
+    def reject(self, ep: Episode, why: str) -> None:
+        self.count += 1
+        self.last = f"episode {ep.episode_id!r} (clip {ep.clip_id!r}): {why}"
+        log.warning("rejected %s", self.last)
+
+
+def episode_reference(ep: Episode, resolve: Callable[[str], Reference], num_envs: int) -> Reference | str:
+    """The reference of an episode's clip, or why the episode must be refused: its env out of range, its
+    clip not in the motion set (or no motion set), its start frame past the clip's end."""
+    if ep.env >= num_envs:
+        return f"env {ep.env}, but this controller has {num_envs} env(s)"
+    try:
+        ref = resolve(ep.clip_id)
+    except (MotionError, LookupError, OSError, ValueError) as exc:
+        return f"{type(exc).__name__}: {exc}"
+    if ref.num_frames > 1 and ep.start_frame >= ref.num_frames:
+        return f"start frame {ep.start_frame} past the clip's {ref.num_frames} frames"
+    return ref
+
+
+def control_status(core: ControllerCore, states_received: int, now: float, env: int = 0, *, superseded: int = 0,
+                   rejects: EpisodeRejects | None = None) -> ControlStatus:
+    """The status message of env ``env`` (``superseded``: valid states skipped for newer ones;
+    ``rejects``: the refused episodes)."""
     slot = core.slots[env]
     sm = slot.safety
     fault_time = next((t for t, _, to in reversed(sm.transitions) if to == "damping"), -1.0) if sm.fault else -1.0
@@ -87,6 +119,10 @@ def control_status(core: ControllerCore, states_received: int, now: float, env: 
         policy_steps=core.policy_steps,
         frame=int(slot.frame),
         episode_id=slot.episode_id,
+        superseded=int(superseded),
+        stalls=int(sm.stalls),
+        episodes_rejected=0 if rejects is None else rejects.count,
+        rejected="" if rejects is None else rejects.last,
     )
 
 
@@ -111,14 +147,21 @@ class LockstepLoop:
         self._make_core = make_core
         self._resolve = resolve
         self.core: ControllerCore | None = None
-        self.sync: ControlSync[LowStateBatch, Episode] = ControlSync()
+        self.sync: ControlSync[LowStateBatch, tuple[Episode, Reference]] = ControlSync()
         self.sim_time = 0.0
-        self.compute_us: list[float] = []
-        """Per answered batch: the core's compute time (µs)."""
+        self.compute_us = LogHistogram()
+        """The core's compute time per answered batch (µs), in a fixed-size histogram."""
+        self.rejects = EpisodeRejects()
+        """Episodes refused (unknown clip, no motion set, env out of range, start past the clip's end)."""
 
     def on_episode(self, ep: Episode) -> Answer | None:
-        """A new episode for env ``ep.env``; the answer to a held batch it releases, if any."""
-        self.sync.on_episode(ep.env, ep)
+        """A new episode for env ``ep.env``; the answer to a held batch it releases, if any. A bad episode
+        is refused (`rejects`) and changes nothing."""
+        ref = episode_reference(ep, self._resolve, self.core.num_envs if self.core is not None else 2**32)
+        if isinstance(ref, str):
+            self.rejects.reject(ep, ref)
+            return None
+        self.sync.on_episode(ep.env, (ep, ref))
         held = self.sync.release()
         return None if held is None else self._answer(held)
 
@@ -146,8 +189,11 @@ class LockstepLoop:
                 core.on_lowstate(now, st, env=i, crc_checked=True)
             else:
                 core.drops.crc += 1
-        for env, ep in self.sync.take(batch.reserve[:, LOCKSTEP_EPOCH_WORD]):
-            core.start_episode(now, env, self._resolve(ep.clip_id), start_frame=ep.start_frame,
+        for env, (ep, ref) in self.sync.take(batch.reserve[:, LOCKSTEP_EPOCH_WORD]):
+            if env >= core.num_envs:  # came before the first batch told K
+                self.rejects.reject(ep, f"env {env}, but this controller has {core.num_envs} env(s)")
+                continue
+            core.start_episode(now, env, ref, start_frame=ep.start_frame,
                                episode_id=ep.episode_id, skip_ramp=True, seed=int(ep.seed))
         c0 = time.perf_counter()
         cmds = core.step(now, stamps=[np.asarray(st.reserve, np.uint32) for st in states], with_crc=False)
@@ -181,7 +227,8 @@ class RealtimeLoop:
     last_policy: float = -np.inf
     started: bool = False
     superseded: int = 0
-    """States skipped because a newer one had arrived before the loop got to them."""
+    """Valid states skipped because a newer valid one had arrived before the loop got to them (a state
+    is exactly one of: answered, invalid — counted in ``core.drops`` by reason — or superseded)."""
     states_received: int = 0
     gate: CommandGate = field(default_factory=lambda: CommandGate(False))
     """Where commands leave (`send`): a dry-run gate keeps and counts them instead."""
@@ -191,7 +238,12 @@ class RealtimeLoop:
     """States whose remote bytes did not decode (ignored for the remote, the state itself is used)."""
     remote_actions: dict[str, int] = field(default_factory=dict)
     """Remote button actions taken, by action."""
+    rejects: EpisodeRejects = field(default_factory=EpisodeRejects)
+    """Episodes refused (unknown clip, no motion set, malformed); the loop goes on with its reference."""
+    chosen: int = -1
+    """Index, in the last `on_states` call, of the state it returned (-1: none was valid)."""
     _period: float = field(init=False)
+    _validated: LowState | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
         self._period = self.core.safety_cfg.control_period
@@ -223,16 +275,29 @@ class RealtimeLoop:
             if isinstance(msg, Operator):
                 keep_going = self.operator(now, msg.action, msg.source) and keep_going
             elif isinstance(msg, Episode):
-                self.core.start_episode(now, 0, self.resolve(msg.clip_id), start_frame=msg.start_frame,
+                ref = episode_reference(msg, self.resolve, 1)
+                if isinstance(ref, str):
+                    self.rejects.reject(msg, ref)
+                    continue
+                self.core.start_episode(now, 0, ref, start_frame=msg.start_frame,
                                         episode_id=msg.episode_id, skip_ramp=False)
         return keep_going
 
     def on_states(self, states: Sequence[LowState]) -> LowState | None:
-        """The states that queued up since the last wake-up: only the newest is answered (the others are
-        superseded and counted), so a hiccup never turns into a growing backlog of latency."""
+        """The states that queued up since the last wake-up: the newest *valid* one is answered, so a
+        hiccup never turns into a growing backlog of latency. Validation comes before superseding:
+        from the newest back, each invalid state is dropped and counted by reason (`ControllerCore.drops`)
+        until a valid one is found; the older ones are superseded and counted. A flood of bad states
+        therefore never hides a good one."""
         self.states_received += len(states)
-        self.superseded += max(0, len(states) - 1)
-        return states[-1] if states else None
+        self.chosen = -1
+        for i in range(len(states) - 1, -1, -1):
+            if self.core.check_lowstate(states[i]):
+                self.superseded += i
+                self.chosen = i
+                self._validated = states[i]
+                return states[i]
+        return None
 
     def send(self, cmd: LowCmd, publish: Callable[[LowCmd], None]) -> bool:
         """Publish a command through the gate; False if it was withheld (dry run)."""
@@ -260,7 +325,8 @@ class RealtimeLoop:
         core = self.core
         stamp = None
         if state is not None:
-            if core.on_lowstate(now, state, age=state_age):
+            validated, self._validated = state is self._validated, None
+            if core.on_lowstate(now, state, age=state_age, validated=validated):
                 self._remote(now, state)
             stamp = lockstep_stamp(int(state.tick), 0)  # echoed: lets `ddc bench loop` pair commands with states
         if self.autostart and not self.started and core.mode() is Mode.HOLD:

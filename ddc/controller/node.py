@@ -31,6 +31,7 @@ from ddc.controller.config import ControlCfg
 from ddc.controller.core import ControllerCore
 from ddc.controller.guard import status_line
 from ddc.controller.loops import Answer, RealtimeLoop, control_status, lockstep_loop, make_core, realtime_loop
+from ddc.runtime.histogram import LogHistogram
 from ddc.runtime.role import stop_event
 from ddc.runtime.topics import Node
 from ddc.schemas.messages import Episode, LowStateBatch, Operator
@@ -52,9 +53,14 @@ class ControlStats:
     faults: dict[str, int] = field(default_factory=dict)
     transitions: list[tuple[float, str, str]] = field(default_factory=list)
     final_mode: str = ""
-    compute_us: list[float] = field(default_factory=list)
+    compute_us: LogHistogram = field(default_factory=LogHistogram)
+    """The core's compute time per policy step (µs), a fixed-size histogram (bounded over hours)."""
     superseded: int = 0
-    """Realtime: LowStates skipped because a newer one had arrived before the loop got to them."""
+    """Realtime: valid LowStates skipped because a newer valid one had arrived before the loop got to them."""
+    stalls: int = 0
+    """Realtime: short stalls (no valid state for 3 control periods; last targets held)."""
+    episodes_rejected: int = 0
+    """Episodes refused (unknown clip, no motion set, malformed)."""
     withheld: int = 0
     """Realtime dry run: commands computed and not published."""
     guard: dict[str, int] = field(default_factory=dict)
@@ -63,7 +69,7 @@ class ControlStats:
     """Realtime: wireless-remote actions taken, by action."""
 
     def summary(self) -> str:
-        comp = np.asarray(self.compute_us) if self.compute_us else np.zeros(1)
+        comp = self.compute_us
         extra = ""
         if self.mode == "realtime":
             extra = (f"{f'DRY RUN: {self.withheld} commands withheld, ' if self.withheld else ''}"
@@ -71,9 +77,10 @@ class ControlStats:
         return (
             f"control[{self.mode}] {self.wall_time:.1f} s, {self.states_received} states in, "
             f"{self.commands_sent} commands out, {self.policy_steps} policy steps, {self.superseded} superseded, "
+            f"{self.stalls} short stalls, {self.episodes_rejected} episodes rejected, "
             f"state drops {self.state_drops}, undecodable {self.undecodable}, faults {self.faults}, "
-            f"{extra}mode {self.final_mode}, compute p50 {np.percentile(comp, 50):.0f} µs / p99 "
-            f"{np.percentile(comp, 99):.0f} µs"
+            f"{extra}mode {self.final_mode}, compute p50 {comp.percentile(50) if comp else 0.0:.0f} µs / p99 "
+            f"{comp.percentile(99) if comp else 0.0:.0f} µs"
         )
 
 
@@ -119,7 +126,8 @@ def _status_line(loop: RealtimeLoop, node: Node, now: float) -> str:
     sm = core.slots[0].safety
     fault = " / ".join(x for x in (sm.fault.value if sm.fault else "", sm.refusal) if x)
     counters = {**{k: v for k, v in vars(core.drops).items() if k != "undecodable"}, **node.drop_counts,
-                **core.guard_counters(), "superseded": loop.superseded, "remote_bad": loop.remote_bad,
+                **core.guard_counters(), "superseded": loop.superseded, "stalls": sm.stalls,
+                "episodes_rejected": loop.rejects.count, "remote_bad": loop.remote_bad,
                 "withheld" if loop.gate.dry_run else "sent": loop.gate.withheld or loop.gate.sent}
     age = np.inf if sm.last_state_time is None else now - sm.last_state_time
     return status_line(sm.mode.value, fault, counters, dry_run=loop.gate.dry_run, state_age=age)
@@ -150,11 +158,12 @@ def _run_realtime(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
         now = time.perf_counter() - t0
         if not loop.on_control(now, [m for m in batch if not isinstance(m, tuple)]):
             break
-        out = loop.step(now, state, state_age=now - arrived[-1][0] if arrived else 0.0)
+        out = loop.step(now, state, state_age=now - arrived[loop.chosen][0] if state is not None else 0.0)
         if out.policy_ran:
             stats.compute_us.append(out.compute_us)
             core.drops.undecodable = sum(node.drop_counts.values())
-            node.publish("control_status", control_status(core, loop.states_received, now))
+            node.publish("control_status", control_status(core, loop.states_received, now,
+                                                          superseded=loop.superseded, rejects=loop.rejects))
         if out.cmd is not None:
             loop.send(out.cmd, publish)
         if cfg.report_every and now >= next_report:
@@ -163,6 +172,7 @@ def _run_realtime(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
         if cfg.duration and now >= cfg.duration:
             break
     stats.states_received, stats.superseded = loop.states_received, loop.superseded
+    stats.stalls, stats.episodes_rejected = core.slots[0].safety.stalls, loop.rejects.count
     stats.withheld, stats.guard = loop.gate.withheld, core.guard_counters()
     stats.remote = dict(loop.remote_actions)
     return _finish(stats, core, node, t0)
@@ -178,11 +188,18 @@ def _run_lockstep(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
     node.declare_alive("control", cfg.robot_name)  # after subscribing: alive means listening
     t0 = time.perf_counter()
 
+    rejected = [0]
+
     def publish(answer: Answer | None) -> None:
+        if loop.core is not None and loop.rejects.count != rejected[0]:  # a refused episode: say so at once
+            rejected[0] = loop.rejects.count
+            node.publish("control_status", control_status(loop.core, stats.states_received, loop.sim_time,
+                                                          rejects=loop.rejects))
         if answer is None or loop.core is None:
             return
         loop.core.drops.undecodable = sum(node.drop_counts.values())
-        node.publish("control_status", control_status(loop.core, stats.states_received, answer.now))
+        node.publish("control_status", control_status(loop.core, stats.states_received, answer.now,
+                                                      rejects=loop.rejects))
         if answer.cmds is not None:
             node.publish("lowcmd_batch", answer.cmds)
 
@@ -204,4 +221,5 @@ def _run_lockstep(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
         if cfg.duration and time.perf_counter() - t0 >= cfg.duration:
             break
     stats.compute_us = loop.compute_us
+    stats.episodes_rejected = loop.rejects.count
     return _finish(stats, loop.core or make_core(cfg, 1), node, t0)

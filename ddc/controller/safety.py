@@ -12,10 +12,16 @@ States and transitions::
 - HOLD: default pose, default gains, until an explicit `start`.
 - POLICY: the policy's joint targets.
 - DAMPING: kp = 0, small kd, tau = 0 — what Unitree's drivers do. Entered on a stale state (no valid
-  `LowState` for ``stale_periods`` control periods), on a tilt above ``max_tilt``, or on a non-finite
+  `LowState` for longer than ``stall_hold``), on a tilt above ``max_tilt``, or on a non-finite
   action. A stale fault recovers on the next valid state (ramp again from the measured pose, then the
   policy resumes if it was running and ``resume_after_fault``); a tilt or action fault is latched until
   `reset` (a new episode or an operator command).
+
+Stalls have two levels (docs/protocols.md §4). A *short stall* — no valid `LowState` for more than
+``stale_periods`` control periods but at most ``stall_hold`` seconds — changes no mode: the policy pauses
+(`stalled`: it never steps on an old state), the last targets stay in force (what the motor drivers do
+with the last command anyway) and the policy resumes with the next valid state, without a ramp. Only a
+longer gap is the stale-state fault above (damping, then a ramp).
 
 Operator commands (realtime): `damp` — damping until the next `start` (which ramps from the measured
 pose first); `estop` — damping latched against everything (faults, episodes, `start`) until an explicit
@@ -67,7 +73,12 @@ class SafetyCfg:
     control_period: float = g1.CONTROL_PERIOD
     """Policy period (s); 50 Hz."""
     stale_periods: int = 3
-    """Damping after this many control periods without a valid LowState."""
+    """A stall begins after this many control periods without a valid LowState: the policy pauses and the
+    last targets stay in force (a short stall; see ``stall_hold``)."""
+    stall_hold: float = 0.15
+    """Longest gap (s) without a valid LowState that keeps the last targets in force; the policy resumes
+    with the next state, no ramp. A longer gap is the stale-state fault: damping, then a ramp. Set it to
+    ``stale_periods * control_period`` to damp at the first sign of a stall."""
     ramp_time: float = 2.0
     """Duration of the ramp to the default pose (s); ≥ 2 s on the robot."""
     max_tilt: float = 1.0
@@ -80,6 +91,9 @@ class SafetyCfg:
     def __post_init__(self) -> None:
         if self.control_period <= 0 or self.stale_periods < 1 or self.ramp_time < 0:
             raise ValueError("SafetyCfg: control_period > 0, stale_periods ≥ 1, ramp_time ≥ 0 required")
+        if self.stall_hold < self.stale_periods * self.control_period - 1e-12:
+            raise ValueError(f"SafetyCfg: stall_hold ({self.stall_hold} s) must be ≥ stale_periods × "
+                             f"control_period ({self.stale_periods * self.control_period:g} s)")
 
 
 @dataclass(frozen=True)
@@ -144,6 +158,11 @@ class SafetyMachine:
     """A start was refused for the pose: no ramp until the operator's next `start` / `operator_reset`."""
     estopped: bool = False
     """An e-stop is latched: damping whatever happens, until `operator_reset`."""
+    stalled: bool = False
+    """A short stall is on: no valid state for ``stale_periods`` periods, not yet ``stall_hold`` (the
+    policy pauses, the last targets stay in force)."""
+    stalls: int = 0
+    """Short stalls so far (each one that began, whether it ended with the next state or in damping)."""
 
     def _go(self, now: float, mode: Mode) -> None:
         if self.estopped and mode is not Mode.DAMPING:
@@ -200,6 +219,7 @@ class SafetyMachine:
         was received (for the start check's freshness)."""
         self.last_state_time = now
         self.last_q = np.asarray(q, dtype=np.float64).copy()
+        self.stalled = False
         if (tilt_of(quat) > self.cfg.max_tilt and self.mode is not Mode.WAIT and self.fault is not Fault.TILT
                 and not self.estopped):
             self._raise(now, Fault.TILT)
@@ -217,14 +237,17 @@ class SafetyMachine:
         return False
 
     def tick(self, now: float) -> Mode:
-        """Advance time: detect a stale state, finish the ramp. Returns the mode to command."""
-        stale_after = self.cfg.stale_periods * self.cfg.control_period
-        if (
-            self.last_state_time is not None
-            and now - self.last_state_time > stale_after
-            and self.mode not in (Mode.WAIT, Mode.DAMPING)
-        ):
-            self._raise(now, Fault.STALE_STATE)
+        """Advance time: detect a stall (short: pause the policy; long: the stale-state fault), finish the
+        ramp. Returns the mode to command."""
+        gap = np.inf if self.last_state_time is None else now - self.last_state_time
+        live = self.last_state_time is not None and self.mode not in (Mode.WAIT, Mode.DAMPING)
+        if live and gap > self.cfg.stale_periods * self.cfg.control_period:
+            if not self.stalled:
+                self.stalled = True
+                self.stalls += 1
+            if gap > self.cfg.stall_hold:
+                self.stalled = False
+                self._raise(now, Fault.STALE_STATE)
         if self.mode is Mode.RAMP and now - self.ramp_start_time >= self.cfg.ramp_time:
             self._go(now, Mode.HOLD)
         if self.mode is Mode.HOLD and self.policy_requested and self.fault is None:

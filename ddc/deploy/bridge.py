@@ -170,32 +170,33 @@ def run(cfg: BridgeCfg, session: Any, *, stop: threading.Event | None = None) ->
         with lock:
             stats.state_drops[reason] += 1
 
-    def on_state(data: bytes, t: float) -> None:
+    def on_state(data: bytes, t: float) -> bool:
+        """Check and forward one DDS state; True if forwarded (the reader then supersedes older ones)."""
         stats.states_in += 1
         try:
             st, crc_good = convert.decode_lowstate_any(data, link.types)
         except ValueError:
             drop_state("malformed")
-            return
+            return False
         if cfg.accept_unchecked_state:
             st = crc.with_crc(st.replace_unchecked(mode_machine=cfg.mode_machine))
         elif not crc_good:
             drop_state("crc")
-            return
+            return False
         if stats.mode_machine == 0 and st.mode_machine != 0:
             stats.mode_machine = st.mode_machine
             log.info("robot reports mode_machine %d", st.mode_machine)
         if st.mode_machine != stats.mode_machine:
             drop_state("mode_machine")
-            return
+            return False
         try:
             validate(st)
         except ValueError:
             drop_state("invalid")
-            return
+            return False
         if st.tick == last_tick[0]:
             drop_state("repeated_tick")
-            return
+            return False
         last_tick[0] = st.tick
         if cfg.remote_estop:
             try:
@@ -215,6 +216,7 @@ def run(cfg: BridgeCfg, session: Any, *, stop: threading.Event | None = None) ->
             last_state_t[0] = t
         node.publish("lowstate", st)
         stats.states_out += 1
+        return True
 
     def drop_cmd(reason: str) -> None:
         with lock:
@@ -270,8 +272,9 @@ def run(cfg: BridgeCfg, session: Any, *, stop: threading.Event | None = None) ->
                 next_report += cfg.report_every
                 dt = max(wall - mark[0], 1e-9)
                 p50, p99, _ = stats.latency_ms()
-                log.info("states %.0f Hz, commands %.0f Hz; drops state %s command %s; latency p50 %.2f p99 %.2f ms",
-                         (stats.states_out - mark[1]) / dt, (stats.commands_out - mark[2]) / dt, stats.state_drops,
+                log.info("states %.0f Hz, commands %.0f Hz; drops state %s (superseded %d) command %s; "
+                         "latency p50 %.2f p99 %.2f ms", (stats.states_out - mark[1]) / dt,
+                         (stats.commands_out - mark[2]) / dt, stats.state_drops, state_reader.superseded,
                          stats.command_drops, p50, p99)
                 mark = (wall, stats.states_out, stats.commands_out)
             if cfg.duration and wall >= cfg.duration:

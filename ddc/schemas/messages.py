@@ -288,7 +288,8 @@ class ControlStatus(Message):
     """The controller's state, published every policy period (50 Hz) for viewers, tests and operators."""
 
     NAME: ClassVar[str] = "ddc.ControlStatus"
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2
+    """2: ``superseded``, ``stalls``, ``episodes_rejected``, ``rejected``."""
 
     time: float = field(metadata=float_spec())
     """Controller clock (s since start)."""
@@ -315,6 +316,15 @@ class ControlStatus(Message):
     """Reference frame the policy tracks now."""
     episode_id: str = field(metadata=str_spec())
     """Current episode."""
+    superseded: int = field(default=0, metadata=int_spec("<i8", lo=0))
+    """Valid LowStates skipped because a newer valid one had arrived (realtime; a state is answered,
+    refused — ``state_drops`` — or superseded)."""
+    stalls: int = field(default=0, metadata=int_spec("<i8", lo=0))
+    """Short stalls so far: no valid LowState for 3 control periods, last targets held (realtime)."""
+    episodes_rejected: int = field(default=0, metadata=int_spec("<i8", lo=0))
+    """Episodes refused: unknown clip, no motion set, env or start frame out of range."""
+    rejected: str = field(default="", metadata=str_spec())
+    """The last refused episode and why (empty if none)."""
 
 
 @register_message
@@ -323,7 +333,8 @@ class SimStatus(Message):
     """A sim worker's state, published about once a second."""
 
     NAME: ClassVar[str] = "ddc.SimStatus"
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2
+    """2: ``drops`` has an undecodable and a non_finite count (was: malformed), ``superseded``."""
 
     sim_time: float = field(metadata=float_spec())
     """Simulated seconds."""
@@ -333,8 +344,12 @@ class SimStatus(Message):
     """sim_time / wall_time over the last report interval."""
     commands_applied: int = field(metadata=int_spec("<i8", lo=0))
     """LowCmds applied."""
-    drops: NDArray[np.int64] = field(metadata=array_spec("<i8", (3,)))
-    """LowCmds ignored as the robot would: (crc, mode_machine, malformed)."""
+    drops: NDArray[np.int64] = field(metadata=array_spec("<i8", (4,)))
+    """LowCmds ignored, by reason: (crc, mode_machine, undecodable, non_finite). undecodable: payloads
+    the codec refused on the command key (garbage, NaN/Inf, wrong shape); non_finite: a non-finite
+    command handed over in-process, past the codec."""
+    superseded: int = field(default=0, metadata=int_spec("<i8", lo=0))
+    """Valid LowCmds replaced by a newer valid one before a physics step applied them."""
     damping: bool = field(metadata=bool_spec())
     """The motors are in the drivers' damping mode (no valid command lately)."""
     band: bool = field(metadata=bool_spec())

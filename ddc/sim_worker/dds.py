@@ -73,20 +73,22 @@ def run(cfg: SimCfg, session: Any, *, stop: threading.Event | None = None) -> Dd
     stats = DdsSimStats()
     lock = threading.Lock()
     latest: list[LowCmd | None] = [None]
-    drops = {"malformed": 0}
+    superseded = [0]
 
     def on_cmd(data: bytes, _t: float) -> None:
         stats.commands_received += 1
         try:
             cmd, crc_good = convert.decode_lowcmd_any(data, link.types)
         except ValueError:
-            drops["malformed"] += 1
+            env.drops.undecodable += 1
             return
         if not crc_good:
             env.drops.crc += 1
             return
         if env.check_lowcmd(cmd, crc_checked=True):  # mode_machine, finite values
             with lock:
+                if latest[0] is not None:
+                    superseded[0] += 1
                 latest[0] = cmd
 
     link = DdsLink(dds_cfg(cfg))
@@ -102,9 +104,7 @@ def run(cfg: SimCfg, session: Any, *, stop: threading.Event | None = None) -> Dd
              LOWSTATE_TOPIC, LOWCMD_TOPIC)
 
     def all_drops() -> dict[str, int]:
-        d = dataclasses.asdict(env.drops)
-        d["malformed"] += drops["malformed"]
-        return d
+        return dataclasses.asdict(env.drops)
 
     def publish_status(wall: float, rtf: float) -> None:
         if node is None:
@@ -113,8 +113,8 @@ def run(cfg: SimCfg, session: Any, *, stop: threading.Event | None = None) -> Dd
         node.publish("sim_status", SimStatus(
             sim_time=float(env.data.time), wall_time=float(wall), real_time_factor=float(rtf),
             commands_applied=env.commands_applied,
-            drops=np.array([d["crc"], d["mode_machine"], d["malformed"]], np.int64),
-            damping=bool(env.damping), band=bool(env.band_on)))
+            drops=np.array([d["crc"], d["mode_machine"], d["undecodable"], d["non_finite"]], np.int64),
+            superseded=superseded[0], damping=bool(env.damping), band=bool(env.band_on)))
 
     dt = env.model.opt.timestep
     state_every = max(1, round(cfg.physics_hz / cfg.state_hz))

@@ -81,12 +81,18 @@ class EnvCfg:
 
 @dataclass
 class DropCounts:
+    """LowCmds the sim refused, by reason."""
+
     crc: int = 0
     mode_machine: int = 0
-    malformed: int = 0
+    undecodable: int = 0
+    """Payloads on the command key the codec (or the DDS decoder) refused: garbage, NaN/Inf, wrong shape.
+    The node fills it from its subscription's drop count."""
+    non_finite: int = 0
+    """Non-finite commands handed over in-process (past the codec, which refuses NaN/Inf on the wire)."""
 
     def total(self) -> int:
-        return self.crc + self.mode_machine + self.malformed
+        return self.crc + self.mode_machine + self.undecodable + self.non_finite
 
 
 class SimEnv:
@@ -156,7 +162,7 @@ class SimEnv:
             return False
         values = (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau)
         if not all(np.all(np.isfinite(np.asarray(v[: g1.NUM_DOF]))) for v in values):
-            self.drops.malformed += 1
+            self.drops.non_finite += 1
             return False
         return True
 

@@ -50,6 +50,8 @@ class SimStats:
     commands_received: int = 0
     commands_applied: int = 0
     commands_stale: int = 0
+    superseded: int = 0
+    """Realtime: valid commands replaced by a newer one before a physics step applied them."""
     drops: dict[str, int] = field(default_factory=dict)
     undecodable: dict[str, int] = field(default_factory=dict)
     episodes: int = 0
@@ -64,7 +66,8 @@ class SimStats:
             f"sim[{self.mode}] {self.wall_time:.1f} s wall, {self.sim_time:.1f} s sim "
             f"(real-time factor {self.real_time_factor:.3f}), {self.physics_steps} physics steps, "
             f"{self.states_published} states out, {self.commands_applied}/{self.commands_received} commands "
-            f"applied, stale {self.commands_stale}, dropped {self.drops}, undecodable {self.undecodable}, "
+            f"applied, stale {self.commands_stale}, superseded {self.superseded}, dropped {self.drops}, "
+            f"undecodable {self.undecodable}, "
             f"episodes {self.episodes}, late steps {self.late_steps}"
         )
 
@@ -113,7 +116,8 @@ def _run_realtime(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
         wall = clock.pace(step, stats)
         rtf_now = clock.status_due(wall, step * clock.dt)
         if rtf_now is not None:
-            node.publish("sim_status", sim_status(env, wall, rtf_now))
+            env.drops.undecodable = node.drop_counts.get("lowcmd", 0)
+            node.publish("sim_status", sim_status(env, wall, rtf_now, superseded=latest.superseded))
         if clock.report_due(wall):
             log.info("rtf %.3f  states %d  commands %d/%d  drops %s  band %s", step * clock.dt / max(wall, 1e-9),
                      stats.states_published, env.commands_applied, stats.commands_received,
@@ -122,7 +126,10 @@ def _run_realtime(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
             break
     stats.wall_time = time.perf_counter() - clock.t0
     stats.sim_time = step * clock.dt
-    node.publish("sim_status", sim_status(env, stats.wall_time, stats.real_time_factor if stats.wall_time else 0.0))
+    env.drops.undecodable = node.drop_counts.get("lowcmd", 0)
+    stats.superseded = latest.superseded
+    node.publish("sim_status", sim_status(env, stats.wall_time, stats.real_time_factor if stats.wall_time else 0.0,
+                                          superseded=latest.superseded))
     stats.physics_steps = step
     stats.commands_applied = env.commands_applied
     stats.drops = dataclasses.asdict(env.drops)

@@ -34,11 +34,15 @@ class LatestCommand:
         self.env, self.stats = env, stats
         self._cmd: LowCmd | None = None
         self._lock = threading.Lock()
+        self.superseded = 0
+        """Valid commands replaced by a newer valid one before the physics loop took them."""
 
     def __call__(self, cmd: LowCmd) -> None:
         self.stats.commands_received += 1
         if self.env.check_lowcmd(cmd):
             with self._lock:
+                if self._cmd is not None:
+                    self.superseded += 1
                 self._cmd = cmd
 
     def take(self) -> LowCmd | None:
@@ -62,12 +66,14 @@ def on_control(env: SimEnv, msg: Episode | Operator, stats: _Counts) -> bool:
     return True
 
 
-def sim_status(env: SimEnv, wall: float, rtf: float) -> SimStatus:
+def sim_status(env: SimEnv, wall: float, rtf: float, *, superseded: int = 0) -> SimStatus:
+    """The 1 Hz status message: every drop by reason (``env.drops``, its ``undecodable`` kept current by
+    the node) and the superseded commands."""
     d = env.drops
     return SimStatus(sim_time=float(env.data.time), wall_time=float(wall), real_time_factor=float(rtf),
                      commands_applied=env.commands_applied,
-                     drops=np.array([d.crc, d.mode_machine, d.malformed], np.int64),
-                     damping=bool(env.damping), band=bool(env.band_on))
+                     drops=np.array([d.crc, d.mode_machine, d.undecodable, d.non_finite], np.int64),
+                     superseded=int(superseded), damping=bool(env.damping), band=bool(env.band_on))
 
 
 @dataclass

@@ -53,7 +53,8 @@ class DemoResult:
             s = self.sim
             lines.append(f"sim worker   real-time factor {s.real_time_factor:.3f} (last second), "
                          f"{s.sim_time:.1f} s simulated, {s.commands_applied} commands applied, "
-                         f"dropped (crc, mode_machine, malformed) {s.drops.tolist()}, "
+                         f"dropped (crc, mode_machine, undecodable, non_finite) {s.drops.tolist()}, "
+                         f"superseded {s.superseded}, "
                          f"band {'on' if s.band else 'off'}")
         else:
             lines.append("sim worker   (no status received)")

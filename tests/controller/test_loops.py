@@ -124,10 +124,85 @@ def test_realtime_autostart_policy_and_stale_damping() -> None:
     assert core.mode() is Mode.POLICY and rt.superseded == 20 and rt.states_received == 41
     quiet = rt.step(now + 0.001, None)  # no state, nothing due: nothing sent
     assert quiet.cmd is None and not quiet.policy_ran
-    late = now + 3 * g1.CONTROL_PERIOD + 0.002  # three silent control periods
+    late = now + core.safety_cfg.stall_hold + 0.002  # longer than the short-stall hold
     out = rt.step(late, None)
     assert core.mode() is Mode.DAMPING and out.cmd is not None and core.faults() == {"stale_state": 1}
     assert np.all(out.cmd.kp[: g1.NUM_DOF] == 0)
+
+
+def test_realtime_short_stall_holds_the_last_targets_and_resumes_without_a_ramp() -> None:
+    env = SimEnv()
+    core = make_core(ControlCfg(policy="playback", safety=SafetyCfg(ramp_time=0.0, stall_hold=0.15)), 1,
+                     REFS["bend"])
+    rt = RealtimeLoop(core, REFS.__getitem__, autostart=True)
+    now = 0.0
+    for _ in range(6):  # the policy runs and walks along the bending reference
+        out = rt.step(now, rt.on_states([env.lowstate()]))
+        now += g1.CONTROL_PERIOD
+    assert core.mode() is Mode.POLICY and out.policy_ran
+    last_q, steps, frame = np.array(out.cmd.q), core.policy_steps, core.slots[0].frame
+    silent = now + 3 * g1.CONTROL_PERIOD + 0.002  # a stall, shorter than stall_hold
+    out = rt.step(silent, None)
+    assert core.mode() is Mode.POLICY and core.slots[0].safety.stalled and core.faults() == {}
+    assert out.cmd is not None and np.array_equal(out.cmd.q, last_q)  # the last targets stay in force
+    assert core.policy_steps == steps and core.slots[0].frame == frame  # the policy paused on the old state
+    modes_before = len(core.transitions())
+    out = rt.step(silent + 0.05, rt.on_states([env.lowstate()]))  # 0.13 s after the last state: it resumes
+    assert out.policy_ran and core.policy_steps == steps + 1 and core.slots[0].frame == frame + 1
+    assert core.mode() is Mode.POLICY and len(core.transitions()) == modes_before  # no damping, no ramp
+    assert not core.slots[0].safety.stalled and core.slots[0].safety.stalls == 1
+    assert not np.array_equal(out.cmd.q, last_q)  # the reference moved on
+    with pytest.raises(ValueError, match="stall_hold"):
+        SafetyCfg(stall_hold=0.01)
+
+
+def test_realtime_validates_before_superseding() -> None:
+    """A bad state arriving after a good one never hides it: invalid and superseded are counted apart."""
+    env = SimEnv()
+    core = make_core(ControlCfg(policy="hold"), 1)
+    rt = RealtimeLoop(core, REFS.__getitem__)
+    good = env.lowstate()
+    bad = good.replace_unchecked(crc=good.crc ^ 1)
+    assert rt.on_states([good, bad, bad]) is good and rt.chosen == 0
+    assert core.drops.crc == 2 and rt.superseded == 0
+    env.step(2)
+    newer = env.lowstate()
+    assert rt.on_states([good, newer, bad]) is newer and rt.chosen == 1
+    assert core.drops.crc == 3 and rt.superseded == 1 and rt.states_received == 6
+    assert rt.on_states([bad, bad]) is None and rt.chosen == -1 and core.drops.crc == 5
+    out = rt.step(0.0, newer)
+    assert out.cmd is not None and core.drops.crc == 5  # the chosen state is not checked twice
+
+
+def test_realtime_rejects_bad_episodes_with_a_status_and_goes_on(tmp_path, monkeypatch) -> None:
+    from ddc.controller.loops import control_status, realtime_loop
+
+    monkeypatch.setenv("DDC_CACHE", str(tmp_path / "cache"))  # no default motion set built here
+    rt = RealtimeLoop(make_core(ControlCfg(policy="hold"), 1), REFS.__getitem__)
+    env = SimEnv()
+    rt.step(0.0, env.lowstate())
+    too_far = Episode(episode_id="late", clip_id="bend", seed=0, support_side="left", start_frame=30)
+    assert rt.on_control(0.01, [episode(0, "no-such-clip", name="ghost"), episode(1, "bend"), too_far])
+    assert rt.rejects.count == 3 and rt.core.slots[0].reference.clip_id != "bend"
+    status = control_status(rt.core, 1, 0.02, rejects=rt.rejects)
+    assert status.episodes_rejected == 3 and "'late'" in status.rejected and "start frame 30" in status.rejected
+    assert rt.on_control(0.03, [episode(0, "bend")]) and rt.core.slots[0].reference.clip_id == "bend"
+    # a missing motion set (given or the default one): refused, never built inside the loop
+    for motions in (str(tmp_path / "no-set"), ""):
+        real = realtime_loop(ControlCfg(policy="hold", motions=motions))
+        assert real.on_control(0.0, [episode(0, "p1f1_000", name="e1")])
+        assert real.rejects.count == 1 and "'e1'" in real.rejects.last, real.rejects.last
+    assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").rglob("*.npz"))
+
+
+def test_lockstep_rejects_an_unknown_clip_and_keeps_waiting() -> None:
+    sims = SimBatch(num_envs=1)
+    ctl = loop()
+    assert ctl.on_states(sims.lowstate()) is not None
+    sims.reset(0, plant.stand_qpos(), np.zeros(NV), episode_id="x")
+    assert ctl.on_episode(episode(0, "no-such-clip")) is None and ctl.rejects.count == 1
+    assert ctl.on_states(sims.lowstate()) is None  # still waits for a usable episode of the new epoch
+    assert ctl.on_episode(episode(0, "bend")) is not None
 
 
 def test_realtime_operator_messages() -> None:

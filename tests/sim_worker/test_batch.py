@@ -85,7 +85,7 @@ def test_stale_and_wrong_size_batches_are_refused_and_counted() -> None:
     assert one.step(answer(one, 0)) is Verdict.APPLY
     assert sims.step(answer(one, 0)) is Verdict.BATCH_SIZE
     assert (sims.stale, sims.wrong_size, sims.ticks_applied) == (1, 1, 1)
-    assert sims.drops() == {"batch_size": 1, "crc": 0, "mode_machine": 0, "malformed": 0}
+    assert sims.drops() == {"batch_size": 1, "crc": 0, "mode_machine": 0, "undecodable": 0, "non_finite": 0}
 
 
 def test_a_reset_mid_batch_supersedes_commands_in_flight() -> None:

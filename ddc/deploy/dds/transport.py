@@ -125,11 +125,13 @@ class RawReader:
     and a waitset wakes this thread, which takes what is there. A handler that falls behind by more than
     that loses the oldest samples in C (bounded delay) instead of letting them queue, unbounded, in the
     socket buffer — which is what a handler called on the receive thread does under load. With
-    ``latest_only`` the handler gets only the newest sample of each take (a state stream: older states
-    are stale once a newer one is there); the others are counted in ``superseded``.
+    ``latest_only`` (a state stream: older states are stale once a newer one is there) the handler gets
+    the samples of each take newest first until it returns True (took a valid one): validation comes
+    before superseding, so a bad newest sample never hides a good one before it. The samples older than
+    the one it took are counted in ``superseded`` (the handler counts those it refused).
     """
 
-    def __init__(self, participant: Any, topic: Any, handler: Callable[[bytes, float], None], *,
+    def __init__(self, participant: Any, topic: Any, handler: Callable[[bytes, float], bool | None], *,
                  name: str = "dds-reader", latest_only: bool = False) -> None:
         from cyclonedds._clayer import ddspy_take
         from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
@@ -155,19 +157,26 @@ class RawReader:
                 t = time.perf_counter()
                 valid = [data for data, info in ret if info.valid_data]
                 self.received += len(valid)
-                if latest_only and len(valid) > 1:
-                    self.superseded += len(valid) - 1
-                    valid = valid[-1:]
+                if latest_only:
+                    for i in range(len(valid) - 1, -1, -1):
+                        if self._call(handler, valid[i], t):
+                            self.superseded += i
+                            break
+                    continue
                 for data in valid:
-                    try:
-                        handler(data, t)
-                    except Exception:
-                        self.handler_errors += 1
-                        if self.handler_errors <= 5:
-                            log.exception("DDS sample handler failed")
+                    self._call(handler, data, t)
 
         self._thread = threading.Thread(target=loop, name=name, daemon=True)
         self._thread.start()
+
+    def _call(self, handler: Callable[[bytes, float], bool | None], data: bytes, t: float) -> bool:
+        try:
+            return bool(handler(data, t))
+        except Exception:
+            self.handler_errors += 1
+            if self.handler_errors <= 5:
+                log.exception("DDS sample handler failed")
+            return False
 
     @property
     def matched(self) -> int:
@@ -235,7 +244,7 @@ class DdsLink:
         self._entities.append(w)
         return RawWriter(w)
 
-    def reader(self, topic: str, handler: Callable[[bytes, float], None], *,
+    def reader(self, topic: str, handler: Callable[[bytes, float], bool | None], *,
                latest_only: bool = False) -> RawReader:
         """A raw reader on ``rt/lowcmd`` or ``rt/lowstate`` calling ``handler(payload, t_arrival)`` (see
         `RawReader` for ``latest_only``)."""
