@@ -227,8 +227,13 @@ class RealtimeLoop:
     last_policy: float = -np.inf
     started: bool = False
     superseded: int = 0
-    """Valid states skipped because a newer valid one had arrived before the loop got to them (a state
-    is exactly one of: answered, invalid — counted in ``core.drops`` by reason — or superseded)."""
+    """States not looked at because newer ones had arrived before the loop got to them: older than the
+    newest valid one, or than the ``lookback`` newest (a state is exactly one of: answered, invalid —
+    counted in ``core.drops`` by reason — or superseded)."""
+    lookback: int = 64
+    """At most this many of the newest queued states are examined per wake-up (newest first); the older
+    ones are superseded unexamined. Bounds what a flood costs per wake-up: at the robot's 500 Hz a good
+    state is among the 64 newest unless the flood runs above 30 kHz."""
     states_received: int = 0
     gate: CommandGate = field(default_factory=lambda: CommandGate(False))
     """Where commands leave (`send`): a dry-run gate keeps and counts them instead."""
@@ -283,20 +288,36 @@ class RealtimeLoop:
                                         episode_id=msg.episode_id, skip_ramp=False)
         return keep_going
 
-    def on_states(self, states: Sequence[LowState]) -> LowState | None:
+    def on_states(self, states: Sequence[LowState | bytes],
+                  decode: Callable[[bytes], LowState | None] | None = None) -> LowState | None:
         """The states that queued up since the last wake-up: the newest *valid* one is answered, so a
         hiccup never turns into a growing backlog of latency. Validation comes before superseding:
         from the newest back, each invalid state is dropped and counted by reason (`ControllerCore.drops`)
         until a valid one is found; the older ones are superseded and counted. A flood of bad states
-        therefore never hides a good one."""
+        therefore never hides a good one (and at most ``lookback`` are examined per wake-up).
+
+        Items may be raw payloads, decoded here with ``decode`` (None: undecodable, which ``decode``
+        counts) only when they are looked at: a superseded one is never decoded, so the cost of a flood
+        is bounded by the states that arrive after the newest good one."""
         self.states_received += len(states)
         self.chosen = -1
-        for i in range(len(states) - 1, -1, -1):
-            if self.core.check_lowstate(states[i]):
+        oldest = max(0, len(states) - self.lookback)
+        for i in range(len(states) - 1, oldest - 1, -1):
+            item = states[i]
+            if isinstance(item, (bytes, bytearray, memoryview)):
+                if decode is None:
+                    raise ValueError("RealtimeLoop.on_states: raw payloads need a decode function")
+                st = decode(bytes(item))
+                if st is None:
+                    continue
+            else:
+                st = item
+            if self.core.check_lowstate(st):
                 self.superseded += i
                 self.chosen = i
-                self._validated = states[i]
-                return states[i]
+                self._validated = st
+                return st
+        self.superseded += oldest
         return None
 
     def send(self, cmd: LowCmd, publish: Callable[[LowCmd], None]) -> bool:

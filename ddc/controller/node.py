@@ -140,7 +140,9 @@ def _run_realtime(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
     inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
     t0 = time.perf_counter()
     # each state with its arrival time: the start check refuses a state that waited too long in the queue
-    node.subscribe("lowstate", lambda st: inbox.put((time.perf_counter() - t0, st)))
+    # raw payloads, decoded by the loop only when it looks at them (newest first): a flood of bad states
+    # costs a queue append each here, not a decode in Zenoh's callback thread
+    node.subscribe_raw("lowstate", lambda b: inbox.put((time.perf_counter() - t0, b)))
     node.subscribe("operator", inbox.put)
     node.subscribe("episode", inbox.put)
     node.declare_alive("control", cfg.robot_name)  # after subscribing: alive means listening
@@ -151,10 +153,13 @@ def _run_realtime(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
     def publish(cmd: Any) -> None:
         node.publish("lowcmd", cmd)
 
+    def decode(payload: bytes) -> Any:
+        return node.decode("lowstate", payload)
+
     while not stop.is_set():
         batch = _drain(inbox, 0.002)
         arrived = [m for m in batch if isinstance(m, tuple)]
-        state = loop.on_states([st for _, st in arrived])
+        state = loop.on_states([st for _, st in arrived], decode=decode)
         now = time.perf_counter() - t0
         if not loop.on_control(now, [m for m in batch if not isinstance(m, tuple)]):
             break

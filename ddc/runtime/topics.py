@@ -591,6 +591,40 @@ class Node:
             self._subscribers.append(sub)
         return sub
 
+    def subscribe_raw(self, topic_name: str, handler: Callable[[bytes], Any], *, robot: str | None = None,
+                      **fields: str) -> zenoh.Subscriber[None]:
+        """Subscribe to a topic without decoding: ``handler(payload)`` gets the raw bytes, and the caller
+        decodes later with `decode` (which counts what it drops, as `subscribe` does). For a newest-wins
+        loop that decodes only the samples it looks at: a flood then costs a queue append per sample in
+        Zenoh's callback thread, not a decode."""
+        t = _pubsub(topic_name)
+        k = t.render_fields(fields, robot=robot or self.robot, wildcards=True)
+
+        def _on_sample(sample: zenoh.Sample) -> None:
+            try:
+                handler(sample.payload.to_bytes())
+            except Exception:
+                n = self._count(self._handler_errors, topic_name)
+                if self._should_log(n):
+                    self.log.exception("handler for %s on %s failed (%d so far)", t.name, sample.key_expr, n)
+
+        sub = self.session.declare_subscriber(k, _on_sample)
+        with self._lock:
+            self._subscribers.append(sub)
+        return sub
+
+    def decode(self, topic_name: str, payload: bytes) -> Any | None:
+        """Decode a payload `subscribe_raw` delivered: the message, or None when it is undecodable (then
+        counted in :attr:`drop_counts` and logged, rate-limited)."""
+        t = _pubsub(topic_name)
+        try:
+            return self.codec.decode(payload, expect=message_type(topic_name, self.codec))
+        except Exception as exc:  # SchemaError or worse: drop, count, carry on
+            n = self._count(self._drops, topic_name)
+            if self._should_log(n):
+                self.log.warning("dropped undecodable %s on %s (%d so far): %s", t.message, t.key, n, exc)
+            return None
+
     @property
     def drop_counts(self) -> dict[str, int]:
         """Undecodable messages dropped so far, per topic name (a snapshot)."""

@@ -15,6 +15,7 @@ one CRC is a numpy gather plus an XOR reduction, and K images (a batch) cost one
 from __future__ import annotations
 
 import functools
+import zlib
 from typing import Any, overload
 
 import numpy as np
@@ -255,8 +256,16 @@ def crc32_words(image: bytes | bytearray | memoryview | NDArray[np.uint8]) -> in
     n = data.size - 4
     if n == 0:
         return _INIT
-    flat, offsets, init_term = _position_tables(n)
-    return int(np.bitwise_xor.reduce(flat[offsets + data[:n]])) ^ init_term
+    # The MSB-first CRC equals the reflected one (zlib's, C speed) of the bit-reversed stream, bit-reversed:
+    # the stream feeds each little-endian word as b3 b2 b1 b0; zlib's init / final xor undone.
+    rev = _REV8
+    stream = rev[data[:n].reshape(-1, 4)[:, ::-1]].tobytes()
+    reg = zlib.crc32(stream) ^ _MASK
+    return int.from_bytes(bytes(rev[np.frombuffer(reg.to_bytes(4, "little"), np.uint8)]), "big")
+
+
+_REV8 = np.array([int(f"{i:08b}"[::-1], 2) for i in range(256)], np.uint8)
+"""Each byte value with its bits reversed."""
 
 
 def crc32_words_batch(images: NDArray[np.uint8]) -> NDArray[np.uint32]:

@@ -172,6 +172,27 @@ def test_realtime_validates_before_superseding() -> None:
     assert rt.on_states([bad, bad]) is None and rt.chosen == -1 and core.drops.crc == 5
     out = rt.step(0.0, newer)
     assert out.cmd is not None and core.drops.crc == 5  # the chosen state is not checked twice
+    # raw payloads: decoded newest first, only as far back as the newest valid one
+    from ddc.schemas import codec
+
+    decoded: list[bytes] = []
+
+    def decode(b: bytes) -> object:
+        decoded.append(b)
+        try:
+            return codec.decode(b)
+        except codec.SchemaError:
+            return None
+
+    raw = [codec.encode(good), b"garbage-old", codec.encode(newer), b"garbage", codec.encode(bad)]
+    assert rt.on_states(raw, decode=decode).tick == newer.tick and rt.chosen == 2  # type: ignore[union-attr]
+    assert decoded == raw[2:][::-1] and rt.superseded == 3 and core.drops.crc == 6
+    with pytest.raises(ValueError, match="decode"):
+        rt.on_states([b"x"])
+    rt.lookback = 4  # at most the 4 newest are examined: a flood's cost per wake-up is bounded
+    decoded.clear()
+    assert rt.on_states([codec.encode(good)] + [codec.encode(bad)] * 6, decode=decode) is None
+    assert len(decoded) == 4 and core.drops.crc == 10 and rt.superseded == 3 + 3
 
 
 def test_realtime_rejects_bad_episodes_with_a_status_and_goes_on(tmp_path, monkeypatch) -> None:
