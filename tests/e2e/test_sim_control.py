@@ -98,6 +98,17 @@ def test_sim_drops_and_counts_bad_lowcmds() -> None:
         for cmd, n in ((bad_crc, 5), (bad_machine, 4)):
             for _ in range(n):
                 node.publish("lowcmd", cmd)  # each is checked on arrival: no spacing needed to count them
+        from ddc.runtime.topics import publisher
+
+        raw = publisher(s.session, "lowcmd", robot="g1")
+        import msgpack
+
+        wire = msgpack.unpackb(codec.encode(good))
+        wire["fields"]["q"]["data"] = np.full(35, np.nan, np.float32).tobytes()
+        nan = msgpack.packb(wire)  # a NaN command: the codec refuses it on the wire, like garbage
+        for blob in (b"\x00garbage", b"", nan):
+            raw.put(blob)
+        raw.undeclare()
         # the sim applies the newest valid command at its next physics step, so a good command is sent only
         # once the previous one shows as applied in the sim's status
         for k in range(1, 4):
@@ -106,8 +117,9 @@ def test_sim_drops_and_counts_bad_lowcmds() -> None:
 
         def counted() -> bool:
             st: SimStatus = sim_status.last
-            return st.drops.tolist() == [5, 4, 0] and st.commands_applied == 3
-        # every bad command counted by reason, every good one applied (then, silent, the drivers damp)
+            return st.drops.tolist() == [5, 4, 3, 0] and st.commands_applied == 3
+        # every bad command counted by reason in the 1 Hz status (undecodable ones included), every good one
+        # applied (then, silent, the drivers damp)
         assert wait_until(counted, 30), (sim_status.last, s.output("sim"))
 
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ddc.robot import g1
+from ddc.schemas import crc
 from ddc.schemas.build import lowcmd_from_targets
 from ddc.schemas.messages import Operator
 from ddc.sim_worker.env import SimEnv
@@ -29,7 +30,15 @@ def test_every_command_is_checked_on_arrival_and_only_the_newest_valid_one_is_ta
     slot(good[1])
     slot(good[1].replace_unchecked(crc=good[1].crc ^ 1))  # arrives last, but is refused
     assert counts.commands_received == 3 and env.drops.crc == 1
+    assert slot.superseded == 1  # good[0], replaced before a physics step took it
     assert slot.take() is good[1] and slot.take() is None
+    nan_q = np.array(good[0].q)
+    nan_q[3] = np.nan
+    slot(crc.with_crc(good[0].replace_unchecked(q=nan_q)))  # in-process, past the codec: non_finite
+    assert env.drops.non_finite == 1 and slot.take() is None
+    env.drops.undecodable = 7  # the node's count of refused payloads on the command key
+    st = sim_status(env, wall=1.0, rtf=1.0, superseded=slot.superseded)
+    assert st.drops.tolist() == [1, 0, 7, 1] and st.superseded == 1
 
 
 def test_operator_messages_and_the_status() -> None:
@@ -37,7 +46,7 @@ def test_operator_messages_and_the_status() -> None:
     assert on_control(env, Operator(action="band_on", source="t"), counts) and env.band_on
     assert not on_control(env, Operator(action="shutdown", source="t"), counts)
     st = sim_status(env, wall=2.0, rtf=0.5)
-    assert st.band and st.damping and st.real_time_factor == 0.5 and st.drops.tolist() == [0, 0, 0]
+    assert st.band and st.damping and st.real_time_factor == 0.5 and st.drops.tolist() == [0, 0, 0, 0]
 
 
 def test_the_status_is_due_each_wall_second_with_the_real_time_factor_since_the_last() -> None:
