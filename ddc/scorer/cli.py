@@ -61,8 +61,11 @@ def policy_identity(policy: str) -> tuple[str, str, str]:
 
 
 def make_jobs(cfg: ScoreCfg, clips: Sequence[Any], cfg_hash: str) -> tuple[list[Any], dict[str, str]]:
-    """One job per (policy, clip, seed), policy-major; and policy hash → display name."""
+    """One job per (policy, clip, seed), policy-major; and policy hash → display name. Each job's key
+    carries the clip file's hash (`clips.trial_config_hash`); the payload names both hashes, so the
+    worker checks its clip file is that one and the record keeps them."""
     from ddc.schemas.score import ScoreJob
+    from ddc.scorer.clips import trial_config_hash
     from ddc.scorer.runner import PROTOCOL_SEEDS
 
     jobs, names = [], {}
@@ -72,9 +75,11 @@ def make_jobs(cfg: ScoreCfg, clips: Sequence[Any], cfg_hash: str) -> tuple[list[
         names[phash] = name
         for clip in clips:
             for seed in PROTOCOL_SEEDS[cfg.protocol]:
-                jobs.append(ScoreJob.create(policy_hash=phash, clip_id=clip.clip_id, seed=seed, config_hash=cfg_hash,
+                jobs.append(ScoreJob.create(policy_hash=phash, clip_id=clip.clip_id, seed=seed,
+                                            config_hash=trial_config_hash(cfg_hash, clip.sha256),
                                             policy=arg, protocol=cfg.protocol,
                                             payload={"split": cfg.split, "class": clip.clip_class,
+                                                     "run_config_hash": cfg_hash, "clip_sha256": clip.sha256,
                                                      **noise}))
     return jobs, names
 
@@ -108,8 +113,14 @@ def records_from_store(store: Any, jobs: Sequence[Any], names: dict[str, str], c
         rec = stored["result"]
         pelvis, foot = class_bins(rec["clip_class"])
         flat = dict(rec["metrics"])
+        payload = job.payload
+        if rec.get("clip_sha256", "") != payload.get("clip_sha256", ""):  # never a result of other data
+            raise RuntimeError(f"result {job.job_id} was scored on clip data {rec.get('clip_sha256')!r}, "
+                               f"the job names {payload.get('clip_sha256')!r}")
         flat.update(policy=names[job.policy_hash], policy_hash=job.policy_hash, pelvis_bin=pelvis, foot_bin=foot,
-                    protocol=cfg.protocol, split=cfg.split, config_hash=job.config_hash, code_version=version)
+                    protocol=cfg.protocol, split=cfg.split,
+                    config_hash=payload.get("run_config_hash", job.config_hash),
+                    clip_sha256=payload.get("clip_sha256", ""), code_version=version)
         flat["class"] = rec["clip_class"]
         records.append(TrialRecord.from_dict({k: flat[k] for k in CSV_COLUMNS}))
     return records

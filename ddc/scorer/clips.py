@@ -6,6 +6,7 @@ the clip file format.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 
@@ -15,14 +16,33 @@ class ClipInfo:
     clip_class: str
     """``P{p}F{f}``: pelvis-height bin p, swing-foot-height bin f (0 low, 1 mid, 2 high)."""
     support_side: str
+    sha256: str = ""
+    """SHA-256 of the clip file's content (read from the file, not the manifest): part of the result key."""
 
 
 def split_clips(split: str, motions_dir: str | None = None) -> list[ClipInfo]:
-    """The clips of a split (``train``, ``val``, ``test``), in manifest order."""
+    """The clips of a split (``train``, ``val``, ``test``), in manifest order, each with its file's hash."""
     from ddc.motions import open_motion_set
 
     ms = open_motion_set(motions_dir or None)
-    return [ClipInfo(clip_id=e.clip_id, clip_class=e.clip_class, support_side=e.side) for e in ms.split(split)]
+    return [ClipInfo(clip_id=e.clip_id, clip_class=e.clip_class, support_side=e.side,
+                     sha256=hashlib.sha256((ms.root / e.file).read_bytes()).hexdigest()) for e in ms.split(split)]
+
+
+def clip_file_hash(clip_id: str, motions_dir: str | None = None) -> str:
+    """SHA-256 of a clip file's content in the motion set at ``motions_dir`` (default: the built set)."""
+    from ddc.motions import open_motion_set
+
+    ms = open_motion_set(motions_dir or None)
+    ms.clip(clip_id)  # a clear MotionError for an unknown id
+    return hashlib.sha256((ms.root / ms.by_id[clip_id].file).read_bytes()).hexdigest()
+
+
+def trial_config_hash(config_hash: str, clip_sha256: str) -> str:
+    """The result key's config hash of one trial: the run's config hash (protocol, metrics, fall rule,
+    motion-set identity, ...) together with the clip file's content hash, so a key names the data too."""
+    text = f"{config_hash}:{clip_sha256}"
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def motion_set_id(motions_dir: str | None = None) -> str:

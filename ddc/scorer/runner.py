@@ -329,6 +329,7 @@ class TrialExecutor:
         self.motions_dir = motions_dir or None
         self.in_process = in_process
         self.runners: dict[tuple[str, str, tuple[str, ...]], TrialRunner] = {}
+        self._hashes: dict[str, str] = {}
 
     def runner(self, policy: str, protocol: str, noise: tuple[str, ...] = ()) -> TrialRunner:
         key = (policy, protocol, noise)
@@ -349,13 +350,30 @@ class TrialExecutor:
             noise = tuple(json.loads(job.payload_json or "{}").get("noise", ()))
             groups.setdefault((job.policy, job.protocol, noise), []).append(i)
         for (policy, protocol, noise), idx in groups.items():
+            for i in idx:
+                self._check_clip(jobs[i])
             runner = self.runner(policy, protocol, noise)
             trials = runner.run([(jobs[i].clip_id, int(jobs[i].seed)) for i in idx])
             for i, trial in zip(idx, trials):
                 ep = runner.episode(trial.clip_id)
                 out[i] = {"metrics": json_safe(score_trial(trial).to_dict()), "clip_class": ep.clip_class,
-                          "support_side": ep.support_side}
+                          "support_side": ep.support_side, "clip_sha256": self._clip_hash(trial.clip_id)}
         return [out[i] for i in range(len(jobs))]
+
+    def _clip_hash(self, clip_id: str) -> str:
+        if clip_id not in self._hashes:
+            from ddc.scorer.clips import clip_file_hash
+
+            self._hashes[clip_id] = clip_file_hash(clip_id, self.motions_dir)
+        return self._hashes[clip_id]
+
+    def _check_clip(self, job: Any) -> None:
+        """Refuse a job whose clip file (by its payload's ``clip_sha256``) is not the one this worker has:
+        a worker with another motion set never answers for this one."""
+        want = json.loads(job.payload_json or "{}").get("clip_sha256")
+        if want and want != self._clip_hash(job.clip_id):
+            raise ValueError(f"clip {job.clip_id!r}: this worker's file (sha256 {self._clip_hash(job.clip_id)[:12]}) "
+                             f"is not the job's (sha256 {want[:12]}): another motion set")
 
     def close(self) -> None:
         for r in self.runners.values():

@@ -153,3 +153,39 @@ def test_a_noise_ablation_runs_through_the_controller_and_is_keyed_apart(motions
     want = config_hash("noisy", 10, noise=("orientation_std=0", "gyro_bias_std=0"), extra=keyed)
     assert {t["config_hash"] for t in trials} == {want} and want != config_hash("noisy", 10, extra=keyed)
     assert want != config_hash("noisy", 10, noise=("orientation_std=0", "gyro_bias_std=0"))
+
+
+def test_a_store_reused_across_motion_sets_never_mixes_their_results(motions: pathlib.Path,
+                                                                      tmp_path: pathlib.Path) -> None:
+    """Two sets with the same build config and clip ids, one clip file changed: scoring both into one
+    store (resumed) scores the changed clip anew and records which file each result was scored on."""
+    import hashlib
+    import shutil
+
+    import numpy as np
+
+    other = tmp_path / "other-set"
+    shutil.copytree(motions, other)
+    manifest = json.loads((other / "manifest.json").read_text())
+    test_clips = [c for c in manifest["clips"] if c.get("split") == "test"] or manifest["clips"]
+    first = json.loads((motions / "manifest.json").read_text())
+    out = tmp_path / "shared"
+    score(motions, out, "--policy", "playback", "--envs", "1", "--limit", "1")
+    a = json.loads((out / "results.json").read_text())["trials"][0]
+    clip = next(c for c in test_clips if c["clip_id"] == a["clip_id"])
+    path = other / clip["file"]
+    with np.load(path, allow_pickle=False) as data:
+        fields = {k: data[k] for k in data.files}
+    fields["joint_pos"] = fields["joint_pos"] + 0.05  # another clip under the same id and build config
+    with path.open("wb") as fh:
+        np.savez(fh, **fields)
+    assert first["config_hash"] == manifest["config_hash"]  # the motion-set identity alone cannot tell them apart
+    score(other, out, "--policy", "playback", "--envs", "1", "--limit", "1")  # --resume is the default
+    b = json.loads((out / "results.json").read_text())["trials"][0]
+    assert a["clip_id"] == b["clip_id"]
+    assert a["clip_sha256"] == hashlib.sha256((motions / clip["file"]).read_bytes()).hexdigest()
+    assert b["clip_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest() != a["clip_sha256"]
+    assert a["config_hash"] == b["config_hash"]  # the run's config is the same; the key differs by the data
+    stored = [json.loads(p.read_text()) for p in (out / "store").glob("*.json")]
+    assert len(stored) == 2  # the first result was not reused for the changed clip
+    assert {s["record"]["result"]["clip_sha256"] for s in stored} == {a["clip_sha256"], b["clip_sha256"]}

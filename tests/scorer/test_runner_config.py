@@ -46,3 +46,23 @@ def test_score_command_line_maps_noise_onto_the_nested_fields() -> None:
     assert nested == old == ("run", ScoreCfg(protocol="noisy", noise=NoiseCfg(orientation_std=0.0, gyro_bias_std=0.0)))
     with pytest.raises(UsageError, match="NAME one of"):
         parse(["--protocol", "noisy", "--noise", "nope=1"])
+
+
+def test_the_key_carries_the_clip_data_and_a_worker_refuses_another_sets_clip() -> None:
+    from ddc.schemas.score import ScoreJob
+    from ddc.scorer.clips import trial_config_hash
+    from ddc.scorer.runner import TrialExecutor
+
+    assert trial_config_hash("cfg", "a" * 64) != trial_config_hash("cfg", "b" * 64)
+    assert trial_config_hash("cfg", "a" * 64) == trial_config_hash("cfg", "a" * 64)
+    ex = TrialExecutor(num_envs=1)
+    ex._hashes["P0F0-000"] = "a" * 64  # what this worker's clip file hashes to
+    mine = ScoreJob.create(policy_hash="p", clip_id="P0F0-000", seed=0, config_hash="k",
+                           payload={"clip_sha256": "a" * 64})
+    theirs = ScoreJob.create(policy_hash="p", clip_id="P0F0-000", seed=0, config_hash="k",
+                             payload={"clip_sha256": "b" * 64})
+    ex._check_clip(mine)
+    with pytest.raises(ValueError, match="another motion set"):
+        ex._check_clip(theirs)
+    with pytest.raises(ValueError, match="another motion set"):
+        ex([theirs])  # refused before any sim starts

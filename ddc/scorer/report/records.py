@@ -23,8 +23,8 @@ Protocol = Literal["clean", "noisy"]
 
 RESULTS_SCHEMA = "ddc.scorer.results"
 """Schema name written into ``results.json``."""
-RESULTS_VERSION = 1
-"""Schema version of ``results.json``; `load_results` rejects any other."""
+RESULTS_VERSION = 2
+"""Schema version of ``results.json``; `load_results` rejects any other. 2: ``clip_sha256``."""
 
 BIN_LABELS: tuple[str, str, str] = ("low", "mid", "high")
 """Names of bins 0 / 1 / 2 on both axes (pelvis: low = deep squat; swing foot: low = barely lifted)."""
@@ -51,6 +51,7 @@ _RECORD_ID_KEYS = (
     "protocol",
     "split",
     "config_hash",
+    "clip_sha256",
     "code_version",
 )
 _METRIC_VALUE_KEYS = tuple(f.name for f in fields(TrialMetrics) if f.name not in _ID_METRIC_FIELDS)
@@ -155,6 +156,9 @@ class TrialRecord:
     """Hash of the scoring configuration that produced the trial."""
     code_version: str
     """Version of the code that produced the trial (package version + git revision)."""
+    clip_sha256: str = ""
+    """SHA-256 of the clip file the trial played (with ``config_hash`` part of its result key: results on
+    another motion set, or on a changed clip file, never stand in for these)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.metrics, TrialMetrics):
@@ -168,7 +172,7 @@ class TrialRecord:
                 raise ValueError(f"TrialRecord.{name}: expected a bin 0, 1 or 2, got {value!r}")
         if self.protocol not in _PROTOCOLS:
             raise ValueError(f"TrialRecord.protocol: expected 'clean' or 'noisy', got {self.protocol!r}")
-        for name in ("policy_hash", "split", "config_hash", "code_version"):
+        for name in ("policy_hash", "split", "config_hash", "code_version", "clip_sha256"):
             if not isinstance(getattr(self, name), str):
                 raise TypeError(f"TrialRecord.{name}: expected a string, got {getattr(self, name)!r}")
         if not self.split:
@@ -221,6 +225,7 @@ class TrialRecord:
             "protocol": self.protocol,
             "split": self.split,
             "config_hash": self.config_hash,
+            "clip_sha256": self.clip_sha256,
             "code_version": self.code_version,
         }
         return {**ids, **{k: m[k] for k in _METRIC_VALUE_KEYS}}
@@ -250,6 +255,7 @@ class TrialRecord:
             split=data["split"],
             config_hash=data["config_hash"],
             code_version=data["code_version"],
+            clip_sha256=data["clip_sha256"],
         )
         if data["class"] != record.class_name:
             raise ValueError(
