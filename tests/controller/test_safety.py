@@ -55,12 +55,14 @@ def test_policy_only_on_explicit_start_and_after_ramp() -> None:
     assert sm.mode is Mode.HOLD
 
 
-def test_stale_state_damps_within_three_periods_and_recovers_with_a_ramp() -> None:
+def test_a_short_stall_holds_a_long_one_damps_and_recovers_with_a_ramp() -> None:
     sm = booted(ramp_time=0.0)
     sm.start(0.0)
     assert sm.mode is Mode.POLICY
-    assert sm.tick(0.06) is Mode.POLICY  # exactly 3 periods: not yet stale
-    assert sm.tick(0.061) is Mode.DAMPING
+    assert sm.tick(0.06) is Mode.POLICY and not sm.stalled  # exactly 3 periods: not yet a stall
+    assert sm.tick(0.061) is Mode.POLICY and sm.stalled and sm.stalls == 1  # a short stall: no fault
+    assert sm.tick(0.15) is Mode.POLICY and sm.fault is None and sm.stalls == 1
+    assert sm.tick(0.151) is Mode.DAMPING and not sm.stalled  # longer than stall_hold (0.15 s)
     assert sm.fault is Fault.STALE_STATE
     damp = sm.targets(0.07)
     assert damp is not None and np.all(damp.kp == 0) and np.all(damp.tau == 0) and np.all(damp.kd > 0)

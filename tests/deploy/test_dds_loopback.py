@@ -148,7 +148,7 @@ def test_plain_unitree_hg_client_drives_sim_dds() -> None:
 
         def counted() -> bool:
             st: SimStatus | None = status.last
-            return st is not None and st.drops.tolist() == [5, 4, 0] and not st.damping
+            return st is not None and st.drops.tolist() == [5, 4, 0, 0] and not st.damping
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and not counted():  # keep commanding until a status shows it
             client.send(good)
