@@ -17,6 +17,14 @@ What the URDF lacks and this module adds (docs/robot.md §2):
 - timestep 5 ms and the ``implicitfast`` integrator.
 
 The compiled model is cached per `PlantCfg` (building parses ~30 STL meshes, about half a second).
+
+``PlantCfg.mjcf`` hosts another G1 model instead (``ddc sim --plant.mjcf PATH``): any MJCF whose 29
+hinge joints carry the Unitree names (and whose bodies carry the URDF's link names), e.g. Unitree's own
+``g1_29dof.xml`` — a second, independently authored plant for sim2sim scoring. The mapping is checked at
+load with one clear error naming what is missing; the model keeps its own geometry, inertias and contacts,
+its actuators and sensors are replaced by this module's (the same torque actuators with the PD bias, IMU
+and foot sensors), a free joint and a floor are added where it has none. Its joints may come in any
+order: `PlantIndex` maps the canonical qpos / qvel (motor order) onto the model's.
 """
 
 from __future__ import annotations
@@ -61,6 +69,9 @@ class PlantCfg:
     """Let link collision meshes collide with each other (costlier; off for training and scoring)."""
     visual_meshes: bool = True
     """Keep the URDF visual meshes (for viewers and Rerun); collision is unaffected."""
+    mjcf: str = ""
+    """Host this G1 MJCF file instead of the shipped URDF: its joints must carry the Unitree names (checked
+    at load); its own geometry, inertias and contacts are kept; empty: the URDF plant."""
 
     def __post_init__(self) -> None:
         if not 0.0 < self.timestep <= 0.02:
@@ -80,9 +91,61 @@ def _urdf_for_mujoco(cfg: PlantCfg) -> str:
     return text[:head] + compiler + text[head:]
 
 
+class PlantError(ValueError):
+    """A model that cannot be the G1 plant (a hosted MJCF whose names do not map), named in one line."""
+
+
+def _mjcf_spec(cfg: PlantCfg) -> mujoco.MjSpec:
+    """A foreign G1 MJCF, checked against the Unitree names and stripped of its actuators and sensors."""
+    import pathlib
+
+    path = pathlib.Path(cfg.mjcf)
+    if not path.is_file():
+        raise PlantError(f"--plant.mjcf {path}: no such file")
+    try:
+        spec = mujoco.MjSpec.from_file(str(path))
+    except Exception as exc:  # mujoco raises ValueError with a multi-line message
+        raise PlantError(f"--plant.mjcf {path}: not a loadable MJCF ({str(exc).splitlines()[0]})") from None
+    joints = {j.name: j for j in spec.joints}
+    missing = [n for n in g1.JOINT_NAMES if n not in joints]
+    if missing:
+        raise PlantError(f"--plant.mjcf {path}: no joint named {', '.join(missing)} ({len(missing)} of the 29 "
+                         f"Unitree joint names missing; the model has {sorted(joints)[:8]}...)")
+    not_hinge = [n for n in g1.JOINT_NAMES if joints[n].type != mujoco.mjtJoint.mjJNT_HINGE]
+    if not_hinge:
+        raise PlantError(f"--plant.mjcf {path}: joint(s) {', '.join(not_hinge)} are not hinges")
+    bodies = {b.name for b in spec.bodies}
+    need = (g1.ROOT_BODY, g1.IMU_BODY, "torso_link", *g1.FOOT_BODIES, *g1.CRITIC_BODIES, *g1.KEYPOINT_BODIES)
+    lacking = sorted({b for b in need if b not in bodies})
+    if lacking:
+        raise PlantError(f"--plant.mjcf {path}: no body named {', '.join(lacking)} (the G1 URDF's link names)")
+    extra = [j.name or "(unnamed)" for j in spec.joints
+             if j.name not in g1.JOINT_NAMES and j.type != mujoco.mjtJoint.mjJNT_FREE]
+    if extra:
+        raise PlantError(f"--plant.mjcf {path}: joints beyond the 29 of the G1: {', '.join(extra)}")
+    pelvis = spec.body(g1.ROOT_BODY)
+    free = [j for j in spec.joints if j.type == mujoco.mjtJoint.mjJNT_FREE]
+    if len(free) > 1 or (free and free[0].parent.name != g1.ROOT_BODY):
+        raise PlantError(f"--plant.mjcf {path}: the only free joint must be the pelvis's")
+    if free:
+        free[0].name = "root"
+    else:
+        pelvis.add_freejoint(name="root")
+    ours = {IMU_SITE, *(t.removesuffix("_touch") + "_sole" for t in FOOT_TOUCH_SENSORS)}
+    own_sites = [site for site in spec.sites if site.name in ours]
+    for element in [*spec.actuators, *spec.sensors, *own_sites]:  # replaced by the plant's own
+        spec.delete(element)
+    if not any(g.type == mujoco.mjtGeom.mjGEOM_PLANE for g in spec.worldbody.geoms):
+        spec.worldbody.add_geom(name=FLOOR_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0.0, 0.0, 0.05],
+                                friction=[cfg.floor_friction, 0.005, 0.0001], condim=3)
+    return spec
+
+
 def build_spec(cfg: PlantCfg | None = None) -> mujoco.MjSpec:
     """Build (not compile) the plant's `MjSpec` — callers may edit it further before compiling."""
     cfg = cfg or PlantCfg()
+    if cfg.mjcf:
+        return _add_motors_and_sensors(_mjcf_spec(cfg), cfg)
     spec = mujoco.MjSpec.from_string(_urdf_for_mujoco(cfg))
     spec.modelname = "g1_29dof"
     spec.option.timestep = cfg.timestep
@@ -120,7 +183,14 @@ def build_spec(cfg: PlantCfg | None = None) -> mujoco.MjSpec:
             geom.contype = _BODY
             geom.conaffinity = _GROUND | (_BODY if cfg.self_collision else 0)
             geom.condim = 3
+    return _add_motors_and_sensors(spec, cfg)
 
+
+def _add_motors_and_sensors(spec: mujoco.MjSpec, cfg: PlantCfg) -> mujoco.MjSpec:
+    """Options, rotor armature, the PD torque actuators, the IMU and the foot touch sensors."""
+    spec.modelname = spec.modelname or "g1_29dof"
+    spec.option.timestep = cfg.timestep
+    spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{cfg.integrator.upper()}")
     for i, name in enumerate(g1.JOINT_NAMES):
         joint = spec.joint(name)
         joint.armature = float(g1.ARMATURE[i])
@@ -191,6 +261,11 @@ class PlantIndex:
     imu_gyro_adr: int
     imu_acc_adr: int
     foot_touch_adr: tuple[int, int]
+    qpos_perm: npt.NDArray[np.int64]
+    """Model qpos address of each canonical qpos entry (base 7, then the joints in motor order): the
+    identity for the URDF plant, a permutation for a hosted MJCF whose joints come in another order."""
+    qvel_perm: npt.NDArray[np.int64]
+    """Model qvel address of each canonical qvel entry (base 6, then the joints in motor order)."""
 
     @classmethod
     def of(cls, model: mujoco.MjModel) -> PlantIndex:
@@ -203,9 +278,15 @@ class PlantIndex:
         aids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, n.removesuffix("_joint"))
                 for n in g1.JOINT_NAMES]
         feet = tuple(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in g1.FOOT_BODIES)
+        root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "root")
+        if root < 0 or model.jnt_qposadr[root] != 0 or model.jnt_dofadr[root] != 0 or model.nq != 36:
+            raise PlantError("plant: the pelvis free joint must come first in qpos and the model must have "
+                             f"36 qpos (free joint + 29 hinges), got nq {model.nq}")
+        qpos_adr = np.array([model.jnt_qposadr[j] for j in jids], dtype=np.int64)
+        dof_adr = np.array([model.jnt_dofadr[j] for j in jids], dtype=np.int64)
         return cls(
-            qpos_adr=np.array([model.jnt_qposadr[j] for j in jids], dtype=np.int64),
-            dof_adr=np.array([model.jnt_dofadr[j] for j in jids], dtype=np.int64),
+            qpos_adr=qpos_adr,
+            dof_adr=dof_adr,
             actuator_id=np.array(aids, dtype=np.int64),
             root_body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, g1.ROOT_BODY),
             foot_bodies=(int(feet[0]), int(feet[1])),
@@ -213,6 +294,8 @@ class PlantIndex:
             imu_gyro_adr=sensor_adr(SENSOR_IMU_GYRO),
             imu_acc_adr=sensor_adr(SENSOR_IMU_ACC),
             foot_touch_adr=(sensor_adr(FOOT_TOUCH_SENSORS[0]), sensor_adr(FOOT_TOUCH_SENSORS[1])),
+            qpos_perm=np.concatenate([np.arange(7), qpos_adr]),
+            qvel_perm=np.concatenate([np.arange(6), dof_adr]),
         )
 
 

@@ -30,7 +30,17 @@ def parse(argv: list[str]) -> Any:
     return parse_role(SimCfg, argv, prog=PROG, description=DESCRIPTION)
 
 
+def _check(cfg: SimCfg) -> None:
+    """A hosted MJCF (``--plant.mjcf``) is loaded and its names mapped before anything starts: a model
+    that is not a G1 is a usage error in one line, not a traceback."""
+    if cfg.plant.mjcf:
+        from ddc.robot import plant
+        from ddc.sim_worker.config import env_cfg
+
+        plant.PlantIndex.of(plant.build_model(env_cfg(cfg).plant))
+
+
 def main(argv: list[str] | None = None) -> int:
     from ddc.runtime.role import role_main
 
-    return role_main(argv, prog=PROG, description=DESCRIPTION, cfg_cls=SimCfg, run=_run)
+    return role_main(argv, prog=PROG, description=DESCRIPTION, cfg_cls=SimCfg, run=_run, check=_check)

@@ -131,8 +131,9 @@ class SimEnv:
               episode_id: str = "") -> None:
         """Put the robot in ``qpos``/``qvel`` (default stand, at rest, if None) and zero the clock."""
         mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[:] = plant.stand_qpos() if qpos is None else np.asarray(qpos, dtype=np.float64)
-        self.data.qvel[:] = 0.0 if qvel is None else np.asarray(qvel, dtype=np.float64)
+        # canonical (motor order) → the model's order (the identity but for a hosted MJCF)
+        self.data.qpos[self.index.qpos_perm] = plant.stand_qpos() if qpos is None else np.asarray(qpos, np.float64)
+        self.data.qvel[self.index.qvel_perm] = 0.0 if qvel is None else np.asarray(qvel, dtype=np.float64)
         # until the first command arrives the motors hold damping (the robot boots passive)
         self._set_damping()
         self.damping = True
@@ -285,8 +286,8 @@ class SimEnv:
         rows["foot_force_z"][i] = (d.sensordata[touch[0]], d.sensordata[touch[1]])
         rows["foot_pos"][i] = d.xpos[names["feet"]]
         rows["foot_quat"][i] = d.xquat[names["feet"]]
-        rows["qpos"][i] = d.qpos
-        rows["qvel"][i] = d.qvel
+        rows["qpos"][i] = d.qpos[self.index.qpos_perm]
+        rows["qvel"][i] = d.qvel[self.index.qvel_perm]
         rows["episode_id"][i] = self.episode_id
 
 
