@@ -43,9 +43,12 @@ class StateDrops:
     crc: int = 0
     non_finite: int = 0
     bad_quaternion: int = 0
+    repeated: int = 0
+    """Payloads identical to one seen moments before (a replay: the robot's tick always advances),
+    refused without decoding."""
 
     def total(self) -> int:
-        return self.undecodable + self.crc + self.non_finite + self.bad_quaternion
+        return self.undecodable + self.crc + self.non_finite + self.bad_quaternion + self.repeated
 
 
 def validate_lowstate(st: LowState, *, crc_checked: bool = False) -> str | None:

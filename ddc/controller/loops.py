@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -120,6 +121,7 @@ def control_status(core: ControllerCore, states_received: int, now: float, env: 
         frame=int(slot.frame),
         episode_id=slot.episode_id,
         superseded=int(superseded),
+        repeated=int(d.repeated),
         stalls=int(sm.stalls),
         episodes_rejected=0 if rejects is None else rejects.count,
         rejected="" if rejects is None else rejects.last,
@@ -247,8 +249,12 @@ class RealtimeLoop:
     """Episodes refused (unknown clip, no motion set, malformed); the loop goes on with its reference."""
     chosen: int = -1
     """Index, in the last `on_states` call, of the state it returned (-1: none was valid)."""
+    repeat_window: int = 256
+    """Raw payloads remembered: one identical to any of the last this many looked at is a replay (the
+    robot's tick always advances), refused without decoding (``drops.repeated``)."""
     _period: float = field(init=False)
     _validated: LowState | None = field(init=False, default=None)
+    _recent: OrderedDict[bytes, None] = field(init=False, default_factory=OrderedDict)
 
     def __post_init__(self) -> None:
         self._period = self.core.safety_cfg.control_period
@@ -307,7 +313,14 @@ class RealtimeLoop:
             if isinstance(item, (bytes, bytearray, memoryview)):
                 if decode is None:
                     raise ValueError("RealtimeLoop.on_states: raw payloads need a decode function")
-                st = decode(bytes(item))
+                payload = bytes(item)
+                if payload in self._recent:  # a replay: refused at the cost of a hash
+                    self.core.drops.repeated += 1
+                    continue
+                self._recent[payload] = None
+                if len(self._recent) > self.repeat_window:
+                    self._recent.popitem(last=False)
+                st = decode(payload)
                 if st is None:
                     continue
             else:

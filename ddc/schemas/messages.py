@@ -289,7 +289,7 @@ class ControlStatus(Message):
 
     NAME: ClassVar[str] = "ddc.ControlStatus"
     VERSION: ClassVar[int] = 2
-    """2: ``superseded``, ``stalls``, ``episodes_rejected``, ``rejected``."""
+    """2: ``superseded``, ``repeated``, ``stalls``, ``episodes_rejected``, ``rejected``."""
 
     time: float = field(metadata=float_spec())
     """Controller clock (s since start)."""
@@ -319,6 +319,8 @@ class ControlStatus(Message):
     superseded: int = field(default=0, metadata=int_spec("<i8", lo=0))
     """Valid LowStates skipped because a newer valid one had arrived (realtime; a state is answered,
     refused — ``state_drops`` — or superseded)."""
+    repeated: int = field(default=0, metadata=int_spec("<i8", lo=0))
+    """LowStates refused as replays: byte for byte one seen moments before (realtime)."""
     stalls: int = field(default=0, metadata=int_spec("<i8", lo=0))
     """Short stalls so far: no valid LowState for 3 control periods, last targets held (realtime)."""
     episodes_rejected: int = field(default=0, metadata=int_spec("<i8", lo=0))

@@ -191,8 +191,14 @@ def test_realtime_validates_before_superseding() -> None:
         rt.on_states([b"x"])
     rt.lookback = 4  # at most the 4 newest are examined: a flood's cost per wake-up is bounded
     decoded.clear()
-    assert rt.on_states([codec.encode(good)] + [codec.encode(bad)] * 6, decode=decode) is None
+    bads = [codec.encode(bad.replace_unchecked(tick=1000 + i)) for i in range(6)]
+    assert rt.on_states([codec.encode(good)] + bads, decode=decode) is None
     assert len(decoded) == 4 and core.drops.crc == 10 and rt.superseded == 3 + 3
+    # a replayed payload (byte for byte one looked at moments ago) is refused without a decode
+    decoded.clear()
+    again = codec.encode(newer)
+    assert rt.on_states([bads[-1], bads[-1], again], decode=decode) is None  # newer itself was seen above
+    assert decoded == [] and core.drops.repeated == 3 and core.drops.crc == 10
 
 
 def test_realtime_rejects_bad_episodes_with_a_status_and_goes_on(tmp_path, monkeypatch) -> None:

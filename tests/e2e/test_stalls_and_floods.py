@@ -60,9 +60,12 @@ def test_a_10khz_bad_crc_lowstate_flood_causes_no_stale_fault() -> None:
         assert wait_until(lambda: status.last.time > before.time + flood_s + 0.5, 60)
         st: ControlStatus = status.last
         crc_drops = int(st.state_drops[1]) - drops0
+        refused = crc_drops + st.repeated - before.repeated
         received = st.states_received - before.states_received
-        # the flood reached the controller: each bad state is examined (a CRC drop) or superseded unexamined
-        assert sent >= 10_000 and received >= 10_000 and crc_drops >= 1000, (sent, flood_s, received, crc_drops, st)
+        # the flood reached the controller: each bad state is refused (a CRC failure, then replays of it,
+        # refused at the cost of a hash) or superseded unexamined
+        assert sent >= 10_000 and received >= 10_000 and crc_drops >= 1 and refused >= 1000, (
+            sent, flood_s, received, crc_drops, refused, st)
         # ... and never hid the good states: no stale fault, no damping, the policy ran throughout
         assert int(st.fault_counts[0]) == 0, (st, s.output("control"))
         assert st.mode == "policy" and "damping" not in [m.mode for m in status.all], st
