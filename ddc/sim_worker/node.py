@@ -56,6 +56,8 @@ class SimStats:
     undecodable: dict[str, int] = field(default_factory=dict)
     episodes: int = 0
     late_steps: int = 0
+    resyncs: int = 0
+    """Realtime: times the sim fell more than 50 ms behind the wall clock and resumed from there."""
 
     @property
     def real_time_factor(self) -> float:
@@ -68,7 +70,7 @@ class SimStats:
             f"{self.states_published} states out, {self.commands_applied}/{self.commands_received} commands "
             f"applied, stale {self.commands_stale}, superseded {self.superseded}, dropped {self.drops}, "
             f"undecodable {self.undecodable}, "
-            f"episodes {self.episodes}, late steps {self.late_steps}"
+            f"episodes {self.episodes}, late steps {self.late_steps}, resyncs {self.resyncs}"
         )
 
 
@@ -131,6 +133,7 @@ def _run_realtime(cfg: SimCfg, node: Node, stop: threading.Event) -> SimStats:
     node.publish("sim_status", sim_status(env, stats.wall_time, stats.real_time_factor if stats.wall_time else 0.0,
                                           superseded=latest.superseded))
     stats.physics_steps = step
+    stats.resyncs = clock.resyncs
     stats.commands_applied = env.commands_applied
     stats.drops = dataclasses.asdict(env.drops)
     stats.undecodable = node.drop_counts

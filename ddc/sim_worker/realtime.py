@@ -78,11 +78,22 @@ def sim_status(env: SimEnv, wall: float, rtf: float, *, superseded: int = 0) -> 
 
 @dataclass
 class Pacer:
-    """Paces physics steps to the wall clock and says when the status and report lines are due."""
+    """Paces physics steps to the wall clock and says when the status and report lines are due.
+
+    A sim that falls behind by up to ``max_lag`` catches up (runs faster for a moment: jitter). One that
+    falls further behind — the process was stopped, or starved for that long — resumes in real time from
+    where it is instead of sprinting through the backlog (``resyncs``): the world froze, as the robot's
+    would not but as a paused sim must, and never jumps ahead of its controller."""
 
     dt: float
     report_every: float
+    max_lag: float = 0.05
+    """Seconds behind the wall clock beyond which the backlog is dropped instead of caught up."""
     t0: float = field(default_factory=time.perf_counter)
+    lost: float = 0.0
+    """Wall seconds dropped by resyncs (not simulated)."""
+    resyncs: int = 0
+    """Times the sim fell more than ``max_lag`` behind and resumed from there."""
     next_status: float = 1.0
     status_mark: tuple[float, float] = (0.0, 0.0)
     next_report: float = 0.0
@@ -93,9 +104,14 @@ class Pacer:
     def pace(self, step: int, stats: _Counts) -> float:
         """Sleep until physics step ``step`` is due; the wall time (s) since the start."""
         wall = time.perf_counter() - self.t0
-        target = step * self.dt
+        target = step * self.dt + self.lost
         if target > wall:
             time.sleep(target - wall)
+        elif wall - target > self.max_lag:
+            self.lost += wall - target
+            self.resyncs += 1
+            log.warning("sim %.0f ms behind the wall clock (stopped or starved): resuming from here",
+                        (wall - target) * 1e3)
         elif wall - target > 5 * self.dt:
             stats.late_steps += 1
         return wall

@@ -56,3 +56,21 @@ def test_the_status_is_due_each_wall_second_with_the_real_time_factor_since_the_
     assert pace.status_due(1.5, 1.0) is None
     assert pace.status_due(2.0, 1.8) == 1.0
     assert not pace.report_due(4.9) and pace.report_due(5.0) and not pace.report_due(5.1)
+
+
+def test_a_sim_far_behind_resumes_in_real_time_instead_of_sprinting() -> None:
+    counts = Counts()
+    pace = Pacer(dt=0.001, report_every=0.0, t0=0.0)
+    import unittest.mock as mock
+
+    with mock.patch("ddc.sim_worker.realtime.time") as clock:
+        clock.perf_counter.return_value = 0.010  # 10 ms behind at step 0: caught up (jitter)
+        pace.pace(0, counts)
+        assert pace.resyncs == 0 and counts.late_steps == 1
+        clock.perf_counter.return_value = 0.200  # stopped for ~0.2 s: the backlog is dropped
+        pace.pace(1, counts)
+        assert pace.resyncs == 1 and abs(pace.lost - 0.199) < 1e-9
+        clock.perf_counter.return_value = 0.2005  # the next step is due 1 ms after the resync, not at once
+        pace.pace(2, counts)
+        clock.sleep.assert_called_once()
+        assert abs(clock.sleep.call_args[0][0] - 0.0005) < 1e-9
