@@ -101,7 +101,7 @@ def episode_reference(ep: Episode, resolve: Callable[[str], Reference], num_envs
 
 def control_status(core: ControllerCore, states_received: int, now: float, env: int = 0, *, superseded: int = 0,
                    rejects: EpisodeRejects | None = None) -> ControlStatus:
-    """The status message of env ``env`` (``superseded``: valid states skipped for newer ones;
+    """The status message of env ``env`` (``superseded``: states never looked at for newer ones;
     ``rejects``: the refused episodes)."""
     slot = core.slots[env]
     sm = slot.safety

@@ -56,7 +56,7 @@ class ControlStats:
     compute_us: LogHistogram = field(default_factory=LogHistogram)
     """The core's compute time per policy step (µs), a fixed-size histogram (bounded over hours)."""
     superseded: int = 0
-    """Realtime: valid LowStates skipped because a newer valid one had arrived before the loop got to them."""
+    """Realtime: LowStates never looked at because newer ones had arrived before the loop got to them."""
     stalls: int = 0
     """Realtime: short stalls (no valid state for 3 control periods; last targets held)."""
     episodes_rejected: int = 0

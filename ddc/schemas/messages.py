@@ -317,8 +317,9 @@ class ControlStatus(Message):
     episode_id: str = field(metadata=str_spec())
     """Current episode."""
     superseded: int = field(default=0, metadata=int_spec("<i8", lo=0))
-    """Valid LowStates skipped because a newer valid one had arrived (realtime; a state is answered,
-    refused — ``state_drops`` — or superseded)."""
+    """LowStates never looked at because newer ones had arrived: older than the newest valid one, or than
+    the newest 64 of one wake-up (realtime; a state is answered, refused — ``state_drops``, ``repeated`` —
+    or superseded)."""
     repeated: int = field(default=0, metadata=int_spec("<i8", lo=0))
     """LowStates refused as replays: byte for byte one seen moments before (realtime)."""
     stalls: int = field(default=0, metadata=int_spec("<i8", lo=0))
