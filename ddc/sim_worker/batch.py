@@ -111,7 +111,7 @@ class SimBatch:
             elif not machine_ok[i]:
                 env.drops.mode_machine += 1
             elif not finite[i]:
-                env.drops.malformed += 1
+                env.drops.non_finite += 1
             else:
                 q, dq, kp, kd, tau = targets[i]
                 env.apply_targets(q, dq, kp, kd, tau, enabled=enabled[i])

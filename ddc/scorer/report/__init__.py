@@ -202,15 +202,17 @@ def load_results(results_json: str | Path) -> dict[str, Any]:
     data = json.loads(Path(results_json).read_text())
     if not isinstance(data, dict) or data.get("schema") != RESULTS_SCHEMA:
         raise ValueError(f"{results_json}: not a {RESULTS_SCHEMA} file")
-    if data.get("version") == 1:  # migration: the aggregate's ttf_s became ttf_window_s (one name per quantity)
-        for policy in data.get("policies", {}).values():
+    if data.get("version") in (1, 2):  # migration: the aggregate's ttf_s became ttf_window_s (one name per
+        for policy in data.get("policies", {}).values():  # quantity); trials gained the clip file's hash
             for row in (policy.get("aggregate", {}), *policy.get("per_class", {}).values()):
                 if "ttf_s" in row:
                     row["ttf_window_s"] = row.pop("ttf_s")
+        for trial in data.get("trials", []):
+            trial.setdefault("clip_sha256", "")
         data["version"] = RESULTS_VERSION
     if data.get("version") != RESULTS_VERSION:
         raise ValueError(
-            f"{results_json}: results version {data.get('version')!r}, this code reads versions 1 and "
+            f"{results_json}: results version {data.get('version')!r}, this code reads versions 1 to "
             f"{RESULTS_VERSION}"
         )
     return data

@@ -24,10 +24,10 @@ Protocol = Literal["clean", "noisy"]
 
 RESULTS_SCHEMA = "ddc.scorer.results"
 """Schema name written into ``results.json``."""
-RESULTS_VERSION = 2
-"""Schema version of ``results.json``; `load_results` migrates version 1 (its aggregate ``ttf_s`` is
-version 2's ``ttf_window_s``; its trials lack the derived ``ttf_window_s`` / ``ttf_episode_s``) and
-rejects any other."""
+RESULTS_VERSION = 3
+"""Schema version of ``results.json``. 3: the aggregate's ``ttf_window_s`` (1 and 2 called it ``ttf_s``) and
+each trial's ``clip_sha256`` (the clip file's hash; 1 and 2 may lack it). `load_results` migrates 1 and 2
+and rejects any other."""
 
 BIN_LABELS: tuple[str, str, str] = ("low", "mid", "high")
 """Names of bins 0 / 1 / 2 on both axes (pelvis: low = deep squat; swing foot: low = barely lifted)."""
@@ -54,6 +54,7 @@ _RECORD_ID_KEYS = (
     "protocol",
     "split",
     "config_hash",
+    "clip_sha256",
     "code_version",
 )
 _METRIC_VALUE_KEYS = tuple(f.name for f in fields(TrialMetrics) if f.name not in _ID_METRIC_FIELDS)
@@ -187,6 +188,9 @@ class TrialRecord:
     """Hash of the scoring configuration that produced the trial."""
     code_version: str
     """Version of the code that produced the trial (package version + git revision)."""
+    clip_sha256: str = ""
+    """SHA-256 of the clip file the trial played (with ``config_hash`` part of its result key: results on
+    another motion set, or on a changed clip file, never stand in for these)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.metrics, TrialMetrics):
@@ -200,7 +204,7 @@ class TrialRecord:
                 raise ValueError(f"TrialRecord.{name}: expected a bin 0, 1 or 2, got {value!r}")
         if self.protocol not in _PROTOCOLS:
             raise ValueError(f"TrialRecord.protocol: expected 'clean' or 'noisy', got {self.protocol!r}")
-        for name in ("policy_hash", "split", "config_hash", "code_version"):
+        for name in ("policy_hash", "split", "config_hash", "code_version", "clip_sha256"):
             if not isinstance(getattr(self, name), str):
                 raise TypeError(f"TrialRecord.{name}: expected a string, got {getattr(self, name)!r}")
         if not self.split:
@@ -253,6 +257,7 @@ class TrialRecord:
             "protocol": self.protocol,
             "split": self.split,
             "config_hash": self.config_hash,
+            "clip_sha256": self.clip_sha256,
             "code_version": self.code_version,
         }
         return {**ids, **{k: m[k] for k in _METRIC_COLUMNS}}
@@ -282,6 +287,7 @@ class TrialRecord:
             split=data["split"],
             config_hash=data["config_hash"],
             code_version=data["code_version"],
+            clip_sha256=data["clip_sha256"],
         )
         if data["class"] != record.class_name:
             raise ValueError(
