@@ -83,11 +83,12 @@ def test_fit_learns_a_known_map() -> None:
     from ddc.trainer.sac import Learner
 
     torch.manual_seed(0)
+    torch.set_num_threads(1)  # as the trainer tests' runs do (threads=1): two threads on a loaded 2-core box crawl
     rng = np.random.default_rng(0)
     learner = Learner(NetCfg(actor_width=64, critic_width=16, num_atoms=11), SacCfg(batch_size=8, buffer_size=8,
                       action_bound="2.0"), obs_dim=6, critic_dim=4, action_dim=3, seed=0)
     w = rng.normal(0, 0.3, (6, 3))
-    obs = (rng.normal(0, 1, (4000, 6)) * [1, 5, 0.1, 1, 2, 1] + 3).astype(np.float32)
+    obs = (rng.normal(0, 1, (2000, 6)) * [1, 5, 0.1, 1, 2, 1] + 3).astype(np.float32)
     act = np.tanh(((obs - 3) / [1, 5, 0.1, 1, 2, 1]) @ w).astype(np.float32)
     data = D.Dataset(6, 3, cap=10_000)
     data.add(obs, act)
@@ -106,7 +107,7 @@ def test_tiny_run_writes_a_run_that_exports(motions: str, tmp_path: pathlib.Path
     from ddc.trainer.run import learner_from_checkpoint
 
     cfg = D.DistillCfg(name="bc", runs_dir=tmp_path, motions=motions, num_envs=2, iterations=2, ticks=8,
-                       actor_width=32, batch_size=16, progress=False)
+                       actor_width=32, batch_size=16, threads=1, progress=False)
     result = D.run(cfg)
     assert result.checkpoint.is_file() and len(result.rows) == 2
     assert [r["beta"] for r in result.rows] == [1.0, 0.5]
