@@ -99,7 +99,8 @@ def test_the_batched_lockstep_path_gives_the_same_bytes_and_drops() -> None:
         many.on_lowstate_batch(0.02 * t, batch, crc.crc_ok(batch))
         assert many.step_batch(0.02 * t, stamps) is None  # envs 2 and 3 never had a valid state
         one.step(0.02 * t)
-    assert vars(one.drops) == vars(many.drops) == {"undecodable": 0, "crc": 0, "non_finite": 3, "bad_quaternion": 3}
+    assert vars(one.drops) == vars(many.drops) == {"undecodable": 0, "crc": 0, "non_finite": 3, "bad_quaternion": 3,
+                                                     "repeated": 0}
     good = LowStateBatch.from_messages(states[:2])
     two_a, two_b = (ControllerCore(policy=PlaybackPolicy(), num_envs=2, reference=ref,
                                    safety_cfg=SafetyCfg(ramp_time=0.04)) for _ in range(2))
