@@ -52,7 +52,8 @@ def clip_info(clip_id: str, motions_dir: str | None = None) -> ClipInfo:
     ms = open_motion_set(motions_dir or None)
     for e in ms:
         if e.clip_id == clip_id:
-            return ClipInfo(clip_id=e.clip_id, clip_class=e.clip_class, support_side=e.side)
+            return ClipInfo(clip_id=e.clip_id, clip_class=e.clip_class, support_side=e.side,
+                            sha256=hashlib.sha256((ms.root / e.file).read_bytes()).hexdigest())
     raise ValueError(f"no clip {clip_id!r} in the motion set at {ms.root}")
 
 
