@@ -78,8 +78,9 @@ class DemoResult:
 
     @property
     def code(self) -> int:
-        """The demo's exit code: the stack's if it failed, else 1 if the robot fell, else 0."""
-        return self.exit_code or (1 if self.fell else 0)
+        """The demo's exit code: 1 if the robot fell (whatever the stack's code, e.g. 3 for a viewer that had
+        to be killed on the way out), else the stack's (0 when it ended cleanly)."""
+        return 1 if self.fell else self.exit_code
 
     def summary(self) -> str:
         lines = [f"ddc demo — {self.wall:.1f} s", ""]
@@ -142,7 +143,7 @@ def _stack(cfg: DemoCfg, endpoint: str, rrd: pathlib.Path) -> Any:
     view += ["--serve"] if cfg.serve else ["--no-serve"]
     return parse_stack({
         "name": "demo",
-        "grace_s": 30.0,  # the viewer flushes its recording on the way out (slow on a loaded machine)
+        "grace_s": 60.0,  # the viewer flushes its recording on the way out (slow on a loaded machine)
         "zenoh": {"router": True, "endpoint": endpoint},
         "role": [
             {"name": "sim", "argv": ["ddc", "sim", "--mode", "realtime", "--band.enabled", "--report-every", "0"],

@@ -144,7 +144,7 @@ def test_each_refusal_is_counted_in_its_env_and_the_others_apply() -> None:
     crcs = batch.crc.copy()
     crcs[3] ^= 4  # env 3: a bad CRC
     assert sims.step(batch.replace_unchecked(crc=crcs)) is Verdict.APPLY
-    drops = [(e.drops.crc, e.drops.mode_machine, e.drops.malformed) for e in sims.envs]
+    drops = [(e.drops.crc, e.drops.mode_machine, e.drops.non_finite) for e in sims.envs]
     assert drops == [(0, 0, 0), (0, 1, 0), (0, 0, 1), (1, 0, 0)]
     assert [e.commands_applied for e in sims.envs] == [1, 0, 0, 0]
     ref = start(1)

@@ -41,7 +41,8 @@ def test_no_verdict_while_the_band_holds_and_the_stack_code_wins() -> None:
     res = result()
     _judge(res, None, watch)
     assert res.fell is None and res.code == 0 and "verdict      none: the band never let go" in res.summary()
-    assert result(fell=True, exit_code=3).code == 3  # a failed stack says so first
+    assert result(fell=True, exit_code=3).code == 1  # a fall says so, whatever the stack (a killed viewer: 3)
+    assert result(fell=False, exit_code=3).code == 3  # no fall: a failed stack says so
 
 
 def test_a_played_clip_ends_the_summary_with_its_tier_and_metrics() -> None:
