@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -25,8 +26,17 @@ def split_clips(split: str, motions_dir: str | None = None) -> list[ClipInfo]:
     from ddc.motions import open_motion_set
 
     ms = open_motion_set(motions_dir or None)
-    return [ClipInfo(clip_id=e.clip_id, clip_class=e.clip_class, support_side=e.side,
-                     sha256=hashlib.sha256((ms.root / e.file).read_bytes()).hexdigest()) for e in ms.split(split)]
+    return [_info(ms, e) for e in ms.split(split)]
+
+
+def _file_sha256(ms: Any, entry: Any) -> str:
+    """SHA-256 of one manifest entry's clip file, read from disk (not the manifest's record of it)."""
+    return hashlib.sha256((ms.root / entry.file).read_bytes()).hexdigest()
+
+
+def _info(ms: Any, entry: Any) -> ClipInfo:
+    return ClipInfo(clip_id=entry.clip_id, clip_class=entry.clip_class, support_side=entry.side,
+                    sha256=_file_sha256(ms, entry))
 
 
 def clip_file_hash(clip_id: str, motions_dir: str | None = None) -> str:
@@ -35,7 +45,7 @@ def clip_file_hash(clip_id: str, motions_dir: str | None = None) -> str:
 
     ms = open_motion_set(motions_dir or None)
     ms.clip(clip_id)  # a clear MotionError for an unknown id
-    return hashlib.sha256((ms.root / ms.by_id[clip_id].file).read_bytes()).hexdigest()
+    return _file_sha256(ms, ms.by_id[clip_id])
 
 
 def trial_config_hash(config_hash: str, clip_sha256: str) -> str:
@@ -50,10 +60,9 @@ def clip_info(clip_id: str, motions_dir: str | None = None) -> ClipInfo:
     from ddc.motions import open_motion_set
 
     ms = open_motion_set(motions_dir or None)
-    for e in ms:
-        if e.clip_id == clip_id:
-            return ClipInfo(clip_id=e.clip_id, clip_class=e.clip_class, support_side=e.side,
-                            sha256=hashlib.sha256((ms.root / e.file).read_bytes()).hexdigest())
+    entry = ms.by_id.get(clip_id)
+    if entry is not None:
+        return _info(ms, entry)
     raise ValueError(f"no clip {clip_id!r} in the motion set at {ms.root}")
 
 
