@@ -218,9 +218,7 @@ def fit(learner: Any, data: Dataset, *, epochs: float, batch_size: int, lr: floa
     x = torch.from_numpy(data.obs)
     y = torch.from_numpy(data.act)
     norm = learner.obs_norm
-    norm.mean.zero_()
-    norm.var.fill_(1.0)
-    norm.count.zero_()
+    norm.reset()
     norm.update(x)
     actor = learner.actor
     opt = torch.optim.Adam(actor.parameters(), lr=lr)
@@ -248,14 +246,14 @@ def fit(learner: Any, data: Dataset, *, epochs: float, batch_size: int, lr: floa
 def run(cfg: DistillCfg) -> DistillResult:
     """The DAgger loop (see the module docstring)."""
     from ddc.trainer.curves import Curves
-    from ddc.trainer.run import write_checkpoint
+    from ddc.trainer.run import latest_checkpoint, write_checkpoint
     from ddc.trainer.sac import Learner
 
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     tcfg = cfg.train_cfg()
     run_dir = tcfg.run_dir
-    if (run_dir / "checkpoints").is_dir() and any((run_dir / "checkpoints").glob("ckpt_*.pt")):
+    if latest_checkpoint(run_dir) is not None:
         raise FileExistsError(f"run folder {run_dir} already has checkpoints: pick another --name")
     run_dir.mkdir(parents=True, exist_ok=True)
     save_cfg(tcfg, run_dir / "config.json")

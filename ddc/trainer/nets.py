@@ -35,6 +35,14 @@ class Normalizer(nn.Module):
         self._cache: tuple[torch.Tensor, torch.Tensor] | None = None
 
     @torch.no_grad()
+    def reset(self) -> None:
+        """Forget every batch: the identity transform again (mean 0, variance 1, count 0)."""
+        self.mean.zero_()
+        self.var.fill_(1.0)
+        self.count.zero_()
+        self._cache = None
+
+    @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
         """Fold a batch ``(N, dim)`` into the statistics."""
         x = x.reshape(-1, self.mean.shape[0]).to(torch.float64)

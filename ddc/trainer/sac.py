@@ -233,14 +233,11 @@ class Learner:
         self._clip(self.critic.parameters())
         self.critic_opt.step()
 
+        q_mean = float(torch.minimum(self._expected(q1.detach()), self._expected(q2.detach())).mean())
         if self.updates < cfg.actor_delay:  # a warm-started actor waits for the critics
-            with torch.no_grad():
-                for p, tp in zip(self.critic.parameters(), self.critic_target.parameters()):
-                    tp.lerp_(p, cfg.tau)
-            self.updates += 1
-            q0 = torch.minimum(self._expected(q1.detach()), self._expected(q2.detach())).mean()
+            self._update_targets()
             return {"critic_loss": float(critic_loss.detach()), "actor_loss": math.nan, "alpha": float(alpha),
-                    "entropy": math.nan, "q_mean": float(q0)}
+                    "entropy": math.nan, "q_mean": q_mean}
 
         # -- actor and temperature (the critics' weights are constants here)
         self.critic.requires_grad_(False)
@@ -260,18 +257,21 @@ class Learner:
         alpha_loss.backward()
         self.alpha_opt.step()
 
-        # -- targets
-        with torch.no_grad():
-            for p, tp in zip(self.critic.parameters(), self.critic_target.parameters()):
-                tp.lerp_(p, cfg.tau)
-        self.updates += 1
+        self._update_targets()
         return {
             "critic_loss": float(critic_loss.detach()),
             "actor_loss": float(actor_loss.detach()),
             "alpha": float(alpha),
             "entropy": float(-logp.detach().mean()),
-            "q_mean": float(torch.minimum(self._expected(q1.detach()), self._expected(q2.detach())).mean()),
+            "q_mean": q_mean,
         }
+
+    @torch.no_grad()
+    def _update_targets(self) -> None:
+        """Polyak-average the critics into their targets; one update done."""
+        for p, tp in zip(self.critic.parameters(), self.critic_target.parameters()):
+            tp.lerp_(p, self.sac_cfg.tau)
+        self.updates += 1
 
     # -- weights for rollout workers and export ----------------------------------------------------
 
