@@ -45,7 +45,8 @@ class ScoreCfg:
     """Zenoh endpoint of this run's router (default: a free loopback port); e.g. tcp/0.0.0.0:7447 so that
     workers on other machines can join with --zenoh.connect tcp/<this-host>:7447."""
     motions: Annotated[str, verbs.DOC_DEFAULT] = ""
-    """Motion-set folder (default: the built default set, built on first use)."""
+    """Motion-set folder (default: the 900-clip set that `ddc motions build` makes; nothing builds it
+    implicitly)."""
     limit: int = 0
     """Score only the first N clips of the split (0: all) — for quick looks, never for reports."""
     rrd: Annotated[pathlib.Path | None, verbs.OPT_PATH] = None

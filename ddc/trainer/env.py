@@ -118,7 +118,7 @@ class EnvTrainCfg:
     """The G1 training environment (docs/training.md §2)."""
 
     motions: str | None = None
-    """Motion set folder; None: the default 900-clip set (built on first use)."""
+    """Motion set folder; None: the default 900-clip set (built by `ddc motions build`; never implicitly)."""
     split: str = "train"
     """Which split's clips to train on (``train``; ``val``/``test`` only for probes)."""
     classes: tuple[str, ...] = ()
