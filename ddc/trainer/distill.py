@@ -12,7 +12,17 @@ default-gain PD ``kp (q* − q) − kd dq`` for ``q* = q_t + (kd dq_t + τ) / kp
 20 ms hold, so the label is the teacher's own command, not an approximation (`pose_action`; its general
 form handles any gains at the tick's first instant). Measured in the training env on the 90-clip set
 (8 envs, 500 ticks, no randomization): the stock ``balance`` survives 189 ticks on average, the default-gain
-teacher 253, the stock one converted to default-gain targets 81.
+teacher (stock hip strategy) 253, the stock one converted to default-gain targets 81.
+
+**Except at the joint limits — the ceiling of imitation.** A deployed target is clamped to its joint's
+limit (DESIGN §10), and the actor's ``b·tanh`` cannot leave that range either. With the default ankle gain
+(28.5 N·m/rad) a torque-controlled stance ankle's ``q* = q + τ/kp`` leaves the ±0.26 rad roll range
+whenever the ankle pushes hard: measured on 16 test clips from frame 0 with no randomization, the labels
+of ankle roll, waist roll and waist pitch are out of range on 6–16 % of ticks, and the clamped teacher
+survives 137 ticks on average against 175 unclamped. `PoseTeacher` flies exactly what a perfect student
+could (its labels, clipped and clamped): on test-90 it scores 14.4 % Perfect against the unclamped
+teacher's 40 %. The teacher's hip strategy (`TEACHER_HIP_STRATEGY`, `TEACHER_HIP_EXCESS_MAX`) raises that ceiling to
+38.9 % on val-90.
 
 **DAgger** (Ross et al. 2011). Iteration 0 rolls out the teacher; each later iteration rolls out, per env
 and per episode, the teacher with probability ``β_i = beta · beta_decay^i`` and the current student
@@ -31,6 +41,7 @@ Output: a run folder like ``ddc train``'s (``config.json``, ``checkpoints/ckpt_<
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import math
 import pathlib
@@ -44,7 +55,7 @@ import torch
 
 from ddc import verbs
 from ddc.controller.balance import BalanceCfg, BalanceController
-from ddc.controller.policies import StepInput
+from ddc.controller.policies import StepInput, targets_from_actions
 from ddc.controller.safety import MotorTargets
 from ddc.robot import g1
 from ddc.trainer.config import TrainCfg, cpu_cfg, save_cfg
@@ -55,16 +66,29 @@ log = logging.getLogger(__name__)
 Array = npt.NDArray[np.float64]
 
 
+TEACHER_HIP_STRATEGY = 1.0
+"""The teacher's `BalanceCfg.hip_strategy` (stock ``balance``: 0): with the default gains the stance
+ankle saturates at its joint limits, and the hip strategy asks the upper body (the horizontal force, i.e.
+angular momentum) for what the foot cannot deliver. Chosen on val-90 of the v3 set with the deployable
+`PoseTeacher` (docs/training.md §7)."""
+TEACHER_HIP_EXCESS_MAX = 0.25
+"""The teacher's `BalanceCfg.hip_excess_max` (m; stock: 0.03). `PoseTeacher` on val-90, Perfect % /
+MoS_ml: stock hip 0 13.3 / −0.667; hip 0.5 at 0.03 21.1; hip 1 at 0.03 26.7, 0.06 34.4, 0.10 40.0 /
+−0.346, 0.15 37.8 / −0.235, 0.25 38.9 / −0.106 (one clip below 0.10, margins three times wider)."""
+
+
 def teacher_cfg(base: BalanceCfg | None = None) -> BalanceCfg:
     """``balance`` with the robot's default gains on every joint (stance, swing, waist, arms), so that its
-    command is a default-gain pose target (see the module docstring)."""
+    command is a default-gain pose target (see the module docstring); ``base`` defaults to the stock
+    `BalanceCfg` with `TEACHER_HIP_STRATEGY` and `TEACHER_HIP_EXCESS_MAX`."""
     kp, kd = g1.KP, g1.KD
     leg, waist, arm = list(g1.LEFT_LEG), list(g1.WAIST), list(g1.LEFT_ARM)
 
     def t(a: Array, idx: list[int]) -> tuple[float, ...]:
         return tuple(float(x) for x in a[idx])
 
-    return dataclasses.replace(base or BalanceCfg(), kp_stance=t(kp, leg), kd_stance=t(kd, leg), kp_swing=t(kp, leg),
+    base = base or BalanceCfg(hip_strategy=TEACHER_HIP_STRATEGY, hip_excess_max=TEACHER_HIP_EXCESS_MAX)
+    return dataclasses.replace(base, kp_stance=t(kp, leg), kd_stance=t(kd, leg), kp_swing=t(kp, leg),
                                kd_swing=t(kd, leg), kp_waist=t(kp, waist), kd_waist=t(kd, waist),
                                kp_arm=t(kp, arm), kd_arm=t(kd, arm))
 
@@ -79,6 +103,46 @@ def teacher_policy() -> BalanceController:
 
 TEACHER_NAME = "balance-default-gains"
 """The teacher's policy name in score reports (next to the stock ``balance``)."""
+
+POSE_TEACHER_NAME = "balance-default-gains-pose"
+"""The deployable teacher's policy name in score reports (`PoseTeacher`)."""
+
+
+class PoseTeacher:
+    """The teacher restricted to what the actor can command: each tick its command becomes the label
+    (`pose_action`), clipped to the actor's bound (``b`` of ``action_bound = joint_limits``, the range of
+    ``b·tanh``), sent as a default-gain pose target clamped to the joint limits — exactly the command the
+    controller makes of a policy action that equals the label. The ceiling of imitation: a student that
+    matched every label would fly this. A `policies.Policy` runner: ``ddc score --policy
+    ddc.trainer.distill:pose_teacher_policy``."""
+
+    name = POSE_TEACHER_NAME
+    needs_obs = False
+
+    def __init__(self, cfg: BalanceCfg | None = None) -> None:
+        from ddc.trainer.sac import resolve_bound
+
+        self.controller = BalanceController(cfg or teacher_cfg())
+        self.bound = resolve_bound("joint_limits", g1.NUM_DOF).astype(np.float64)
+
+    def reset(self, env: int = 0) -> None:
+        self.controller.reset(env)
+
+    def identity(self) -> str:
+        return self.controller.identity().replace("builtin:balance:", "builtin:balance-pose:")
+
+    def act(self, steps: list[StepInput]) -> tuple[list[MotorTargets], Array]:
+        actions = np.empty((len(steps), g1.NUM_DOF))
+        for k, step in enumerate(steps):
+            targets, _ = self.controller.compute(step)
+            actions[k] = pose_action(targets, step.proprio.q, step.proprio.dq)
+        actions = np.clip(actions, -self.bound, self.bound)
+        return targets_from_actions(actions), actions
+
+
+def pose_teacher_policy() -> PoseTeacher:
+    """`PoseTeacher` as a controller runner (``--policy ddc.trainer.distill:pose_teacher_policy``)."""
+    return PoseTeacher()
 
 
 def pose_action(targets: MotorTargets, q: Array, dq: Array) -> Array:
@@ -140,6 +204,11 @@ class DistillCfg:
     """Adam learning rate of the regression."""
     actor_width: int = 512
     """Actor width (the paper's 512; the trunk is width, width/2, width/4)."""
+    teacher_hip_strategy: float = TEACHER_HIP_STRATEGY
+    """The teacher's hip strategy (`BalanceCfg.hip_strategy`: the share of the CoP the stance foot cannot
+    deliver that the upper body is asked for; 0 is the stock ``balance``)."""
+    teacher_hip_excess_max: float = TEACHER_HIP_EXCESS_MAX
+    """Cap (m) on the CoP excess the teacher's hip strategy takes over (`BalanceCfg.hip_excess_max`)."""
     seed: int = 0
     """Seed of the envs, the per-episode teacher/student draw, the networks and the minibatches."""
     threads: int = 0
@@ -158,11 +227,17 @@ class DistillCfg:
             raise ValueError("beta and beta_decay must lie in [0, 1]")
         if not self.epochs > 0 or not self.lr > 0:
             raise ValueError("epochs and lr must be positive")
+        if not 0.0 <= self.teacher_hip_strategy <= 1.0 or not self.teacher_hip_excess_max >= 0.0:
+            raise ValueError(f"teacher_hip_strategy must lie in [0, 1] and teacher_hip_excess_max be ≥ 0, got "
+                             f"{self.teacher_hip_strategy} and {self.teacher_hip_excess_max}")
+
+    def teacher(self) -> BalanceCfg:
+        """The teacher's full `BalanceCfg` (default gains, this run's hip strategy)."""
+        return teacher_cfg(BalanceCfg(hip_strategy=self.teacher_hip_strategy,
+                                      hip_excess_max=self.teacher_hip_excess_max))
 
     def train_cfg(self) -> TrainCfg:
         """The `TrainCfg` written with the checkpoints (what ``ddc export`` and ``--init-from`` read)."""
-        import json
-
         base = cpu_cfg()
         kwargs = json.dumps({"motions": self.motions} if self.motions else {})
         return dataclasses.replace(base, name=self.name, runs_dir=self.runs_dir, seed=self.seed,
@@ -257,12 +332,15 @@ def run(cfg: DistillCfg) -> DistillResult:
         raise FileExistsError(f"run folder {run_dir} already has checkpoints: pick another --name")
     run_dir.mkdir(parents=True, exist_ok=True)
     save_cfg(tcfg, run_dir / "config.json")
+    (run_dir / "distill.json").write_text(json.dumps({"distill": dataclasses.asdict(cfg),
+                                                      "teacher": dataclasses.asdict(cfg.teacher())},
+                                                     indent=2, default=str) + "\n")
     env = G1TrainEnv(dataclasses.replace(cfg.env, num_envs=cfg.num_envs, motions=cfg.motions or cfg.env.motions),
                      seed=cfg.seed)
     learner = Learner(tcfg.net, dataclasses.replace(tcfg.sac, buffer_size=tcfg.sac.batch_size), obs_dim=env.obs_dim,
                       critic_dim=env.critic_dim, action_dim=env.action_dim, seed=cfg.seed)
     bound = learner.bound.numpy().astype(np.float32)
-    teacher = Teacher()
+    teacher = Teacher(cfg.teacher())
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0xDA66E5]))
     gen = torch.Generator().manual_seed(cfg.seed)
     data = Dataset(env.obs_dim, env.action_dim, cfg.max_samples)

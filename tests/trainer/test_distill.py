@@ -65,6 +65,37 @@ def test_teacher_labels_drive_the_env_as_its_own_commands(motions: str) -> None:
     assert np.abs(qa - a_env._track[0].qpos[0]).max() > 1e-3  # the robot moved: the check is not vacuous
 
 
+def test_pose_teacher_sends_what_the_actor_could_send(motions: str) -> None:
+    """`PoseTeacher` is the imitation ceiling: its action is the teacher's label clipped to the actor's
+    bound, its command the default-gain pose target of that action clamped to the joint limits — and where
+    the label is inside the bound (most joints, most ticks) it is the teacher's own label."""
+    from ddc.robot.kinematics import joint_limits
+    from ddc.trainer.sac import resolve_bound
+
+    cfg = EnvTrainCfg(motions=motions, num_envs=2, random_start=False, **CLEAN)  # type: ignore[arg-type]
+    env = G1TrainEnv(cfg, seed=2)
+    env.reset(2)
+    pose, teacher = D.PoseTeacher(), D.Teacher()
+    bound = resolve_bound("joint_limits", 29)
+    lo, hi = joint_limits()
+    inside = 0
+    for _ in range(8):
+        steps = env.step_inputs()
+        targets, actions = pose.act(steps)
+        labels = teacher.actions(steps)
+        assert np.all(np.abs(actions) <= bound + 1e-6)
+        free = np.abs(labels) < bound
+        np.testing.assert_allclose(actions[free], labels[free], atol=1e-9)
+        inside += int(free.sum())
+        for t, a in zip(targets, actions):
+            np.testing.assert_allclose(t.q, np.clip(g1.DEFAULT_POSE + g1.ACTION_SCALE * a, lo, hi), atol=1e-12)
+            np.testing.assert_allclose(t.kp, g1.KP)
+            assert not t.tau.any() and not t.dq.any()
+        env.step(actions)
+    assert inside > 8 * 2 * 20  # the comparison is not vacuous
+    assert pose.name == D.POSE_TEACHER_NAME and pose.identity().startswith("builtin:balance-pose:")
+
+
 def test_beta_schedule_and_dataset_cap() -> None:
     cfg = D.DistillCfg(beta=0.6, beta_decay=0.5)
     assert [D.beta_of(cfg, i) for i in range(4)] == [1.0, 0.6, 0.3, 0.15]
