@@ -74,9 +74,10 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
+from numpy.linalg import _umath_linalg
 
 from ddc.controller.dyncom import DOUBLE_SUPPORT_BAND
-from ddc.controller.estimator import EstimatorCfg, ProprioEstimator, cross3
+from ddc.controller.estimator import EstimatorCfg, ProprioEstimator, cross3, norm3
 from ddc.controller.policies import StepInput
 from ddc.controller.safety import MotorTargets
 from ddc.motions.reference import FPS, Reference
@@ -89,6 +90,7 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _NB = 6  # floating-base velocity coordinates in pinocchio's v
 _LEGS = [*g1.LEFT_LEG, *g1.RIGHT_LEG]
 _LANDING_FRAMES = 25  # reference frames after single support during which a foot is still "landing"
+_SOLVE1 = _umath_linalg.solve1  # the gufunc behind np.linalg.solve (see `_solve`)
 
 
 def _leg(hip_pitch: float, hip_roll: float, hip_yaw: float, knee: float, ankle_pitch: float,
@@ -381,14 +383,57 @@ def project_into_polygon(point: Array, poly: Array) -> Array:
     """The closest point of a convex CCW polygon (n, 2) to a 2-D point (the point itself if inside)."""
     if len(poly) == 1:
         return poly[0].copy()
-    a = poly
-    e = poly[_next_vertex(len(poly))] - a
-    normal = np.stack([-e[:, 1], e[:, 0]], axis=1)
-    if np.all(((point - a) * normal).sum(axis=1) >= 0.0):
-        return point.copy()
-    t = np.clip(((point - a) * e).sum(axis=1) / (e * e).sum(axis=1), 0.0, 1.0)
-    closest = a + t[:, None] * e
-    return np.asarray(closest[np.argmin(((closest - point) ** 2).sum(axis=1))])
+    px, py = float(point[0]), float(point[1])
+    return np.array(_project_xy(px, py, poly.tolist()))
+
+
+def _project_xy(px: float, py: float, verts: list[list[float]]) -> tuple[float, float]:
+    """`project_into_polygon` on plain floats (≥ 2 vertices, CCW): the same operations in the same order
+    as the array version, so the same bits, without numpy's per-call overhead on 4–8 vertices."""
+    n = len(verts)
+    edges = []
+    inside = True
+    for k in range(n):
+        ax, ay = verts[k]
+        bx, by = verts[k + 1 if k + 1 < n else 0]
+        ex, ey = bx - ax, by - ay
+        edges.append((ax, ay, ex, ey))
+        if not (px - ax) * -ey + (py - ay) * ex >= 0.0:
+            inside = False
+    if inside:
+        return px, py
+    best = (0.0, 0.0)
+    best_d = math.inf
+    for ax, ay, ex, ey in edges:
+        t = ((px - ax) * ex + (py - ay) * ey) / (ex * ex + ey * ey)
+        t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+        cx, cy = ax + t * ex, ay + t * ey
+        d = (cx - px) * (cx - px) + (cy - py) * (cy - py)
+        if d < best_d:
+            best, best_d = (cx, cy), d
+    return best
+
+
+def _convex_hull(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """`feet.convex_hull_xy` on plain float pairs: the same vertices in the same (CCW) order."""
+    pts = sorted(set(points))
+    if len(pts) <= 2:
+        return pts
+
+    def turn(o: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower: list[tuple[float, float]] = []
+    for p in pts:
+        while len(lower) >= 2 and turn(lower[-2], lower[-1], p) <= 0:
+            lower.pop()
+        lower.append(p)
+    upper: list[tuple[float, float]] = []
+    for p in reversed(pts):
+        while len(upper) >= 2 and turn(upper[-2], upper[-1], p) <= 0:
+            upper.pop()
+        upper.append(p)
+    return lower[:-1] + upper[:-1]
 
 
 @functools.cache
@@ -561,6 +606,8 @@ class BalanceController:
         self._poly = _sole_polygon(self.cfg.cop_margin)
         edge = self._poly[_next_vertex(len(self._poly))] - self._poly
         self._poly_normal = np.stack([-edge[:, 1], edge[:, 0]], axis=1) / np.linalg.norm(edge, axis=1)[:, None]
+        self._poly_list = self._poly.tolist()
+        self._poly_edges = [(*p, *n) for p, n in zip(self._poly.tolist(), self._poly_normal.tolist())]
         self._tables: OrderedDict[int, tuple[weakref.ref[Reference], ReferenceTable]] = OrderedDict()
         self._table_cache = table_cache
         """Tables kept for references no longer alive elsewhere (those in use are always kept)."""
@@ -576,6 +623,16 @@ class BalanceController:
         self._base_rot_rows = np.zeros((3, len(self._shift_cols)))
         self._base_rot_rows[:, 3:6] = np.eye(3)
         self._shift_hinv = np.r_[np.full(_NB, 1e3), np.ones(len(_LEGS))]
+        self._shift_reg = 1e-8 * np.eye(2 * 6 + 2 + 3)
+        # per support state: the joints that follow the reference acceleration, the stance ankles, the
+        # whole-body solve's inverse weights (constants, looked up instead of rebuilt every tick)
+        self._free = {st: _free_joints(st) for st in self._gains}
+        self._ankles = {st: [j for leg, on in zip((g1.LEFT_LEG, g1.RIGHT_LEG), st) if on for j in leg[4:6]]
+                        for st in self._gains}
+        self._hinv = {st: np.concatenate([np.full(_NB, 1e3), 1.0 / w]) for st, w in self._accel_weights.items()}
+        self._lower = np.tril_indices(self._model.nv, -1)
+        self._oMf = self._data.oMf  # the containers themselves: attribute lookups cost µs each
+        self._com = self._data.com
         self.last: list[BalanceDiagnostics] = []
         """Diagnostics of the envs of the last `act` call, in order."""
 
@@ -648,8 +705,9 @@ class BalanceController:
         est = self.estimator(step.env) if cfg.estimate else None
         qp = self._q_base.copy()
         qp[7:] = q
+        oMf = self._oMf
         pin.framesForwardKinematics(model, data, qp)
-        sole_b = np.stack([data.oMf[fid].translation for fid in self._soles])
+        sole_b = np.array([oMf[fid].translation for fid in self._soles])
         up = R_imu[2] if est is None else est.up_prediction(R_imu, gyro)
         stance = self._stance(ref, f, sole_b @ up)
 
@@ -658,7 +716,7 @@ class BalanceController:
         R = R_imu
         if est is not None:
             dq = est.joint_velocity(q, dq)
-            normals = np.stack([data.oMf[fid].rotation[:, 2] for fid in self._soles])
+            normals = np.array([oMf[fid].rotation[:, 2] for fid in self._soles])
             R, gyro = est.attitude(R_imu, gyro, stance, normals)
         trust = est.velocity.trust if est is not None else 1.0
 
@@ -670,9 +728,10 @@ class BalanceController:
         pin.computeJointJacobians(model, data, qp)
         pin.updateFramePlacements(model, data)
         J_c = pin.jacobianCenterOfMass(model, data, False).copy()
-        c = np.array(data.com[0])
-        pos = np.stack([data.oMf[fid].translation for fid in self._soles])
-        rot = [np.array(data.oMf[fid].rotation) for fid in self._soles]
+        c = np.array(self._com[0])
+        frames = [oMf[fid] for fid in self._soles]
+        pos = np.array([m.translation for m in frames])
+        rot = [np.array(m.rotation) for m in frames]
         yaw = [_yaw2(Ri) for Ri in rot]
         J = [pin.getFrameJacobian(model, data, fid, _LWA) for fid in self._soles]
         if est is not None and est.flat.any() and est.tilt.level > 0.0:
@@ -712,11 +771,7 @@ class BalanceController:
         # 5. inverse dynamics at the measured state; the contact wrench that holds it, then the balance
         acc = np.zeros(model.nv)
         if cfg.reference_acceleration:
-            free = np.ones(g1.NUM_DOF, dtype=bool)
-            for leg, on in zip((g1.LEFT_LEG, g1.RIGHT_LEG), stance):
-                if on:
-                    free[list(leg)] = False
-            acc[_NB:] = np.where(free, table.joint_acc[f], 0.0)
+            acc[_NB:] = np.where(self._free[stance], table.joint_acc[f], 0.0)
         vel = v if cfg.velocity_terms else np.zeros(model.nv)
         tau_full = pin.rnea(model, data, qp, vel, acc)
         net = _net_wrench(tau_full[:_NB], R, s)
@@ -731,7 +786,7 @@ class BalanceController:
         net[3] = fz * cop[1]
         net[4] = -fz * cop[0]
         # inverted-pendulum horizontal force towards the achievable CMP, and beyond it (hip strategy)
-        hip = excess * min(1.0, cfg.hip_excess_max / max(float(np.linalg.norm(excess)), 1e-9))
+        hip = excess * min(1.0, cfg.hip_excess_max / max(norm3(excess), 1e-9))
         cmp_force = cmp - excess + cfg.hip_strategy * hip
         net[0:2] += cfg.horizontal_force * self._mass * omega**2 * (r[:2] - cmp_force)
         lam = self._distribute(net, s, pos, yaw, stance, cop)
@@ -751,11 +806,10 @@ class BalanceController:
         if stance[0] and stance[1] and cfg.double_support_com_release:
             q_t[_LEGS] += self._com_shift(J, J_c, r[:2] - r_t)
         if cfg.ankle_torque_mode:
-            for leg, on in zip((g1.LEFT_LEG, g1.RIGHT_LEG), stance):
-                if on:
-                    ankle = list(leg[4:6])
-                    q_t[ankle] = q[ankle]
-                    dq_t[ankle] = 0.0  # damping only: no (noisy) velocity estimate in the command
+            ankle = self._ankles[stance]
+            if ankle:
+                q_t[ankle] = q[ankle]
+                dq_t[ankle] = 0.0  # damping only: no (noisy) velocity estimate in the command
         targets = MotorTargets(q=q_t, dq=dq_t, kp=kp.copy(), kd=kd.copy(), tau=tau, enable=True)
         diag = BalanceDiagnostics(stance=stance, weights=weights, capture_point=xi, capture_target=xi_t,
                                   cop=cop, cop_excess=excess, wrenches=lam, tau=tau, dcm_gain=gain,
@@ -769,8 +823,8 @@ class BalanceController:
         for i in range(2):
             fz = float(lam[i, 2])
             if fz > 1e-6:
-                local = yaw[i].T @ np.array([-lam[i, 4], lam[i, 3]]) / fz
-                out[i] = float(np.min(((local - self._poly) * self._poly_normal).sum(axis=1)))
+                lx, ly = (yaw[i].T @ np.array([-lam[i, 4], lam[i, 3]]) / fz).tolist()
+                out[i] = min((lx - px) * nx + (ly - py) * ny for px, py, nx, ny in self._poly_edges)
         return out
 
     def _whole_body_torques(self, qp: Array, vel: Array, acc_des: Array, J: list[Array],
@@ -785,30 +839,30 @@ class BalanceController:
         ``τ = (M a + h)_j − Σ J_{i,j}ᵀ λᵢ``.
         """
         model, data = self._model, self._data
-        M = pin.crba(model, data, qp)
-        M = np.triu(M) + np.triu(M, 1).T
+        M = pin.crba(model, data, qp) + 0.0  # the upper triangle (pinocchio fills only that), + 0.0 as in
+        M[self._lower] = M.T[self._lower]   # triu(M) + triu(M, 1).T, bit for bit
         h = pin.rnea(model, data, qp, vel, np.zeros(model.nv))
         rows = [i for i in range(2) if stance[i]]
-        K = np.vstack([J[i] for i in rows])
         wrench_b = sum(J[i][:, :_NB].T @ lam[i] for i in rows)
-        E = np.vstack([M[:_NB], K])
-        d = np.concatenate([wrench_b - h[:_NB], np.zeros(K.shape[0])])
-        x0 = np.concatenate([np.zeros(_NB), acc_des])
-        hinv = np.concatenate([np.full(_NB, 1e3), 1.0 / self._accel_weights[stance]])
-        EH = E * hinv
-        x = x0 + EH.T @ np.linalg.solve(EH @ E.T, d - E @ x0)
+        E = np.concatenate([M[:_NB], *(J[i] for i in rows)])
+        d = np.zeros(len(E))
+        d[:_NB] = wrench_b - h[:_NB]
+        x0 = np.zeros(model.nv)
+        x0[_NB:] = acc_des
+        EH = E * self._hinv[stance]
+        x = x0 + EH.T @ _solve(EH @ E.T, d - E @ x0)
         return np.asarray((M[_NB:] @ x + h[_NB:]) - sum(J[i][:, _NB:].T @ lam[i] for i in rows))
 
     def _com_shift(self, J: list[Array], J_c: Array, d: Array) -> Array:
         """Leg-joint displacement (12,) that moves the CoM horizontally by ``d`` with both soles fixed
         and the pelvis orientation kept: the least-norm solution of the linearized constraints."""
         cols = self._shift_cols
-        A = np.vstack([J[0][:, cols], J[1][:, cols], J_c[:2, cols], self._base_rot_rows])
+        A = np.concatenate([J[0][:, cols], J[1][:, cols], J_c[:2, cols], self._base_rot_rows])
         b = np.zeros(A.shape[0])
         b[12:14] = d
         Hinv = self._shift_hinv
         AH = A * Hinv
-        x = AH.T @ np.linalg.solve(AH @ A.T + 1e-8 * np.eye(A.shape[0]), b)
+        x = AH.T @ _solve(AH @ A.T + self._shift_reg, b)
         return np.asarray(x[6:])
 
     def _stance(self, ref: Reference, f: int, sole_height: Array) -> tuple[bool, bool]:
@@ -834,7 +888,7 @@ class BalanceController:
         pts = [(pos[i, :2] - s[:2]) + self._poly @ yaw[i].T for i in range(2) if stance[i]]
         if len(pts) == 1:
             return pts[0]
-        return feet.convex_hull_xy(np.concatenate(pts))
+        return np.array(_convex_hull([(x, y) for x, y in np.concatenate(pts).tolist()]))
 
     def _distribute(self, net: Array, s: Array, pos: Array, yaw: list[Array], stance: tuple[bool, bool],
                     cop: Array) -> Array:
@@ -846,7 +900,8 @@ class BalanceController:
         """
         if stance[0] and stance[1]:
             d = pos[0, :2] - pos[1, :2]
-            alpha = float(np.clip(((cop + s[:2] - pos[1, :2]) @ d) / max(float(d @ d), 1e-9), 0.0, 1.0))
+            alpha = float(((cop + s[:2] - pos[1, :2]) @ d) / max(float(d @ d), 1e-9))
+            alpha = 0.0 if alpha < 0.0 else (1.0 if alpha > 1.0 else alpha)  # np.clip's result, in floats
             w = np.array([alpha, 1.0 - alpha])
         else:
             w = np.array([1.0 if stance[0] else 0.0, 1.0 if stance[1] else 0.0])
@@ -858,10 +913,30 @@ class BalanceController:
                 continue
             # the sole's CoP offset d (xy, from its centre): n_x = fz d_y, n_y = −fz d_x
             d_w = np.array([-lam[i, 4], lam[i, 3]]) / fz
-            d_w = yaw[i] @ project_into_polygon(yaw[i].T @ d_w, self._poly)
+            lx, ly = (yaw[i].T @ d_w).tolist()
+            d_w = yaw[i] @ np.array(_project_xy(lx, ly, self._poly_list))
             lam[i, 3] = fz * d_w[1]
             lam[i, 4] = -fz * d_w[0]
         return lam
+
+
+def _free_joints(stance: tuple[bool, bool]) -> npt.NDArray[np.bool_]:
+    """(29,) the joints that carry no weight in a support state: all but the stance legs'."""
+    free = np.ones(g1.NUM_DOF, dtype=bool)
+    for leg, on in zip((g1.LEFT_LEG, g1.RIGHT_LEG), stance):
+        if on:
+            free[list(leg)] = False
+    return free
+
+
+def _solve(A: Array, b: Array) -> Array:
+    """``np.linalg.solve(A, b)`` for one (n, n) system and a vector: its LAPACK gufunc called directly (the
+    same bits), without the ≈ 10 µs of the wrapper's checks and error-state context; a singular system
+    (non-finite result) goes through `np.linalg.solve` for its error."""
+    x: Array = _SOLVE1(A, b, signature="dd->d")
+    if not np.isfinite(x).all():
+        return np.asarray(np.linalg.solve(A, b))
+    return x
 
 
 def _yaw2(R: Array) -> Array:

@@ -141,13 +141,26 @@ class EstimatorCfg:
                 raise ValueError(f"EstimatorCfg.{name} must be ≥ 0, got {getattr(self, name)!r}")
 
 
+_I3 = np.eye(3)
+_I3.flags.writeable = False
+
+
+def norm3(a: Array) -> float:
+    """``np.linalg.norm`` of a 1-d float array, bit for bit (it is ``sqrt(a.dot(a))``), without its ≈ 5 µs
+    of argument handling."""
+    return math.sqrt(a.dot(a))
+
+
 def _skew(a: Array) -> Array:
-    return np.array(((0.0, -a[2], a[1]), (a[2], 0.0, -a[0]), (-a[1], a[0], 0.0)))
+    a0, a1, a2 = a.tolist()  # plain floats: numpy scalars cost ~10× more per operation, same bits
+    return np.array(((0.0, -a2, a1), (a2, 0.0, -a0), (-a1, a0, 0.0)))
 
 
 def cross3(a: Array, b: Array) -> Array:
     """3-d cross product (``np.cross`` costs ~10 µs of argument handling per call)."""
-    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]))
+    a0, a1, a2 = a.tolist()  # plain floats (float64 arrays): the same IEEE operations, faster
+    b0, b1, b2 = b.tolist()
+    return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
 
 
 def align_rotation(a: Array, b: Array) -> Array:
@@ -156,14 +169,15 @@ def align_rotation(a: Array, b: Array) -> Array:
     if c < -1.0 + 1e-9:
         raise ValueError("align_rotation: opposite vectors have no unique smallest rotation")
     K = _skew(cross3(a, b))
-    return np.asarray(np.eye(3) + K + (K @ K) / (1.0 + c))
+    return np.asarray(_I3 + K + (K @ K) / (1.0 + c))
 
 
 def rotation_log(R: Array) -> Array:
     """The rotation vector (3,) of a rotation matrix (angle < π)."""
     c = min(max(0.5 * (float(np.trace(R)) - 1.0), -1.0), 1.0)
     angle = math.acos(c)
-    w = np.array((R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]))
+    (_, r01, r02), (r10, _, r12), (r20, r21, _) = R.tolist()
+    w = np.array((r21 - r12, r02 - r20, r10 - r01))
     s = math.sin(angle)
     return w * (0.5 if s < 1e-9 else 0.5 * angle / s)
 
@@ -276,6 +290,8 @@ class TiltFilter:
         self._cos_trust = math.cos(cfg.sole_trust)
         self._increments = RunningMedian(cfg.noise_window)
         self._F = np.eye(9)
+        self._F[3:6, 3:6] = self._ab * np.eye(3)  # constant blocks; `update` writes the others
+        self._F[6:9, 6:9] = self._ae * np.eye(3)
         self._H_imu = np.zeros((3, 9))
         self._H_imu[:, :3] = np.eye(3)
         self._H_sole = np.zeros((3, 9))
@@ -341,10 +357,8 @@ class TiltFilter:
         u, b, e = self.x[:3], self.x[3:6], self.x[6:9]
         w = gyro - b
         F = self._F
-        F[:3, :3] = np.eye(3) - dt * _skew(w)
+        F[:3, :3] = _I3 - dt * _skew(w)
         F[:3, 3:6] = -dt * _skew(u)
-        F[3:6, 3:6] = self._ab * np.eye(3)
-        F[6:9, 6:9] = self._ae * np.eye(3)
         u = u + dt * cross3(u, w)
         b = self._ab * b
         e = self._ae * e
@@ -371,9 +385,9 @@ class TiltFilter:
         H = self._H_imu
         H[:, 6:9] = _skew(u)
         x, P = _correct(x, P, H, up_imu - (u + cross3(u, e)), cfg.imu_std**2, gate=None)
-        if up_soles is not None and float(up_soles @ x[:3]) >= self._cos_trust * float(np.linalg.norm(x[:3])):
+        if up_soles is not None and float(up_soles @ x[:3]) >= self._cos_trust * norm3(x[:3]):
             x, P = _correct(x, P, self._H_sole, up_soles - x[:3], cfg.sole_tilt_std**2, gate=cfg.sole_gate)
-        x[:3] /= np.linalg.norm(x[:3])
+        x[:3] /= norm3(x[:3])
         self.x = x
         self.P = 0.5 * (P + P.T)
         return np.asarray(x[:3])
@@ -396,9 +410,7 @@ def _correct(x: Array, P: Array, H: Array, z: Array, var: float, gate: float | N
 
 def _inv3(S: Array) -> Array:
     """Inverse of a 3 × 3 matrix by its adjugate (``np.linalg`` costs ~20 µs of overhead per call)."""
-    a, b, c = S[0]
-    d, e, f = S[1]
-    g, h, i = S[2]
+    (a, b, c), (d, e, f), (g, h, i) = S.tolist()
     A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
     det = a * A + b * B + c * C
     return np.array(((A, c * h - b * i, b * f - c * e), (B, a * i - c * g, c * d - a * f),
@@ -489,7 +501,7 @@ class ProprioEstimator:
         if x is None or self.tilt.imu_tilt_std == 0.0:
             return np.asarray(R_imu[2])
         u = x[:3] + self.cfg.dt * cross3(x[:3], gyro - x[3:6])
-        return np.asarray(u / np.linalg.norm(u))
+        return np.asarray(u / norm3(u))
 
     def attitude(self, R_imu: Array, gyro: Array, stance: tuple[bool, bool],
                  sole_normals: Array) -> tuple[Array, Array]:
@@ -508,7 +520,7 @@ class ProprioEstimator:
         if self.flat.any():
             self.flat_share = np.where(self.flat, share, 0.0) / float(share[self.flat].sum())
             up = self.flat_share @ sole_normals
-            up_soles = up / np.linalg.norm(up)
+            up_soles = up / norm3(up)
         else:
             self.flat_share = np.zeros(2)
         u = self.tilt.update(gyro, R_imu, up_soles)

@@ -17,6 +17,8 @@ differentiated 14-bit encoders at 50 Hz (0.2 rad/s). Each episode's noise is see
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -113,13 +115,20 @@ def check_overrides(protocol: str, overrides: Sequence[str]) -> None:
 
 def _ou_step(x: np.ndarray, rng: np.random.Generator, std: float, tau: float, dt: float) -> np.ndarray:
     """Exact discretisation of dx = −x/τ dt + σ√(2/τ) dW (stationary std σ)."""
+    a, scale = _ou_coefficients(std, tau, dt)
+    return a * x + scale * rng.standard_normal(x.shape)
+
+
+@functools.cache
+def _ou_coefficients(std: float, tau: float, dt: float) -> tuple[np.float64, np.float64]:
+    """``(a, σ √(1 − a²))`` of `_ou_step` with ``a = e^{−dt/τ}`` (cached: the same per config)."""
     a = np.exp(-dt / tau)
-    return a * x + std * np.sqrt(1.0 - a * a) * rng.standard_normal(x.shape)
+    return a, std * np.sqrt(1.0 - a * a)
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
+    w1, x1, y1, z1 = a.tolist()  # plain floats: the same arithmetic as numpy scalars, faster
+    w2, x2, y2, z2 = b.tolist()
     return np.array([
         w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
         w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
@@ -129,7 +138,7 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _quat_exp(rotvec: np.ndarray) -> np.ndarray:
-    angle = float(np.linalg.norm(rotvec))
+    angle = math.sqrt(rotvec.dot(rotvec))  # np.linalg.norm's own formula
     if angle < 1e-12:
         return np.array([1.0, *(0.5 * rotvec)])
     axis = rotvec / angle
@@ -159,4 +168,4 @@ class ObservationNoise:
         delayed = p.dq if self.prev_dq is None else self.prev_dq
         self.prev_dq = p.dq.copy()
         dq = delayed + c.dof_vel_std * self.rng.standard_normal(p.dq.shape)
-        return dataclasses.replace(p, quat=quat / np.linalg.norm(quat), gyro=gyro, dq=dq)
+        return dataclasses.replace(p, quat=quat / math.sqrt(quat.dot(quat)), gyro=gyro, dq=dq)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
@@ -20,7 +22,9 @@ def quat_wxyz_to_matrix(quat: npt.ArrayLike, *, normalize: bool = True) -> npt.N
     if q.shape[-1:] != (4,):
         raise ValueError(f"a quaternion has 4 components (w, x, y, z), got shape {q.shape}")
     if q.ndim == 1:
-        w, x, y, z = q / np.linalg.norm(q) if normalize else q
+        # plain floats (the same IEEE arithmetic as numpy scalars, a tenth of the cost); the norm is
+        # np.linalg.norm's own sqrt(q·q)
+        w, x, y, z = (q / math.sqrt(q.dot(q)) if normalize else q).tolist()
         return np.array(
             [
                 [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
