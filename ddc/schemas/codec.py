@@ -84,6 +84,176 @@ def _enc_plan(cls: type[Message]) -> tuple[tuple[str, Callable[[Any], Any] | Non
     return plan
 
 
+# --------------------------------------------------------------------------------------------------
+# The fixed layout of a fixed-shape message (LowState, LowCmd, ...): a fast path, the same bytes
+# --------------------------------------------------------------------------------------------------
+#
+# A message whose fields are all fixed-shape arrays and ints has, on the wire, the same bytes everywhere
+# but in its array data and its ints: the header, the keys, each array's dtype / shape / bin header. The
+# layout is that byte sequence cut into constant segments, array data (fixed length) and ints (msgpack's
+# variable-length encoding). Encoding joins the pieces (the bytes `msgpack.packb` gives, checked by the
+# tests); decoding matches the constant segments in place and takes the arrays as views of the input —
+# whatever does not match exactly (another field order, another dtype, a float where an int goes, a
+# truncated message) goes through the general path, which then accepts or rejects it with its own error.
+
+_CONST, _ARRAY, _INT = 0, 1, 2
+
+
+class _Layout:
+    """The wire layout of one fixed-shape message type (see above)."""
+
+    def __init__(self, cls: type[Message], ops: list[tuple[Any, ...]]) -> None:
+        self.cls = cls
+        self.ops = tuple(ops)
+        # encoding: the parts to join, constants in place; the slots of the arrays and ints
+        self.parts = [op[1] if op[0] == _CONST else b"" for op in ops]
+        self.array_slots = tuple((i, op[1], op[2], op[3]) for i, op in enumerate(ops) if op[0] == _ARRAY)
+        self.int_slots = tuple((i, op[1]) for i, op in enumerate(ops) if op[0] == _INT)
+
+
+def _layout_of(cls: type[Message]) -> _Layout | None:
+    """The layout of ``cls``, or None where a field is not a fixed-shape array or an int."""
+    if cls.MIN_DIMS:
+        return None
+    ops: list[tuple[Any, ...]] = []
+    const = bytearray()
+    schema = cls.schema()
+    head = msgpack.packb({"schema": SCHEMA_VERSION, "type": cls.NAME, "version": cls.VERSION, "fields": {}},
+                         use_bin_type=True)
+    # the empty fields map is the header's last byte (fixmap 0x80); the real one holds every field
+    const += head[:-1] + msgpack.Packer(use_bin_type=True).pack_map_header(len(schema))
+    for name, spec in schema:
+        if isinstance(spec, ArraySpec):
+            if spec.optional or not all(isinstance(d, int) for d in spec.shape):
+                return None
+            shape = tuple(int(d) for d in spec.shape)
+            nbytes = math.prod(shape) * spec.dtype.itemsize
+            entry = msgpack.packb({name: {"dtype": spec.dtype.str, "shape": list(shape), "data": bytes(nbytes)}},
+                                  use_bin_type=True)[1:]  # without the 1-entry map header
+            const += entry[: len(entry) - nbytes]
+            ops.append((_CONST, bytes(const)))
+            const = bytearray()
+            ops.append((_ARRAY, name, spec.dtype, shape, nbytes, math.prod(shape), len(shape) == 1))
+        elif type(spec) is IntSpec and not spec.optional:
+            const += msgpack.packb(name, use_bin_type=True)
+            ops.append((_CONST, bytes(const)))
+            const = bytearray()
+            ops.append((_INT, name, spec))
+        else:
+            return None
+    if const:
+        ops.append((_CONST, bytes(const)))
+    return _Layout(cls, ops)
+
+
+_LAYOUTS: dict[type, _Layout | None] = {}
+
+
+def _layout(cls: type[Message]) -> _Layout | None:
+    try:
+        return _LAYOUTS[cls]
+    except KeyError:
+        out = _LAYOUTS[cls] = _layout_of(cls)
+        return out
+
+
+_FIXINT = tuple(bytes((i,)) for i in range(0x80))
+"""msgpack's positive fixints, 0–127 (`msgpack.packb` for the rest)."""
+
+
+def _fast_encode(msg: Message, layout: _Layout) -> bytes | None:
+    """The wire bytes of ``msg`` by its layout, or None where a value does not fit it (the general path
+    then encodes it)."""
+    d = msg.__dict__
+    parts = layout.parts.copy()
+    for i, name, dtype, shape in layout.array_slots:
+        arr = d[name]
+        if type(arr) is not np.ndarray or (arr.dtype is not dtype and arr.dtype != dtype) or arr.shape != shape:
+            return None
+        parts[i] = arr.tobytes()
+    for i, name in layout.int_slots:
+        v = d[name]
+        if type(v) is not int:
+            return None
+        parts[i] = _FIXINT[v] if 0 <= v < 0x80 else msgpack.packb(v)
+    return b"".join(parts)
+
+
+def _read_int(data: bytes, pos: int) -> tuple[int, int] | None:
+    """A msgpack int at ``pos``: (value, next position), or None if another type is there."""
+    b = data[pos]
+    if b < 0x80:
+        return b, pos + 1
+    if b >= 0xE0:
+        return b - 0x100, pos + 1
+    size = _INT_SIZES.get(b)
+    if size is None or pos + 1 + size > len(data):
+        return None
+    return int.from_bytes(data[pos + 1:pos + 1 + size], "big", signed=b >= 0xD0), pos + 1 + size
+
+
+_INT_SIZES = {0xCC: 1, 0xCD: 2, 0xCE: 4, 0xCF: 8, 0xD0: 1, 0xD1: 2, 0xD2: 4, 0xD3: 8}
+
+
+def _named_layout(data: bytes) -> _Layout | None:
+    """The layout of the message type a header names (a fixed-layout type's header only)."""
+    if not data.startswith(_TYPE_PREFIX):
+        return None
+    at = len(_TYPE_PREFIX)
+    if at >= len(data) or not 0xA0 <= data[at] <= 0xBF:  # a fixstr: the names are short
+        return None
+    end = at + 1 + (data[at] - 0xA0)
+    try:
+        cls = MESSAGE_TYPES.get(data[at + 1:end].decode())
+    except UnicodeDecodeError:
+        return None
+    return None if cls is None else _layout(cls)
+
+
+# the header's bytes up to the type name: {"schema": SCHEMA_VERSION, "type": ...
+_TYPE_PREFIX = msgpack.packb({"schema": SCHEMA_VERSION, "type": ""}, use_bin_type=True)[:-1]
+_TYPE_PREFIX = b"\x84" + _TYPE_PREFIX[1:]  # a 4-entry map: schema, type, version, fields
+
+
+def _fast_decode(data: bytes, layout: _Layout) -> Message | None:
+    """The message by its layout (values checked as the general path checks them), or None where the bytes
+    do not follow the layout exactly."""
+    out: dict[str, Any] = {}
+    pos = 0
+    n = len(data)
+    owner = layout.cls.NAME
+    for op in layout.ops:
+        kind = op[0]
+        if kind == _CONST:
+            seg = op[1]
+            if not data.startswith(seg, pos):
+                return None
+            pos += len(seg)
+        elif kind == _ARRAY:
+            nbytes = op[4]
+            if pos + nbytes > n:
+                return None
+            arr = np.frombuffer(data, dtype=op[2], count=op[5], offset=pos)
+            out[op[1]] = arr if op[6] else arr.reshape(op[3])
+            pos += nbytes
+        else:
+            if pos >= n:
+                return None
+            got = _read_int(data, pos)
+            if got is None:
+                return None
+            try:
+                out[op[1]] = op[2].check(got[0], {}, owner, op[1])
+            except SchemaError:
+                return None  # out of range: the general path says so
+            pos = got[1]
+    if pos != n:
+        return None
+    msg = layout.cls._from_checked(out)
+    validate(msg)
+    return msg
+
+
 def encode(msg: Message, *, check: bool = True) -> bytes:
     """Encode a registered message to msgpack bytes.
 
@@ -100,6 +270,11 @@ def encode(msg: Message, *, check: bool = True) -> bytes:
         raise SchemaError(f"{cls.__name__} is not a registered message type", field="type")
     if check:
         validate(msg)
+    layout = _layout(cls)
+    if layout is not None:
+        fast = _fast_encode(msg, layout)
+        if fast is not None:
+            return fast
     d = msg.__dict__
     fields = {}
     for name, enc in _enc_plan(cls):
@@ -269,6 +444,12 @@ def decode(data: bytes | bytearray | memoryview, expect: type[Message] | None = 
             offending field (``"type"``, ``"version"`` or ``"schema"`` for the header, ``None`` when the
             bytes are not a message at all).
     """
+    if type(data) is bytes:
+        layout = _layout(expect) if expect is not None else _named_layout(data)
+        if layout is not None:
+            fast = _fast_decode(data, layout)
+            if fast is not None:
+                return fast
     if not isinstance(data, bytes | bytearray | memoryview):
         raise SchemaError(f"expected bytes, got {type(data).__name__}", field=None)
     try:

@@ -256,6 +256,11 @@ class ArraySpec(FieldSpec):
         """Raise unless every quaternion (last axis) has norm within ``QUAT_NORM_TOL`` of 1."""
         if not value.size:
             return
+        if value.ndim == 1:  # one quaternion (a LowState's): a dot product, without einsum's overhead
+            v = value.astype(np.float64, copy=False)
+            n2 = float(v @ v)
+            if _NORM2_LO <= n2 <= _NORM2_HI:
+                return
         norm2 = np.einsum("...i,...i->...", value, value, dtype=np.float64)
         if ((norm2 < _NORM2_LO) | (norm2 > _NORM2_HI)).any():
             off = np.abs(np.sqrt(norm2) - 1.0)

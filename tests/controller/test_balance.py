@@ -343,3 +343,82 @@ def test_single_leg_stance_under_noise(stance: str) -> None:
                            noise=NoiseCfg(), seed=seed)
         failures[seed] = _single_leg_failures(case, log)
     assert sum(not f for f in failures.values()) >= 2, failures
+
+
+# --------------------------------------------------------------------------------------------------
+# one controller for K envs (the lockstep path) is K controllers of one env, bit for bit
+
+
+def _lockstep(policy: Policy, cases: list[tuple[Reference, np.ndarray, int]], ticks: int,
+              noise: NoiseCfg | None) -> list[list[bytes]]:
+    """Run the envs of ``cases`` (reference, initial qpos, seed) on one core with one policy, every env's
+    commands in one `act` call per tick; per env, the bytes of its commands."""
+    envs = [SimEnv() for _ in cases]
+    core = ControllerCore(policy=policy, num_envs=len(cases), noise=noise)
+    t = 0.0
+    for i, (ref, qpos, seed) in enumerate(cases):
+        envs[i].reset(qpos)
+        core.on_lowstate(t, envs[i].lowstate(), env=i)
+        core.start_episode(t, i, ref, skip_ramp=True, seed=seed)
+    out: list[list[bytes]] = [[] for _ in cases]
+    for _ in range(ticks):
+        for i, env in enumerate(envs):
+            core.on_lowstate(t, env.lowstate(), env=i)
+        for i, (env, cmd) in enumerate(zip(envs, core.step(t))):
+            assert cmd is not None
+            env.control_tick(cmd)
+            out[i].append(np.concatenate([cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau]).tobytes())
+        t += 0.02
+    return out
+
+
+@pytest.mark.parametrize("noise", [None, NoiseCfg()], ids=["clean", "noisy"])
+def test_one_controller_for_k_envs_is_k_controllers(noise: NoiseCfg | None) -> None:
+    """Three envs on different references and seeds, stepped together by one `BalanceController` (the
+    lockstep scoring path: one `act` per tick for all envs, shared pinocchio data and table cache), give
+    each env the commands, bit for bit, that a controller of its own gives it — per-env state (estimator,
+    reference table) never leaks between envs, and nothing depends on which envs share a call."""
+    left, right = single_leg_reference("left"), single_leg_reference("right")
+    cases = [(left.reference, left.qpos, 0), (right.reference, right.qpos, 1),
+             (Reference.hold(frames=1), plant.stand_qpos(), 2)]
+    ticks = 160  # through the weight shift into single support
+    together = _lockstep(BalanceController(), cases, ticks, noise)
+    for i, case in enumerate(cases):
+        alone = _lockstep(BalanceController(), [case], ticks, noise)[0]
+        assert together[i] == alone, f"env {i}: first differing tick " + str(
+            next(k for k, (a, b) in enumerate(zip(together[i], alone)) if a != b))
+    assert together[0] != together[1]  # the envs did run different motions
+
+
+def _project_reference(point: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """The array formulation `project_into_polygon` had (kept here as the reference for its float one)."""
+    a = poly
+    e = np.roll(poly, -1, axis=0) - a
+    normal = np.stack([-e[:, 1], e[:, 0]], axis=1)
+    if np.all(((point - a) * normal).sum(axis=1) >= 0.0):
+        return point.copy()
+    t = np.clip(((point - a) * e).sum(axis=1) / (e * e).sum(axis=1), 0.0, 1.0)
+    closest = a + t[:, None] * e
+    return np.asarray(closest[np.argmin(((closest - point) ** 2).sum(axis=1))])
+
+
+def test_polygon_helpers_match_their_array_formulations() -> None:
+    """The float versions of the polygon projection and of the support hull give the bits of the array
+    versions (`feet.convex_hull_xy`), on random feet placements and points inside and outside."""
+    from ddc.controller.balance import _convex_hull, _sole_polygon
+
+    rng = np.random.default_rng(0)
+    sole = _sole_polygon(0.005)
+    for _ in range(300):
+        pts = []
+        for _foot in range(2):
+            yaw = rng.uniform(-0.5, 0.5)
+            c, s = np.cos(yaw), np.sin(yaw)
+            pts.append(rng.normal(0.0, 0.12, 2) + sole @ np.array(((c, -s), (s, c))).T)
+        cloud = np.concatenate(pts)
+        hull = np.array(_convex_hull([(x, y) for x, y in cloud.tolist()]))
+        ref_hull = feet.convex_hull_xy(cloud)
+        assert hull.tobytes() == ref_hull.tobytes()
+        for poly in (hull, pts[0]):
+            point = rng.normal(0.0, 0.15, 2)
+            assert project_into_polygon(point, poly).tobytes() == _project_reference(point, poly).tobytes()

@@ -374,3 +374,71 @@ def test_encode_refuses_unregistered_types() -> None:
     with pytest.raises(SchemaError) as info:
         encode(NotRegistered.zeros())
     assert info.value.field == "type"
+
+
+# --------------------------------------------------------------------------------------------------
+# the fixed-layout fast path (LowState, LowCmd) is the general path, byte for byte and verdict for verdict
+
+
+@contextlib.contextmanager
+def _general_path_only() -> Any:
+    """The codec with its fixed-layout fast path switched off."""
+    from ddc.schemas import codec
+
+    saved = dict(codec._LAYOUTS)
+    for cls in MESSAGE_TYPES.values():
+        codec._LAYOUTS[cls] = None
+    try:
+        yield
+    finally:
+        codec._LAYOUTS.clear()
+        codec._LAYOUTS.update(saved)
+
+
+def _verdict(data: bytes, expect: type[Message] | None) -> tuple[str, Any]:
+    try:
+        return "ok", decode(data, expect)
+    except SchemaError as exc:
+        return "error", (str(exc), exc.field)
+
+
+def test_fixed_layout_types_are_the_robot_messages() -> None:
+    from ddc.schemas import codec
+
+    assert {cls for cls in MESSAGE_TYPES.values() if codec._layout(cls) is not None} >= {LowState, LowCmd}
+
+
+@pytest.mark.parametrize("cls", [LowState, LowCmd], ids=_type_id)
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_fast_path_gives_the_general_paths_bytes_and_messages(cls: type[Message], data: st.DataObject) -> None:
+    """Random messages (ints across msgpack's 1-, 2-, 3-, 5- and 9-byte forms): the same bytes out, the same
+    message back, with or without the expected type."""
+    msg = data.draw(messages(cls))
+    fast = encode(msg)
+    with _general_path_only():
+        general = encode(msg)
+        back_general = decode(general, cls)
+    assert fast == general
+    for expect in (cls, None):
+        back = decode(fast, expect)
+        assert type(back) is cls and back == back_general
+        assert all(not v.flags.writeable for v in back.__dict__.values() if isinstance(v, np.ndarray))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.data())
+def test_fast_path_gives_the_general_paths_verdict_on_corrupted_bytes(data: st.DataObject) -> None:
+    """A valid LowState or LowCmd with a few bytes changed, cut or extended: the fast path accepts exactly
+    what the general path accepts (the same message) and leaves every rejection to it (the same error)."""
+    cls = data.draw(st.sampled_from([LowState, LowCmd]))
+    raw = bytearray(encode(data.draw(messages(cls))))
+    for _ in range(data.draw(st.integers(1, 3))):
+        raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
+    cut = data.draw(st.sampled_from(["none", "short", "long"]))
+    blob = bytes(raw[:-1]) if cut == "short" else bytes(raw) + b"\x00" if cut == "long" else bytes(raw)
+    expect = data.draw(st.sampled_from([cls, None]))
+    fast = _verdict(blob, expect)
+    with _general_path_only():
+        general = _verdict(blob, expect)
+    assert fast == general
