@@ -18,6 +18,7 @@ only moves messages between those loops and its topics.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -56,10 +57,10 @@ def validate_lowstate(st: LowState, *, crc_checked: bool = False) -> str | None:
     verified already, e.g. for a whole batch at once)."""
     if not crc_checked and not crc.crc_ok(st):
         return "crc"
-    arrays = (st.q, st.dq, st.imu_gyroscope, st.imu_quaternion)
-    if not all(np.all(np.isfinite(a)) for a in arrays):
+    quat = st.imu_quaternion
+    if not np.isfinite(np.concatenate((st.q, st.dq, st.imu_gyroscope, quat))).all():  # one pass, not four
         return "non_finite"
-    if abs(float(np.linalg.norm(st.imu_quaternion)) - 1.0) > 1e-3:
+    if abs(math.sqrt(quat.dot(quat)) - 1.0) > 1e-3:  # np.linalg.norm's sqrt(q·q)
         return "bad_quaternion"
     return None
 
@@ -149,12 +150,13 @@ class ControllerCore:
         gyro = batch.imu_gyroscope.astype(np.float64)
         quat = batch.imu_quaternion.astype(np.float64)
         machines = batch.mode_machine.tolist()
+        quat_off = np.abs(np.sqrt(np.einsum("ki,ki->k", batch.imu_quaternion, batch.imu_quaternion)) - 1.0) > 1e-3
         for i in range(batch.k):
             if not crc_good[i]:
                 self.drops.crc += 1
             elif not finite[i]:
                 self.drops.non_finite += 1
-            elif abs(float(np.linalg.norm(batch.imu_quaternion[i])) - 1.0) > 1e-3:
+            elif quat_off[i]:
                 self.drops.bad_quaternion += 1
             else:
                 self._take(now, i, Proprio(q=q[i], dq=dq[i], gyro=gyro[i], quat=quat[i]), machines[i], 0.0)
