@@ -74,7 +74,6 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
-from numpy.linalg import _umath_linalg
 
 from ddc.controller.dyncom import DOUBLE_SUPPORT_BAND
 from ddc.controller.estimator import EstimatorCfg, ProprioEstimator, cross3, norm3
@@ -90,7 +89,9 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _NB = 6  # floating-base velocity coordinates in pinocchio's v
 _LEGS = [*g1.LEFT_LEG, *g1.RIGHT_LEG]
 _LANDING_FRAMES = 25  # reference frames after single support during which a foot is still "landing"
-_SOLVE1 = _umath_linalg.solve1  # the gufunc behind np.linalg.solve (see `_solve`)
+_SOLVE1 = getattr(getattr(np.linalg, "_umath_linalg", None), "solve1", None)
+"""The LAPACK gufunc behind ``np.linalg.solve`` (numpy-private: where a numpy lacks it, `_solve` uses the
+public function, with the same bits and ≈ 10 µs more per call)."""
 
 
 def _leg(hip_pitch: float, hip_roll: float, hip_yaw: float, knee: float, ankle_pitch: float,
@@ -933,6 +934,8 @@ def _solve(A: Array, b: Array) -> Array:
     """``np.linalg.solve(A, b)`` for one (n, n) system and a vector: its LAPACK gufunc called directly (the
     same bits), without the ≈ 10 µs of the wrapper's checks and error-state context; a singular system
     (non-finite result) goes through `np.linalg.solve` for its error."""
+    if _SOLVE1 is None:
+        return np.asarray(np.linalg.solve(A, b))
     x: Array = _SOLVE1(A, b, signature="dd->d")
     if not np.isfinite(x).all():
         return np.asarray(np.linalg.solve(A, b))
