@@ -39,9 +39,11 @@ BoolArray = npt.NDArray[np.bool_]
 N = g1.NUM_DOF
 BATCH_STEPS = 30
 """Most Levenberg–Marquardt steps per frame of a batched solve."""
-BATCH_REL_TOL = 1e-7
-"""A frame stops when a step would lower its cost by less than this fraction (the per-frame solver's
-1e-8 buys nothing visible: the remaining change is far below the joint-rate bounds' noise floor)."""
+BATCH_REL_TOL = 1e-5
+"""A frame stops when a step would lower its cost by less than this fraction. The per-frame problems
+are flat along the posture term's valleys and Gauss–Newton converges on them only linearly: going from
+1e-5 to 1e-7 costs ~1.6× the steps and moves joints by ≲ 0.03 rad — a shift of the frame's optimum
+along a smooth valley, far below what the joint-rate bounds or a tracking policy can tell apart."""
 
 
 @dataclass(frozen=True)
@@ -195,9 +197,8 @@ class Kin:
         return np.einsum("bij,bj->bi", self.base_R, self.p[j]) + self.base_p
 
 
-def forward(qj: Array, support: int, support_R: Array, support_p: Array) -> Kin:
-    """Kinematics of the configurations ``qj`` (B, 29) with the support foot's ankle-roll frame at
-    (``support_R``, ``support_p``) in the world."""
+def _pelvis_frame(qj: Array) -> tuple[Array, Array]:
+    """Joint rotations (J, B, 3, 3) and origins (J, B, 3) in the pelvis frame of joints ``qj`` (B, 29)."""
     t = _tree()
     B = qj.shape[0]
     J = t.parent.shape[0]
@@ -210,6 +211,37 @@ def forward(qj: Array, support: int, support_R: Array, support_p: Array) -> Kin:
         fixed = (R[par].reshape(-1, 3) @ t.local_R[j]).reshape(B, 3, 3)
         R[j] = _turn(fixed, int(t.axis[j]), qj[:, j - 2])
         p[j] = p[par] + _matvec(R[par], t.local_p[j])
+    return R, p
+
+
+def quat_matrix(quat_xyzw: Array) -> Array:
+    """(B, 3, 3) rotation matrices of (B, 4) quaternions (x, y, z, w; normalized here)."""
+    q = np.asarray(quat_xyzw, np.float64)
+    x, y, z, w = (q / np.linalg.norm(q, axis=1, keepdims=True)).T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=1)
+
+
+def joint_placements(q: Array) -> tuple[Array, Array]:
+    """World rotations (J, B, 3, 3) and origins (J, B, 3) of every joint (pinocchio's joint indices; 1 =
+    the root) of pinocchio configurations ``q`` (B, 36: base xyz, quaternion xyzw, joints) — pinocchio's
+    ``data.oMi`` for a whole clip in one pass. Index 0 (the world) is left unset."""
+    q = np.asarray(q, np.float64)
+    R, p = _pelvis_frame(q[:, 7:])
+    base_R = quat_matrix(q[:, 3:7])
+    Rw = np.einsum("bij,kbjl->kbil", base_R, R)
+    pw = np.einsum("bij,kbj->kbi", base_R, p) + q[None, :, :3]
+    return Rw, pw
+
+
+def forward(qj: Array, support: int, support_R: Array, support_p: Array) -> Kin:
+    """Kinematics of the configurations ``qj`` (B, 29) with the support foot's ankle-roll frame at
+    (``support_R``, ``support_p``) in the world."""
+    t = _tree()
+    R, p = _pelvis_frame(qj)
     f = t.foot[support]
     WR = support_R @ np.swapaxes(R[f], 1, 2)
     Wp = support_p - np.einsum("bij,bj->bi", WR, p[f])
@@ -404,15 +436,17 @@ class BatchIK:
         cost = np.einsum("bm,bm->b", e, e) + np.einsum("bm,bm->b", ed, ed)
         return JtJ, g, cost, c, A, k
 
-    def solve(self, qj0: Array, t: BatchTargets, *, max_steps: int = BATCH_STEPS, rel_tol: float = BATCH_REL_TOL
+    def solve(self, qj0: Array, t: BatchTargets, *, max_steps: int | None = None, rel_tol: float | None = None
               ) -> tuple[Array, Array]:
         """Solve every frame from the warm starts ``qj0`` (B, 29); returns the joints (B, 29) and the
         max-norm hard-constraint residual per frame (B,).
 
         Each frame runs Levenberg–Marquardt steps (accepted or rejected, each one evaluation) until its
         step or its relative cost decrease is below tolerance, at most ``max_steps``; the final
-        projection makes the hard constraints exact either way."""
+        projection makes the hard constraints exact either way (defaults: `BATCH_STEPS`, `BATCH_REL_TOL`)."""
         s = self.settings
+        max_steps = BATCH_STEPS if max_steps is None else max_steps
+        rel_tol = BATCH_REL_TOL if rel_tol is None else rel_tol
         qj = np.clip(np.asarray(qj0, np.float64), self.lo, self.hi)
         B = qj.shape[0]
         JtJ, g, cost, c, A, _ = self._normal(qj, t)

@@ -148,6 +148,41 @@ class BodyGeometry:
         pos = np.einsum("gij,gj->gi", jr[self._joint_slot], self._local_pos) + jp[self._joint_slot]
         return rot, pos
 
+    def placements_batch(self, q: Array) -> tuple[Array, Array]:
+        """`placements` for a whole clip at once: world rotations ([T, G, 3, 3]) and translations ([T, G, 3])
+        of the geometries of pinocchio configurations ``q`` [T, 36] (numpy forward kinematics,
+        `batch_ik.joint_placements`; no `update` needed)."""
+        from ddc.motions.batch_ik import joint_placements
+
+        Rw, pw = joint_placements(q)
+        jr = np.swapaxes(Rw[list(self._joints)], 0, 1)[:, self._joint_slot]  # [T, G, 3, 3]
+        jp = np.swapaxes(pw[list(self._joints)], 0, 1)[:, self._joint_slot]
+        rot = np.einsum("tgij,gjk->tgik", jr, self._local_rot)
+        pos = np.einsum("tgij,gj->tgi", jr, self._local_pos) + jp
+        return rot, pos
+
+    def sweep(self, q: Array, *, first_only: bool = False) -> list[tuple[int, tuple[str, str]]]:
+        """Self-collisions of a whole clip (pinocchio configurations ``q`` [T, 36]): (frame, first
+        colliding pair) for every colliding frame, in frame order (with ``first_only``, the first such
+        frame only). The same answer as `self_collisions` frame by frame: the bounding-sphere broadphase
+        runs for all frames and pairs at once (with `BROADPHASE_SLACK`), and only the frames with a
+        candidate pair are placed by pinocchio and sent to coal's exact mesh test."""
+        rot, pos = self.placements_batch(q)
+        centres = pos + np.einsum("tgij,gj->tgi", rot, self._centres)
+        gap = np.linalg.norm(centres[:, self._pair_a] - centres[:, self._pair_b], axis=2)
+        reach = self._radii[self._pair_a] + self._radii[self._pair_b] + self.security_margin + BROADPHASE_SLACK
+        near = gap <= reach
+        out: list[tuple[int, tuple[str, str]]] = []
+        for k in np.flatnonzero(near.any(axis=1)):
+            self.update(q[k])
+            for pair in np.flatnonzero(near[k]):
+                if pin.computeCollision(self.geom_model, self.geom_data, int(pair)):
+                    out.append((int(k), self.pairs[pair]))
+                    break
+            if first_only and out:
+                break
+        return out
+
     def self_collisions(self, q: Array, *, first_only: bool = False) -> list[tuple[str, str]]:
         """Pairs of geometries in collision at ``q`` (empty when collision-free).
 
@@ -219,6 +254,9 @@ def _hull_points(vertices: Array) -> Array:
 
 
 EXTREME_DIRECTIONS = 600
+BROADPHASE_SLACK = 1e-9
+"""Extra reach (m) of `BodyGeometry.sweep`'s bounding-sphere test: its numpy placements may differ from
+pinocchio's in the last bits, and a pair must never be skipped that the per-frame test would check."""
 
 
 @functools.cache

@@ -42,6 +42,11 @@ PRECHECK_SLACK = 1.08
 lift-off pose makes the estimate a little off."""
 KNOT_STRIDE = 12
 """Frame stride of the sequential warm-start solves before a batched solve (`solve_range`)."""
+KNOT_SETTINGS = IKSettings(max_iters=10, rel_tol=1e-4)
+"""Solver settings of those warm-start knots: only a starting point for the batched solve, which
+refines every frame (a looser knot costs a step or two there, a tight one ~20 sequential evaluations)."""
+FIRST_KNOT_SETTINGS = IKSettings(max_iters=300, rel_tol=1e-4)
+"""... and of the very first knot (frame 0, from the default pose: may be far from its solution)."""
 CONSTRAINT_TOL = 1e-9
 """Max hard-constraint residual (m / rad) accepted from the IK at any frame."""
 
@@ -107,10 +112,8 @@ def solve_range(
         prev = q[start - 1, 7:] if start > 0 else g1.DEFAULT_POSE.copy()
         values = []
         for n, k in enumerate(knots):
-            if start == 0 and n == 0:
-                ik.settings = IKSettings(max_iters=300)
+            ik.settings = FIRST_KNOT_SETTINGS if start == 0 and n == 0 else KNOT_SETTINGS
             res = ik.solve(prev, plan.targets(k))
-            ik.settings = IKSettings()
             if res.constraint_residual > CONSTRAINT_TOL or not np.all(np.isfinite(res.q)):
                 return Solved(ok=False, reason="ik", failed_frame=k), np.zeros((0, 3, 3))
             prev = res.q[7:]

@@ -24,6 +24,7 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
+from ddc.motions.batch_ik import log3
 from ddc.motions.collision import body_geometry
 from ddc.motions.config import GeneratorCfg
 from ddc.robot import feet, g1, kinematics
@@ -140,54 +141,45 @@ def measure_arrays(
     body_geoms = [i for i, b in enumerate(geo.bodies) if b not in g1.FOOT_BODIES]
     ss0, ss1 = ss_window
 
+    if collisions not in ("all", "none"):
+        raise ValueError(f"collisions must be 'all' or 'none', got {collisions!r}")
     com = np.empty((T, 3))
     foot_pos = np.empty((T, 2, 3))
     foot_rot = np.empty((T, 2, 3, 3))
-    g_rot = np.empty((T, len(geo.infos), 3, 3))
-    g_pos = np.empty((T, len(geo.infos), 3))
-    for k in range(T):
+    for k in range(T):  # the CoM and the feet from pinocchio (independent of the generator's kinematics)
         pin.forwardKinematics(model, data, q[k])
         com[k] = pin.centerOfMass(model, data, pin.KinematicLevel.POSITION, False)
         for j, fid in enumerate(foot_ids):
             placement = pin.updateFramePlacement(model, data, fid)
             foot_pos[k, j] = placement.translation
             foot_rot[k, j] = placement.rotation
-        g_rot[k], g_pos[k] = geo.placements()
-    lowest = geo.lowest_from(g_rot, g_pos)
+    lowest = geo.lowest_from(*geo.placements_batch(q))
     collision_frames, first = 0, ""
     if collisions == "all":
-        for k in range(T):
-            hits = geo.self_collisions(q[k])
-            if hits:
-                collision_frames += 1
-                first = first or f"{hits[0][0]}|{hits[0][1]}@{k}"
-    elif collisions != "none":
-        raise ValueError(f"collisions must be 'all' or 'none', got {collisions!r}")
+        hits = geo.sweep(q)
+        collision_frames = len(hits)
+        if hits:
+            k, (a, b) = hits[0]
+            first = f"{a}|{b}@{k}"
 
     sole_swing = foot_pos[:, swing] + np.einsum("tij,j->ti", foot_rot[:, swing], feet.SOLE_CENTER_FOOT)
-    poly = feet.support_polygon_world  # alias for brevity
-    margins_ss: list[float] = []
+    # every foot's support polygon in every frame: [T, 2, 4, 3]
+    polys = foot_pos[:, :, None, :] + np.einsum("vj,tfij->tfvi", feet.SUPPORT_POLYGON_FOOT, foot_rot)
     margins_ds: list[float] = []
     slip = 0.0
     tilt = 0.0
     for j in range(2):
         for a, b in contact_intervals(support[:, j]):
             ref_p, ref_r = foot_pos[a, j], foot_rot[a, j]
-            for k in range(a, b):
-                slip = max(
-                    slip,
-                    float(np.abs(foot_pos[k, j] - ref_p).max()),
-                    float(np.abs(pin.log3(foot_rot[k, j] @ ref_r.T)).max()),
-                )
-                tilt = max(tilt, float(np.abs(poly(foot_pos[k, j], foot_rot[k, j])[:, 2]).max()))
-    for k in range(T):
-        in_contact = [j for j in range(2) if support[k, j]]
-        if len(in_contact) == 2:
-            pts = np.vstack([poly(foot_pos[k, j], foot_rot[k, j]) for j in range(2)])
-            margins_ds.append(feet.signed_distance_to_polygon(com[k], feet.convex_hull_xy(pts)))
-        elif len(in_contact) == 1:
-            j = in_contact[0]
-            margins_ss.append(feet.signed_distance_to_polygon(com[k], poly(foot_pos[k, j], foot_rot[k, j])))
+            turn = log3(foot_rot[a:b, j] @ ref_r.T)
+            slip = max(slip, float(np.abs(foot_pos[a:b, j] - ref_p).max()), float(np.abs(turn).max()))
+            tilt = max(tilt, float(np.abs(polys[a:b, j, :, 2]).max()))
+    n_contact = np.asarray(support, dtype=bool).sum(axis=1)
+    for k in np.flatnonzero(n_contact == 2):
+        margins_ds.append(feet.signed_distance_to_polygon(com[k], feet.convex_hull_xy(polys[k].reshape(-1, 3))))
+    single = np.flatnonzero(n_contact == 1)
+    foot_of = np.argmax(np.asarray(support, dtype=bool)[single], axis=1)
+    margins_ss = _signed_distances(com[single, :2], polys[single, foot_of, :, :2]).tolist()
 
     expected = np.ones((T, 2), dtype=bool)
     expected[ss0:ss1, swing] = False
@@ -228,15 +220,27 @@ def measure_arrays(
     )
 
 
+def _signed_distances(points: Array, polygons: Array) -> Array:
+    """`feet.signed_distance_to_polygon` for n points (n, 2) and n convex CCW polygons (n, V, 2) at once."""
+    a = polygons
+    edge = np.roll(polygons, -1, axis=1) - a
+    length = np.linalg.norm(edge, axis=2)
+    normal = np.stack([-edge[..., 1], edge[..., 0]], axis=2) / length[..., None]
+    rel = points[:, None, :] - a
+    inside = (rel * normal).sum(axis=2)
+    t = np.clip((rel * edge).sum(axis=2) / length**2, 0.0, 1.0)
+    outside = -np.linalg.norm(a + t[..., None] * edge - points[:, None, :], axis=2).min(axis=1)
+    return np.where(np.all(inside >= 0, axis=1), inside.min(axis=1), outside)
+
+
 def first_self_collision(q: Array, margin: float = 0.0) -> str:
     """The first self-colliding frame of pinocchio configurations ``q`` [T, 36], as
     ``"<geometry>|<geometry>@<frame>"``, or "" when there is none (stops at the first)."""
-    geo = body_geometry(margin)
-    for k, qk in enumerate(q):
-        hits = geo.self_collisions(qk, first_only=True)
-        if hits:
-            return f"{hits[0][0]}|{hits[0][1]}@{k}"
-    return ""
+    hits = body_geometry(margin).sweep(q, first_only=True)
+    if not hits:
+        return ""
+    k, (a, b) = hits[0]
+    return f"{a}|{b}@{k}"
 
 
 def class_axes(q: Array, support_side: int) -> tuple[float, float]:
