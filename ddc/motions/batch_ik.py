@@ -61,6 +61,8 @@ class _Tree:
     """Joint indices (2..30) of the left and right leg, hip to ankle roll."""
     foot: tuple[int, int]
     """Joint index of each foot's ankle-roll link (its body frame coincides with the joint)."""
+    plain: npt.NDArray[np.bool_]
+    """Joints whose placement in their parent has no rotation (``local_R`` is exactly the identity)."""
 
 
 @functools.cache
@@ -92,7 +94,8 @@ def _tree() -> _Tree:
         legs.append(tuple(int(model.getJointId(f"{side}_{n}_joint")) for n in
                           ("hip_pitch", "hip_roll", "hip_yaw", "knee", "ankle_pitch", "ankle_roll")))
     return _Tree(parent=np.array(model.parents, np.int64), axis=axis, local_R=local_R, local_p=local_p, mass=mass,
-                 lever=lever, total_mass=float(mass.sum()), leg=(legs[0], legs[1]), foot=(feet_j[0], feet_j[1]))
+                 lever=lever, total_mass=float(mass.sum()), leg=(legs[0], legs[1]), foot=(feet_j[0], feet_j[1]),
+                 plain=np.array([bool(np.array_equal(r, np.eye(3))) for r in local_R]))
 
 
 def _turn(M: Array, axis: int, angle: Array) -> Array:
@@ -208,7 +211,8 @@ def _pelvis_frame(qj: Array) -> tuple[Array, Array]:
     p[1] = 0.0
     for j in range(2, J):
         par = t.parent[j]
-        fixed = (R[par].reshape(-1, 3) @ t.local_R[j]).reshape(B, 3, 3)
+        # most joint placements do not rotate (R · I is R, bit for bit: skip the product)
+        fixed = R[par] if t.plain[j] else (R[par].reshape(-1, 3) @ t.local_R[j]).reshape(B, 3, 3)
         R[j] = _turn(fixed, int(t.axis[j]), qj[:, j - 2])
         p[j] = p[par] + _matvec(R[par], t.local_p[j])
     return R, p
