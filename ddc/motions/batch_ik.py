@@ -39,6 +39,8 @@ BoolArray = npt.NDArray[np.bool_]
 N = g1.NUM_DOF
 BATCH_STEPS = 30
 """Most Levenberg–Marquardt steps per frame of a batched solve."""
+LM_DOWN = 4.0
+LM_UP = 8.0
 BATCH_REL_TOL = 1e-5
 """A frame stops when a step would lower its cost by less than this fraction. The per-frame problems
 are flat along the posture term's valleys and Gauss–Newton converges on them only linearly: going from
@@ -200,8 +202,47 @@ class Kin:
         return np.einsum("bij,bj->bi", self.base_R, self.p[j]) + self.base_p
 
 
+@dataclass(frozen=True)
+class _Group:
+    """Joints at the same depth below the pelvis turning about the same axis: placed in one pass."""
+
+    joints: npt.NDArray[np.int64]
+    parents: npt.NDArray[np.int64]
+    axis: int
+    plain: bool
+    """No joint of the group has a rotated placement."""
+    local_R: Array
+    local_p: Array
+    """(G, 3, 1) placement translations."""
+
+
+@functools.cache
+def _groups() -> tuple[_Group, ...]:
+    t = _tree()
+    J = t.parent.shape[0]
+    depth = np.zeros(J, np.int64)
+    for j in range(2, J):
+        depth[j] = depth[t.parent[j]] + 1
+    out = []
+    for d in range(1, int(depth.max()) + 1):
+        for ax in range(3):
+            js = np.flatnonzero((depth == d) & (t.axis == ax))
+            if js.size:
+                out.append(_Group(joints=js, parents=t.parent[js], axis=ax, plain=bool(t.plain[js].all()),
+                                  local_R=t.local_R[js], local_p=t.local_p[js][:, :, None]))
+    return tuple(out)
+
+
+_COLUMNS = ((1, 2), (2, 0), (0, 1))
+"""The two columns of a rotation matrix that a turn about x, y or z mixes."""
+
+
 def _pelvis_frame(qj: Array) -> tuple[Array, Array]:
-    """Joint rotations (J, B, 3, 3) and origins (J, B, 3) in the pelvis frame of joints ``qj`` (B, 29)."""
+    """Joint rotations (J, B, 3, 3) and origins (J, B, 3) in the pelvis frame of joints ``qj`` (B, 29).
+
+    The joints are placed a group at a time (`_groups`: same depth, same axis — the two legs', the two
+    arms' joints together), each as ``R = R_parent · R_placement · Rot_axis(q)`` and
+    ``p = p_parent + R_parent · p_placement`` (the same products joint by joint would give)."""
     t = _tree()
     B = qj.shape[0]
     J = t.parent.shape[0]
@@ -209,12 +250,19 @@ def _pelvis_frame(qj: Array) -> tuple[Array, Array]:
     p = np.empty((J, B, 3))
     R[1] = np.eye(3)
     p[1] = 0.0
-    for j in range(2, J):
-        par = t.parent[j]
+    cq, sq = np.cos(qj.T), np.sin(qj.T)
+    for g in _groups():
+        G = g.joints.size
+        Rp = R[g.parents]
         # most joint placements do not rotate (R · I is R, bit for bit: skip the product)
-        fixed = R[par] if t.plain[j] else (R[par].reshape(-1, 3) @ t.local_R[j]).reshape(B, 3, 3)
-        R[j] = _turn(fixed, int(t.axis[j]), qj[:, j - 2])
-        p[j] = p[par] + _matvec(R[par], t.local_p[j])
+        fixed = Rp if g.plain else (Rp.reshape(G, B * 3, 3) @ g.local_R).reshape(G, B, 3, 3)
+        c, sn = cq[g.joints - 2][:, :, None], sq[g.joints - 2][:, :, None]
+        i, k = _COLUMNS[g.axis]
+        out = fixed.copy()
+        out[..., i] = c * fixed[..., i] + sn * fixed[..., k]
+        out[..., k] = c * fixed[..., k] - sn * fixed[..., i]
+        R[g.joints] = out
+        p[g.joints] = p[g.parents] + (Rp.reshape(G, B * 3, 3) @ g.local_p).reshape(G, B, 3)
     return R, p
 
 
@@ -270,35 +318,62 @@ def leg_in_pelvis(side: int, leg_q: Array) -> tuple[Array, Array]:
     return R, p
 
 
-def jacobians(k: Kin, support: int) -> tuple[Array, Array, Array, Array, Array]:
-    """Constrained Jacobians (B, ·, 29), world axes: pelvis (6: linear, angular), swing foot (6), CoM
-    (3); and the swing foot's world position and rotation."""
+@dataclass(frozen=True)
+class _JacobianStatic:
+    """What `jacobians` needs of the tree for one support side (joints 2..J-1 unless noted)."""
+
+    joints: npt.NDArray[np.int64]
+    axis: npt.NDArray[np.int64]
+    sup: npt.NDArray[np.bool_]
+    """On the support leg (between the pelvis and the support foot)."""
+    sign: Array
+    """(29, 1, 1): −1 on the support leg, +1 elsewhere."""
+    sw: Array
+    """(29, 1, 1): moves the swing foot (support or swing leg)."""
+    m: Array
+    """(29, 1, 1): the mass each joint turns (its subtree, or on the support leg everything else)."""
+
+
+@functools.cache
+def _jacobian_static(support: int) -> _JacobianStatic:
     t = _tree()
     J = t.parent.shape[0]
     sup = np.zeros(J, bool)
     sup[list(t.leg[support])] = True
     on_swing = np.zeros(J, bool)
     on_swing[list(t.leg[1 - support])] = True
-    f_sw = t.foot[1 - support]
-    joints = np.arange(2, J)
-    axes = np.stack([k.R[j][:, :, t.axis[j]] for j in joints])  # (29, B, 3) pelvis frame
-    O = k.p[2:]
-    sign = np.where(sup[2:], -1.0, 1.0)[:, None, None]
-    # subtree mass moments for the CoM
-    moment = t.mass[1:, None, None] * k.com_local[1:]
-    moment = np.concatenate([np.zeros((1, *moment.shape[1:])), moment])
     msub = t.mass.copy()
     for j in range(J - 1, 1, -1):
-        moment[t.parent[j]] += moment[j]
         msub[t.parent[j]] += msub[j]
+    joints = np.arange(2, J)
+    return _JacobianStatic(
+        joints=joints, axis=t.axis[2:].copy(), sup=sup[2:], sign=np.where(sup[2:], -1.0, 1.0)[:, None, None],
+        sw=(sup[2:] | on_swing[2:]).astype(np.float64)[:, None, None],
+        m=np.where(sup[2:], t.total_mass - msub[2:], msub[2:])[:, None, None])
+
+
+def jacobians(k: Kin, support: int) -> tuple[Array, Array, Array, Array, Array]:
+    """Constrained Jacobians (B, ·, 29), world axes: pelvis (6: linear, angular), swing foot (6), CoM
+    (3); and the swing foot's world position and rotation."""
+    t = _tree()
+    st = _jacobian_static(support)
+    f_sw = t.foot[1 - support]
+    B = k.R.shape[1]
+    axes = k.R[st.joints[:, None], np.arange(B)[None, :], :, st.axis[:, None]]  # (29, B, 3) pelvis frame
+    O = k.p[2:]
+    sign = st.sign
+    # subtree mass moments for the CoM (leaves to root, as a sum over each joint's subtree)
+    moment = t.mass[1:, None, None] * k.com_local[1:]
+    moment = np.concatenate([np.zeros((1, *moment.shape[1:])), moment])
+    for j in range(len(t.parent) - 1, 1, -1):
+        moment[t.parent[j]] += moment[j]
     total_moment = moment[1]
-    V = np.where(sup[2:, None, None], total_moment[None] - moment[2:], moment[2:])
-    m = np.where(sup[2:], t.total_mass - msub[2:], msub[2:])[:, None, None]
-    cols_c = sign * _cross(axes, V - m * O) / t.total_mass
-    pel = sup[2:, None, None]
+    V = np.where(st.sup[:, None, None], total_moment[None] - moment[2:], moment[2:])
+    cols_c = sign * _cross(axes, V - st.m * O) / t.total_mass
+    pel = st.sup[:, None, None]
     cols_pl = pel * sign * _cross(axes, -O)
     cols_pa = pel * sign * axes
-    sw = (sup[2:] | on_swing[2:])[:, None, None]
+    sw = st.sw
     cols_sl = sw * sign * _cross(axes, k.p[f_sw][None] - O)
     cols_sa = sw * sign * axes
     WR = k.base_R
@@ -475,9 +550,9 @@ class BatchIK:
             acc = a[better]
             qj[acc], JtJ[acc], g[acc], cost[acc] = trial_q[better], JtJ2[better], g2[better], cost2[better]
             c[acc], A[acc] = c2[better], A2[better]
-            lam[acc] = np.maximum(lam[acc] / 4.0, 1e-9)
+            lam[acc] = np.maximum(lam[acc] / LM_DOWN, 1e-9)
             rej = a[~better & ~done]
-            lam[rej] *= 8.0
+            lam[rej] *= LM_UP
             stop = a[done | small | (lam[a] > 1e12)]
             active[stop] = False
         return self._project(qj, t, c, A)

@@ -37,6 +37,19 @@ def test_forward_kinematics_and_com_match_pinocchio(support: int) -> None:
         assert abs(abs(float(np.dot(q36[b, 3:7], q[3:7]))) - 1.0) < 1e-12  # the same rotation
 
 
+def test_joint_placements_of_free_base_configurations_match_pinocchio() -> None:
+    rng = np.random.default_rng(11)
+    model = kinematics.pin_model()
+    data = model.createData()
+    q = np.stack([kinematics.random_configuration(rng) for _ in range(6)])
+    R, p = bik.joint_placements(q)
+    for b in range(len(q)):
+        pin.forwardKinematics(model, data, q[b])
+        for j in range(1, model.njoints):
+            np.testing.assert_allclose(R[j, b], data.oMi[j].rotation, atol=1e-12)
+            np.testing.assert_allclose(p[j, b], data.oMi[j].translation, atol=1e-12)
+
+
 def test_constrained_jacobians_match_finite_differences() -> None:
     rng = np.random.default_rng(3)
     qj = _random_joints(rng, 1)

@@ -92,6 +92,42 @@ def test_collision_broadphase_matches_the_exhaustive_check() -> None:
     assert np.nanmin(low[foot]) == pytest.approx(0.0, abs=1e-9)  # the stand's lowest sphere touches the floor
 
 
+def test_whole_clip_collision_sweep_matches_the_per_frame_check() -> None:
+    geo = body_geometry()
+    rng = np.random.default_rng(5)
+    stand = kinematics.mj_to_pin_q(plant.stand_qpos())
+    q = np.stack([kinematics.random_configuration(rng) if k % 3 else stand for k in range(45)])
+    per_frame = [(k, hits[0]) for k in range(len(q)) if (hits := geo.self_collisions(q[k]))]
+    assert 0 < len(per_frame) < len(q)  # the sample has colliding and free frames
+    assert geo.sweep(q) == per_frame
+    assert geo.sweep(q, first_only=True) == per_frame[:1]
+    assert geo.sweep(np.stack([stand] * 5)) == []
+    rot, pos = geo.placements_batch(q[:4])
+    for k in range(4):
+        geo.update(q[k])
+        r, p = geo.placements()
+        np.testing.assert_allclose(rot[k], r, atol=1e-12)
+        np.testing.assert_allclose(pos[k], p, atol=1e-12)
+
+
+def test_vectorized_polygon_distances_match_the_scalar_ones() -> None:
+    from ddc.motions.validity import _signed_distances
+
+    rng = np.random.default_rng(2)
+    points, polys, want = [], [], []
+    for _ in range(200):
+        yaw = rng.uniform(-np.pi, np.pi)
+        rot = pin.rpy.rpyToMatrix(0.0, 0.0, yaw)
+        poly = feet.support_polygon_world(rng.uniform(-0.2, 0.2, 3), rot)[:, :2]
+        point = poly.mean(axis=0) + rng.normal(0.0, 0.06, 2)  # inside and outside
+        points.append(point)
+        polys.append(poly)
+        want.append(feet.signed_distance_to_polygon(point, poly))
+    got = _signed_distances(np.array(points), np.array(polys))
+    assert (np.array(want) > 0).any() and (np.array(want) < 0).any()
+    np.testing.assert_allclose(got, want, atol=1e-15)
+
+
 # -- one clip per class: every validity rule --------------------------------------------------------
 
 
