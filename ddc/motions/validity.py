@@ -159,8 +159,8 @@ def measure_arrays(
         hits = geo.sweep(q)
         collision_frames = len(hits)
         if hits:
-            k, (a, b) = hits[0]
-            first = f"{a}|{b}@{k}"
+            frame, (ga, gb) = hits[0]
+            first = f"{ga}|{gb}@{frame}"
 
     sole_swing = foot_pos[:, swing] + np.einsum("tij,j->ti", foot_rot[:, swing], feet.SOLE_CENTER_FOOT)
     # every foot's support polygon in every frame: [T, 2, 4, 3]
@@ -175,7 +175,7 @@ def measure_arrays(
             slip = max(slip, float(np.abs(foot_pos[a:b, j] - ref_p).max()), float(np.abs(turn).max()))
             tilt = max(tilt, float(np.abs(polys[a:b, j, :, 2]).max()))
     n_contact = np.asarray(support, dtype=bool).sum(axis=1)
-    for k in np.flatnonzero(n_contact == 2):
+    for k in np.flatnonzero(n_contact == 2).tolist():
         margins_ds.append(feet.signed_distance_to_polygon(com[k], feet.convex_hull_xy(polys[k].reshape(-1, 3))))
     single = np.flatnonzero(n_contact == 1)
     foot_of = np.argmax(np.asarray(support, dtype=bool)[single], axis=1)
