@@ -40,7 +40,9 @@ N = g1.NUM_DOF
 BATCH_STEPS = 30
 """Most Levenberg–Marquardt steps per frame of a batched solve."""
 LM_DOWN = 4.0
+"""Levenberg–Marquardt damping is divided by this after an accepted step ..."""
 LM_UP = 8.0
+"""... and multiplied by this after a rejected one (tried: 10/4, 3/2, 10/10 all need more evaluations)."""
 BATCH_REL_TOL = 1e-5
 """A frame stops when a step would lower its cost by less than this fraction. The per-frame problems
 are flat along the posture term's valleys and Gauss–Newton converges on them only linearly: going from
