@@ -39,9 +39,15 @@ BoolArray = npt.NDArray[np.bool_]
 N = g1.NUM_DOF
 BATCH_STEPS = 30
 """Most Levenberg–Marquardt steps per frame of a batched solve."""
-BATCH_REL_TOL = 1e-7
-"""A frame stops when a step would lower its cost by less than this fraction (the per-frame solver's
-1e-8 buys nothing visible: the remaining change is far below the joint-rate bounds' noise floor)."""
+LM_DOWN = 4.0
+"""Levenberg–Marquardt damping is divided by this after an accepted step ..."""
+LM_UP = 8.0
+"""... and multiplied by this after a rejected one (tried: 10/4, 3/2, 10/10 all need more evaluations)."""
+BATCH_REL_TOL = 1e-5
+"""A frame stops when a step would lower its cost by less than this fraction. The per-frame problems
+are flat along the posture term's valleys and Gauss–Newton converges on them only linearly: going from
+1e-5 to 1e-7 costs ~1.6× the steps and moves joints by ≲ 0.03 rad — a shift of the frame's optimum
+along a smooth valley, far below what the joint-rate bounds or a tracking policy can tell apart."""
 
 
 @dataclass(frozen=True)
@@ -59,6 +65,8 @@ class _Tree:
     """Joint indices (2..30) of the left and right leg, hip to ankle roll."""
     foot: tuple[int, int]
     """Joint index of each foot's ankle-roll link (its body frame coincides with the joint)."""
+    plain: npt.NDArray[np.bool_]
+    """Joints whose placement in their parent has no rotation (``local_R`` is exactly the identity)."""
 
 
 @functools.cache
@@ -90,7 +98,8 @@ def _tree() -> _Tree:
         legs.append(tuple(int(model.getJointId(f"{side}_{n}_joint")) for n in
                           ("hip_pitch", "hip_roll", "hip_yaw", "knee", "ankle_pitch", "ankle_roll")))
     return _Tree(parent=np.array(model.parents, np.int64), axis=axis, local_R=local_R, local_p=local_p, mass=mass,
-                 lever=lever, total_mass=float(mass.sum()), leg=(legs[0], legs[1]), foot=(feet_j[0], feet_j[1]))
+                 lever=lever, total_mass=float(mass.sum()), leg=(legs[0], legs[1]), foot=(feet_j[0], feet_j[1]),
+                 plain=np.array([bool(np.array_equal(r, np.eye(3))) for r in local_R]))
 
 
 def _turn(M: Array, axis: int, angle: Array) -> Array:
@@ -195,9 +204,47 @@ class Kin:
         return np.einsum("bij,bj->bi", self.base_R, self.p[j]) + self.base_p
 
 
-def forward(qj: Array, support: int, support_R: Array, support_p: Array) -> Kin:
-    """Kinematics of the configurations ``qj`` (B, 29) with the support foot's ankle-roll frame at
-    (``support_R``, ``support_p``) in the world."""
+@dataclass(frozen=True)
+class _Group:
+    """Joints at the same depth below the pelvis turning about the same axis: placed in one pass."""
+
+    joints: npt.NDArray[np.int64]
+    parents: npt.NDArray[np.int64]
+    axis: int
+    plain: bool
+    """No joint of the group has a rotated placement."""
+    local_R: Array
+    local_p: Array
+    """(G, 3, 1) placement translations."""
+
+
+@functools.cache
+def _groups() -> tuple[_Group, ...]:
+    t = _tree()
+    J = t.parent.shape[0]
+    depth = np.zeros(J, np.int64)
+    for j in range(2, J):
+        depth[j] = depth[t.parent[j]] + 1
+    out = []
+    for d in range(1, int(depth.max()) + 1):
+        for ax in range(3):
+            js = np.flatnonzero((depth == d) & (t.axis == ax))
+            if js.size:
+                out.append(_Group(joints=js, parents=t.parent[js], axis=ax, plain=bool(t.plain[js].all()),
+                                  local_R=t.local_R[js], local_p=t.local_p[js][:, :, None]))
+    return tuple(out)
+
+
+_COLUMNS = ((1, 2), (2, 0), (0, 1))
+"""The two columns of a rotation matrix that a turn about x, y or z mixes."""
+
+
+def _pelvis_frame(qj: Array) -> tuple[Array, Array]:
+    """Joint rotations (J, B, 3, 3) and origins (J, B, 3) in the pelvis frame of joints ``qj`` (B, 29).
+
+    The joints are placed a group at a time (`_groups`: same depth, same axis — the two legs', the two
+    arms' joints together), each as ``R = R_parent · R_placement · Rot_axis(q)`` and
+    ``p = p_parent + R_parent · p_placement`` (the same products joint by joint would give)."""
     t = _tree()
     B = qj.shape[0]
     J = t.parent.shape[0]
@@ -205,11 +252,50 @@ def forward(qj: Array, support: int, support_R: Array, support_p: Array) -> Kin:
     p = np.empty((J, B, 3))
     R[1] = np.eye(3)
     p[1] = 0.0
-    for j in range(2, J):
-        par = t.parent[j]
-        fixed = (R[par].reshape(-1, 3) @ t.local_R[j]).reshape(B, 3, 3)
-        R[j] = _turn(fixed, int(t.axis[j]), qj[:, j - 2])
-        p[j] = p[par] + _matvec(R[par], t.local_p[j])
+    cq, sq = np.cos(qj.T), np.sin(qj.T)
+    for g in _groups():
+        G = g.joints.size
+        Rp = R[g.parents]
+        # most joint placements do not rotate (R · I is R, bit for bit: skip the product)
+        fixed = Rp if g.plain else (Rp.reshape(G, B * 3, 3) @ g.local_R).reshape(G, B, 3, 3)
+        c, sn = cq[g.joints - 2][:, :, None], sq[g.joints - 2][:, :, None]
+        i, k = _COLUMNS[g.axis]
+        out = fixed.copy()
+        out[..., i] = c * fixed[..., i] + sn * fixed[..., k]
+        out[..., k] = c * fixed[..., k] - sn * fixed[..., i]
+        R[g.joints] = out
+        p[g.joints] = p[g.parents] + (Rp.reshape(G, B * 3, 3) @ g.local_p).reshape(G, B, 3)
+    return R, p
+
+
+def quat_matrix(quat_xyzw: Array) -> Array:
+    """(B, 3, 3) rotation matrices of (B, 4) quaternions (x, y, z, w; normalized here)."""
+    q = np.asarray(quat_xyzw, np.float64)
+    x, y, z, w = (q / np.linalg.norm(q, axis=1, keepdims=True)).T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=1)
+
+
+def joint_placements(q: Array) -> tuple[Array, Array]:
+    """World rotations (J, B, 3, 3) and origins (J, B, 3) of every joint (pinocchio's joint indices; 1 =
+    the root) of pinocchio configurations ``q`` (B, 36: base xyz, quaternion xyzw, joints) — pinocchio's
+    ``data.oMi`` for a whole clip in one pass. Index 0 (the world) is left unset."""
+    q = np.asarray(q, np.float64)
+    R, p = _pelvis_frame(q[:, 7:])
+    base_R = quat_matrix(q[:, 3:7])
+    Rw = np.einsum("bij,kbjl->kbil", base_R, R)
+    pw = np.einsum("bij,kbj->kbi", base_R, p) + q[None, :, :3]
+    return Rw, pw
+
+
+def forward(qj: Array, support: int, support_R: Array, support_p: Array) -> Kin:
+    """Kinematics of the configurations ``qj`` (B, 29) with the support foot's ankle-roll frame at
+    (``support_R``, ``support_p``) in the world."""
+    t = _tree()
+    R, p = _pelvis_frame(qj)
     f = t.foot[support]
     WR = support_R @ np.swapaxes(R[f], 1, 2)
     Wp = support_p - np.einsum("bij,bj->bi", WR, p[f])
@@ -234,35 +320,62 @@ def leg_in_pelvis(side: int, leg_q: Array) -> tuple[Array, Array]:
     return R, p
 
 
-def jacobians(k: Kin, support: int) -> tuple[Array, Array, Array, Array, Array]:
-    """Constrained Jacobians (B, ·, 29), world axes: pelvis (6: linear, angular), swing foot (6), CoM
-    (3); and the swing foot's world position and rotation."""
+@dataclass(frozen=True)
+class _JacobianStatic:
+    """What `jacobians` needs of the tree for one support side (joints 2..J-1 unless noted)."""
+
+    joints: npt.NDArray[np.int64]
+    axis: npt.NDArray[np.int64]
+    sup: npt.NDArray[np.bool_]
+    """On the support leg (between the pelvis and the support foot)."""
+    sign: Array
+    """(29, 1, 1): −1 on the support leg, +1 elsewhere."""
+    sw: Array
+    """(29, 1, 1): moves the swing foot (support or swing leg)."""
+    m: Array
+    """(29, 1, 1): the mass each joint turns (its subtree, or on the support leg everything else)."""
+
+
+@functools.cache
+def _jacobian_static(support: int) -> _JacobianStatic:
     t = _tree()
     J = t.parent.shape[0]
     sup = np.zeros(J, bool)
     sup[list(t.leg[support])] = True
     on_swing = np.zeros(J, bool)
     on_swing[list(t.leg[1 - support])] = True
-    f_sw = t.foot[1 - support]
-    joints = np.arange(2, J)
-    axes = np.stack([k.R[j][:, :, t.axis[j]] for j in joints])  # (29, B, 3) pelvis frame
-    O = k.p[2:]
-    sign = np.where(sup[2:], -1.0, 1.0)[:, None, None]
-    # subtree mass moments for the CoM
-    moment = t.mass[1:, None, None] * k.com_local[1:]
-    moment = np.concatenate([np.zeros((1, *moment.shape[1:])), moment])
     msub = t.mass.copy()
     for j in range(J - 1, 1, -1):
-        moment[t.parent[j]] += moment[j]
         msub[t.parent[j]] += msub[j]
+    joints = np.arange(2, J)
+    return _JacobianStatic(
+        joints=joints, axis=t.axis[2:].copy(), sup=sup[2:], sign=np.where(sup[2:], -1.0, 1.0)[:, None, None],
+        sw=(sup[2:] | on_swing[2:]).astype(np.float64)[:, None, None],
+        m=np.where(sup[2:], t.total_mass - msub[2:], msub[2:])[:, None, None])
+
+
+def jacobians(k: Kin, support: int) -> tuple[Array, Array, Array, Array, Array]:
+    """Constrained Jacobians (B, ·, 29), world axes: pelvis (6: linear, angular), swing foot (6), CoM
+    (3); and the swing foot's world position and rotation."""
+    t = _tree()
+    st = _jacobian_static(support)
+    f_sw = t.foot[1 - support]
+    B = k.R.shape[1]
+    axes = k.R[st.joints[:, None], np.arange(B)[None, :], :, st.axis[:, None]]  # (29, B, 3) pelvis frame
+    O = k.p[2:]
+    sign = st.sign
+    # subtree mass moments for the CoM (leaves to root, as a sum over each joint's subtree)
+    moment = t.mass[1:, None, None] * k.com_local[1:]
+    moment = np.concatenate([np.zeros((1, *moment.shape[1:])), moment])
+    for j in range(len(t.parent) - 1, 1, -1):
+        moment[t.parent[j]] += moment[j]
     total_moment = moment[1]
-    V = np.where(sup[2:, None, None], total_moment[None] - moment[2:], moment[2:])
-    m = np.where(sup[2:], t.total_mass - msub[2:], msub[2:])[:, None, None]
-    cols_c = sign * _cross(axes, V - m * O) / t.total_mass
-    pel = sup[2:, None, None]
+    V = np.where(st.sup[:, None, None], total_moment[None] - moment[2:], moment[2:])
+    cols_c = sign * _cross(axes, V - st.m * O) / t.total_mass
+    pel = st.sup[:, None, None]
     cols_pl = pel * sign * _cross(axes, -O)
     cols_pa = pel * sign * axes
-    sw = (sup[2:] | on_swing[2:])[:, None, None]
+    sw = st.sw
     cols_sl = sw * sign * _cross(axes, k.p[f_sw][None] - O)
     cols_sa = sw * sign * axes
     WR = k.base_R
@@ -404,15 +517,17 @@ class BatchIK:
         cost = np.einsum("bm,bm->b", e, e) + np.einsum("bm,bm->b", ed, ed)
         return JtJ, g, cost, c, A, k
 
-    def solve(self, qj0: Array, t: BatchTargets, *, max_steps: int = BATCH_STEPS, rel_tol: float = BATCH_REL_TOL
+    def solve(self, qj0: Array, t: BatchTargets, *, max_steps: int | None = None, rel_tol: float | None = None
               ) -> tuple[Array, Array]:
         """Solve every frame from the warm starts ``qj0`` (B, 29); returns the joints (B, 29) and the
         max-norm hard-constraint residual per frame (B,).
 
         Each frame runs Levenberg–Marquardt steps (accepted or rejected, each one evaluation) until its
         step or its relative cost decrease is below tolerance, at most ``max_steps``; the final
-        projection makes the hard constraints exact either way."""
+        projection makes the hard constraints exact either way (defaults: `BATCH_STEPS`, `BATCH_REL_TOL`)."""
         s = self.settings
+        max_steps = BATCH_STEPS if max_steps is None else max_steps
+        rel_tol = BATCH_REL_TOL if rel_tol is None else rel_tol
         qj = np.clip(np.asarray(qj0, np.float64), self.lo, self.hi)
         B = qj.shape[0]
         JtJ, g, cost, c, A, _ = self._normal(qj, t)
@@ -437,9 +552,9 @@ class BatchIK:
             acc = a[better]
             qj[acc], JtJ[acc], g[acc], cost[acc] = trial_q[better], JtJ2[better], g2[better], cost2[better]
             c[acc], A[acc] = c2[better], A2[better]
-            lam[acc] = np.maximum(lam[acc] / 4.0, 1e-9)
+            lam[acc] = np.maximum(lam[acc] / LM_DOWN, 1e-9)
             rej = a[~better & ~done]
-            lam[rej] *= 8.0
+            lam[rej] *= LM_UP
             stop = a[done | small | (lam[a] > 1e12)]
             active[stop] = False
         return self._project(qj, t, c, A)
