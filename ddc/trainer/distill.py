@@ -15,14 +15,14 @@ form handles any gains at the tick's first instant). Measured in the training en
 teacher (stock hip strategy) 253, the stock one converted to default-gain targets 81.
 
 **Except at the joint limits — the ceiling of imitation.** A deployed target is clamped to its joint's
-limit (DESIGN §10), and the actor's ``b·tanh`` cannot leave that range either. With the default ankle gain
-(28.5 N·m/rad) a torque-controlled stance ankle's ``q* = q + τ/kp`` leaves the ±0.26 rad roll range
-whenever the ankle pushes hard: measured on 16 test clips from frame 0 with no randomization, the labels
-of ankle roll, waist roll and waist pitch are out of range on 6–16 % of ticks, and the clamped teacher
-survives 137 ticks on average against 175 unclamped. `PoseTeacher` flies exactly what a perfect student
-could (its labels, clipped and clamped): on test-90 it scores 14.4 % Perfect against the unclamped
-teacher's 40 %. The teacher's hip strategy (`TEACHER_HIP_STRATEGY`, `TEACHER_HIP_EXCESS_MAX`) raises that ceiling to
-38.9 % on val-90.
+limit (`controller.safety.clamp_to_limits`), and the actor's ``b·tanh`` cannot leave that range either.
+With the default ankle gain (28.5 N·m/rad) a torque-controlled stance ankle's ``q* = q + τ/kp`` leaves
+the ±0.26 rad roll range whenever the ankle pushes hard: measured on 16 test clips from frame 0 with no
+randomization, the labels of ankle roll, waist roll and waist pitch are out of range on 6–16 % of ticks,
+and the clamped teacher survives 137 ticks on average against 175 unclamped. `PoseTeacher` flies exactly
+what a perfect student could (its labels, clipped and clamped): on test-90 (v3) it scores 14.4 % Perfect
+against the unclamped teacher's 40 %. The teacher's hip strategy (`TEACHER_HIP_STRATEGY`,
+`TEACHER_HIP_EXCESS_MAX`) raises that ceiling to 38.9 % on val-90 and 33.3 % on test-90 (v3).
 
 **DAgger** (Ross et al. 2011). Iteration 0 rolls out the teacher; each later iteration rolls out, per env
 and per episode, the teacher with probability ``β_i = beta · beta_decay^i`` and the current student
