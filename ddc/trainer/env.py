@@ -552,6 +552,13 @@ class G1TrainEnv:
             self._tracks[clip_id] = ClipTrack.of(self._motions.clip(clip_id))
         return self._tracks[clip_id]
 
+    def prepare_tracks(self) -> int:
+        """Build every clip's `ClipTrack` now (each is otherwise built on its first episode, ≈ 90 ms for a
+        249-frame clip); returns how many clips there are."""
+        for clip_id in self.clip_ids:
+            self.track(clip_id)
+        return len(self.clip_ids)
+
     # -- VecEnv ---------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> tuple[F32, F32]:
         """Seed every env's stream (env i draws from ``SeedSequence([seed, i])``) and start every episode."""

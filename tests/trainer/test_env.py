@@ -49,6 +49,14 @@ def test_shapes_and_finite_values(motions: str) -> None:
         env_of(motions, 1).step(np.zeros((1, 29), np.float32))
 
 
+def test_prepare_tracks_builds_every_clip_once(motions: str) -> None:
+    env = env_of(motions, 1)
+    n = env.prepare_tracks()
+    assert n == len(env.clip_ids) > 1 and set(env._tracks) == set(env.clip_ids)
+    first = {c: env.track(c) for c in env.clip_ids}
+    assert env.prepare_tracks() == n and all(env.track(c) is first[c] for c in env.clip_ids)  # cached
+
+
 def test_actor_is_the_controllers_observation_of_the_lowstate(motions: str) -> None:
     env = env_of(motions, 2, **CLEAN)
     env.reset(3)

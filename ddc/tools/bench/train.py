@@ -8,7 +8,7 @@ Figures:
   (512 / 768 wide, 501 atoms) at ``--paper-batch``, with the G1's dimensions (463 / 593 / 29), from a
   filled replay;
 - rollout only: env steps/s of the given VecEnv (``--env MODULE:FACTORY``, K envs, actions from the
-  untrained `cpu` actor);
+  untrained `cpu` actor) once every clip's reference is built, and what building them cost (once per run);
 - both together: the in-process loop (act, step, observe, ``updates_per_step`` updates) of the `cpu`
   preset on that env.
 """
@@ -49,8 +49,10 @@ def update_seconds(net: NetCfg, sac: SacCfg, dims: tuple[int, int, int] = (463, 
     return per_call_seconds(learner.update, number=number, repeat=3)  # type: ignore[attr-defined]
 
 
-def env_rate(env_spec: str, num_envs: int, seconds: float) -> tuple[float, int]:
-    """(env steps/s, K) of a VecEnv stepped with the untrained cpu-preset actor's actions."""
+def env_rate(env_spec: str, num_envs: int, seconds: float) -> tuple[float, int, int, float]:
+    """(env steps/s, K, clips, s) of a VecEnv stepped with the untrained cpu-preset actor's actions, in
+    steady state: an env with ``prepare_tracks`` (the G1 env) builds every clip's reference first — a run
+    does that once, over its first episodes — and that one-off cost comes back as (clips, seconds)."""
     from ddc.trainer.rollout import make_env
     from ddc.trainer.sac import Learner
 
@@ -60,13 +62,17 @@ def env_rate(env_spec: str, num_envs: int, seconds: float) -> tuple[float, int]:
         bound = cfg.sac.action_bound if env.action_dim == 29 else "1.0"
         learner = Learner(cfg.net, dataclasses.replace(cfg.sac, buffer_size=cfg.sac.batch_size, action_bound=bound),
                           obs_dim=env.obs_dim, critic_dim=env.critic_dim, action_dim=env.action_dim)
+        prepare = getattr(env, "prepare_tracks", None)
+        t_prep = time.perf_counter()
+        clips = int(prepare()) if prepare is not None else 0
+        t_prep = time.perf_counter() - t_prep
         obs, _ = env.reset(0)
         actions = [learner.act(obs) for _ in range(4)]
         steps, t0 = 0, time.perf_counter()
         while time.perf_counter() - t0 < seconds:
             env.step(actions[steps % 4])
             steps += 1
-        return steps * env.num_envs / (time.perf_counter() - t0), env.num_envs
+        return steps * env.num_envs / (time.perf_counter() - t0), env.num_envs, clips, t_prep
     finally:
         env.close()
 
@@ -114,7 +120,7 @@ def main(*, env: str = "", num_envs: int = 32, seconds: float = 3.0, paper_batch
     t_cpu = update_seconds(cpu.net, cpu.sac)
     t_paper = update_seconds(paper_net, paper_sac, number=2)
     print(f"rollout: {env}, K={num_envs} ...", flush=True)
-    sps, k = env_rate(env, num_envs, seconds)
+    sps, k, clips, t_prep = env_rate(env, num_envs, seconds)
     print("rollout + learner in one process ...", flush=True)
     both_sps, both_ups = loop_rate(env, num_envs, loop_updates)
     us = 1e6 / raw
@@ -126,7 +132,11 @@ def main(*, env: str = "", num_envs: int = 32, seconds: float = 3.0, paper_batch
          f"{t_cpu * 1e3:.1f} ms = {t_cpu * 1e6 / us:,.0f} × mj_step"),
         (f"update, paper nets (512/768, 501 atoms, batch {paper_batch})", f"{1 / t_paper:,.2f} updates/s",
          f"{t_paper * 1e3:.0f} ms = {t_paper * 1e6 / us:,.0f} × mj_step"),
-        (f"rollout only, K={k}", f"{sps:,.0f} env steps/s", f"{sps / tick_limit:.3f} × raw mj_step limit ({env})"),
+        (f"rollout only, K={k}", f"{sps:,.0f} env steps/s", f"{sps / tick_limit:.3f} × raw mj_step limit ({env}; "
+         "every clip's reference built first)"),
+        *([("clip references, once per run", f"{t_prep / clips * 1e3:,.0f} ms per clip",
+            f"{clips} clips: {t_prep:,.1f} s, built over a run's first episodes (the loop row below pays it)")]
+          if clips else []),
         ("rollout + learner (cpu preset, in process)", f"{both_sps:,.0f} env steps/s",
          f"{both_sps / tick_limit:.3f} × raw limit; {both_ups:.2f} updates/s"),
     ]
