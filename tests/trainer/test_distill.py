@@ -25,7 +25,11 @@ def test_teacher_cfg_has_the_default_gains_everywhere() -> None:
     for kp, kd in (stance, swing, cfg.gains((True, True))):
         np.testing.assert_allclose(kp, g1.KP)
         np.testing.assert_allclose(kd, g1.KD)
-    assert cfg.dcm_gain == BalanceCfg().dcm_gain  # only the gains change
+    assert cfg.dcm_gain == BalanceCfg().dcm_gain  # only the gains and the hip strategy change
+    assert (cfg.hip_strategy, cfg.hip_excess_max) == (D.TEACHER_HIP_STRATEGY, D.TEACHER_HIP_EXCESS_MAX)
+    run = D.DistillCfg(teacher_hip_strategy=0.3, teacher_hip_excess_max=0.05).teacher()
+    assert (run.hip_strategy, run.hip_excess_max) == (0.3, 0.05)
+    np.testing.assert_allclose(run.gains((True, False))[0], g1.KP)
 
 
 def test_pose_action_reproduces_the_command_torque() -> None:
@@ -103,7 +107,8 @@ def test_beta_schedule_and_dataset_cap() -> None:
     for k in range(3):
         data.add(np.full((2, 3), k, np.float32), np.full((2, 2), k, np.float32))
     assert len(data) == 5 and data.obs[0, 0] == 0 and data.obs[-1, 0] == 2
-    for bad in (dict(beta=1.5), dict(iterations=0), dict(epochs=0.0), dict(name="a/b")):
+    for bad in (dict(beta=1.5), dict(iterations=0), dict(epochs=0.0), dict(name="a/b"),
+                dict(teacher_hip_strategy=1.5), dict(teacher_hip_excess_max=-0.01)):
         with pytest.raises(ValueError):
             D.DistillCfg(**bad)  # type: ignore[arg-type]
 
