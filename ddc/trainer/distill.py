@@ -35,7 +35,9 @@ with clean encoders.
 
 Output: a run folder like ``ddc train``'s (``config.json``, ``checkpoints/ckpt_<n>.pt``, ``curves.csv`` /
 ``curves.png`` with the student's and the teacher's episode lengths per iteration), so ``ddc export``,
-``ddc score sweep`` and ``ddc train --init-from`` take it unchanged.
+``ddc score sweep`` and ``ddc train --init-from`` take it unchanged. Each iteration also keeps the
+aggregated data (``distill_data_<n>.npz``, the newest only) and the random streams in the checkpoint, so
+``--resume`` continues a run that was stopped.
 """
 
 from __future__ import annotations
@@ -217,6 +219,11 @@ class DistillCfg:
     """The training env (randomization, pushes, noise, terminations); ``motions`` and ``num_envs`` above win."""
     progress: bool = True
     """Show a tqdm progress bar on stderr."""
+    resume: bool = False
+    """Continue the run ``<runs_dir>/<name>/`` after its last iteration, up to ``iterations`` in all: the
+    actor, its normalizer, the aggregated data (``distill_data.npz``) and the random streams come back;
+    the episodes that were in flight start over. Each iteration keeps its data as ``distill_data_<n>.npz``
+next to the checkpoint (the newest only)."""
 
     def __post_init__(self) -> None:
         if not self.name or "/" in self.name:
@@ -328,13 +335,17 @@ def run(cfg: DistillCfg) -> DistillResult:
         torch.set_num_threads(cfg.threads)
     tcfg = cfg.train_cfg()
     run_dir = tcfg.run_dir
-    if latest_checkpoint(run_dir) is not None:
-        raise FileExistsError(f"run folder {run_dir} already has checkpoints: pick another --name")
+    last = latest_checkpoint(run_dir)
+    if last is not None and not cfg.resume:
+        raise FileExistsError(f"run folder {run_dir} already has checkpoints: pick another --name, or --resume")
+    if cfg.resume and last is None:
+        raise FileNotFoundError(f"--resume: {run_dir} has no checkpoint to continue from")
     run_dir.mkdir(parents=True, exist_ok=True)
-    save_cfg(tcfg, run_dir / "config.json")
-    (run_dir / "distill.json").write_text(json.dumps({"distill": dataclasses.asdict(cfg),
-                                                      "teacher": dataclasses.asdict(cfg.teacher())},
-                                                     indent=2, default=str) + "\n")
+    if last is None:
+        save_cfg(tcfg, run_dir / "config.json")
+        (run_dir / "distill.json").write_text(json.dumps({"distill": dataclasses.asdict(cfg),
+                                                          "teacher": dataclasses.asdict(cfg.teacher())},
+                                                         indent=2, default=str) + "\n")
     env = G1TrainEnv(dataclasses.replace(cfg.env, num_envs=cfg.num_envs, motions=cfg.motions or cfg.env.motions),
                      seed=cfg.seed)
     learner = Learner(tcfg.net, dataclasses.replace(tcfg.sac, buffer_size=tcfg.sac.batch_size), obs_dim=env.obs_dim,
@@ -344,15 +355,18 @@ def run(cfg: DistillCfg) -> DistillResult:
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0xDA66E5]))
     gen = torch.Generator().manual_seed(cfg.seed)
     data = Dataset(env.obs_dim, env.action_dim, cfg.max_samples)
+    start, env_steps, wall0, ckpt = 0, 0, 0.0, run_dir
+    if last is not None:
+        start, env_steps, wall0 = _restore(last, run_dir, learner, rng, gen, data)
+        ckpt = last
+        log.info("distill: resuming %s after iteration %d (%d samples)", run_dir, start - 1, len(data))
     curves = Curves(run_dir, plot_every=1)
-    bar = _bar(cfg)
-    obs, _ = env.reset(cfg.seed)
+    bar = _bar(cfg, done=start)
+    obs, _ = env.reset(cfg.seed + start)  # a resumed run starts its episodes over
     teacher_acts = np.ones(cfg.num_envs, bool)
     rows: list[dict[str, float]] = []
     t_start = time.perf_counter()
-    ckpt = run_dir
-    env_steps = 0
-    for it in range(cfg.iterations):
+    for it in range(start, cfg.iterations):
         beta = beta_of(cfg, it)
         if it > 0:  # this iteration's draw: episodes in flight switch at once (their teacher keeps labelling)
             teacher_acts = rng.random(cfg.num_envs) < beta
@@ -380,14 +394,19 @@ def run(cfg: DistillCfg) -> DistillResult:
         data.add(obs_buf.reshape(-1, env.obs_dim), act_buf.reshape(-1, env.action_dim))
         loss = fit(learner, data, epochs=cfg.epochs, batch_size=cfg.batch_size, lr=cfg.lr, generator=gen)
         row = {"update": float(learner.updates), "env_steps": float(env_steps),
-               "wall_s": time.perf_counter() - t_start, "iteration": float(it), "beta": beta,
+               "wall_s": wall0 + time.perf_counter() - t_start, "iteration": float(it), "beta": beta,
                "samples": float(len(data)), "bc_loss": loss,
                "student_episode_length": _mean(lengths[False]), "teacher_episode_length": _mean(lengths[True]),
                "student_episodes": float(len(lengths[False])), "teacher_episodes": float(len(lengths[True]))}
         curves.append(row)
         rows.append(row)
-        ckpt = write_checkpoint(run_dir, learner, tcfg, policy_version=it,
-                                mean_return=-loss, extra={"distill": {k: float(v) for k, v in row.items()}})
+        saved = _save_data(run_dir, data, learner.updates)  # first: a checkpoint never lacks its data
+        ckpt = write_checkpoint(run_dir, learner, tcfg, policy_version=it, mean_return=-loss,
+                                extra={"distill": {k: float(v) for k, v in row.items()},
+                                       "distill_rng": rng.bit_generator.state, "distill_gen": gen.get_state()})
+        for old in run_dir.glob("distill_data_*.npz"):
+            if old != saved:
+                old.unlink()
         bar.set_postfix_str(f"it {it} loss {loss:.3g} student {row['student_episode_length']:.0f} "
                             f"teacher {row['teacher_episode_length']:.0f} ticks")
         log.info("distill iteration %d: beta %.3f, %d samples, loss %.4g, student %.1f ticks (%d episodes), "
@@ -396,17 +415,56 @@ def run(cfg: DistillCfg) -> DistillResult:
     bar.close()
     curves.plot()
     env.close()
-    last = rows[-1]
-    return DistillResult(run_dir=run_dir, checkpoint=ckpt, student_length=last["student_episode_length"],
-                         teacher_length=last["teacher_episode_length"], rows=rows)
+    end = rows[-1] if rows else {"student_episode_length": math.nan, "teacher_episode_length": math.nan}
+    return DistillResult(run_dir=run_dir, checkpoint=ckpt, student_length=end["student_episode_length"],
+                         teacher_length=end["teacher_episode_length"], rows=rows)
+
+
+def data_file(run_dir: pathlib.Path, updates: int) -> pathlib.Path:
+    """The aggregated (observation, label) pairs as of the checkpoint at ``updates`` (for ``--resume``; only
+    the newest is kept)."""
+    return run_dir / f"distill_data_{updates:09d}.npz"
+
+
+def _save_data(run_dir: pathlib.Path, data: Dataset, updates: int) -> pathlib.Path:
+    path = data_file(run_dir, updates)
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("wb") as f:
+        np.savez(f, obs=data.obs, act=data.act)
+    tmp.replace(path)
+    return path
+
+
+def _restore(ckpt: pathlib.Path, run_dir: pathlib.Path, learner: Any, rng: np.random.Generator,
+             gen: torch.Generator, data: Dataset) -> tuple[int, int, float]:
+    """Load a run's last checkpoint and data into the fresh objects; (next iteration, env steps, wall s)."""
+    from ddc.trainer.run import load_checkpoint
+
+    payload = load_checkpoint(ckpt)
+    if "distill_rng" not in payload:
+        raise ValueError(f"--resume: {ckpt} is not a resumable distill checkpoint (written before --resume)")
+    learner.load_state_dict(payload["learner"])
+    rng.bit_generator.state = payload["distill_rng"]
+    gen.set_state(payload["distill_gen"])
+    path = data_file(run_dir, learner.updates)
+    if not path.is_file():
+        raise FileNotFoundError(f"--resume: {path.name}, the data of {ckpt.name}, is missing")
+    with np.load(path) as z:
+        obs, act = z["obs"], z["act"]
+    row = payload["distill"]
+    if len(obs) != int(row["samples"]) or obs.shape[1] != data.obs.shape[1] or act.shape[1] != data.act.shape[1]:
+        raise ValueError(f"--resume: {path.name} holds {obs.shape} / {act.shape}, the checkpoint "
+                         f"{int(row['samples'])} samples of {data.obs.shape[1]} / {data.act.shape[1]} dims")
+    data.obs, data.act = obs[-data.cap:], act[-data.cap:]
+    return int(row["iteration"]) + 1, int(row["env_steps"]), float(row["wall_s"])
 
 
 def _mean(x: list[float]) -> float:
     return float(np.mean(x)) if x else math.nan
 
 
-def _bar(cfg: DistillCfg) -> Any:
+def _bar(cfg: DistillCfg, done: int = 0) -> Any:
     from tqdm import tqdm
 
-    return tqdm(total=cfg.iterations * cfg.ticks, unit="tick", desc=f"distill {cfg.name}", disable=not cfg.progress,
-                dynamic_ncols=True)
+    return tqdm(total=cfg.iterations * cfg.ticks, initial=min(done, cfg.iterations) * cfg.ticks, unit="tick",
+                desc=f"distill {cfg.name}", disable=not cfg.progress, dynamic_ncols=True)

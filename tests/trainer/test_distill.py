@@ -3,6 +3,7 @@ the actor's action language, the DAgger schedule, the regression, and a tiny end
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 
 import numpy as np
@@ -156,3 +157,19 @@ def test_tiny_run_writes_a_run_that_exports(motions: str, tmp_path: pathlib.Path
     assert policy.run(np.zeros((1, 463), np.float32)).shape == (1, 29)
     with pytest.raises(FileExistsError):
         D.run(cfg)  # never overwrites a run
+    with pytest.raises(FileNotFoundError):
+        D.run(dataclasses.replace(cfg, name="nothing", resume=True))
+
+    # --resume: one more iteration on top of the two, from the saved actor, data and random streams
+    first_updates = learner_from_checkpoint(result.checkpoint)[0].updates
+    more = D.run(dataclasses.replace(cfg, iterations=3, resume=True))
+    assert [r["iteration"] for r in more.rows] == [2.0]
+    assert more.rows[0]["samples"] == 3 * 2 * 8 and more.rows[0]["env_steps"] == 3 * 2 * 8
+    assert more.rows[0]["update"] > first_updates and more.rows[0]["beta"] == 0.25
+    run_dir = tmp_path / "bc"
+    assert len(list((run_dir / "checkpoints").glob("ckpt_*.pt"))) == 3
+    newest = D.data_file(run_dir, int(more.rows[0]["update"]))
+    assert list(run_dir.glob("distill_data_*.npz")) == [newest]  # only the newest data is kept
+    assert len((run_dir / "curves.csv").read_text().splitlines()) == 1 + 3
+    done = D.run(dataclasses.replace(cfg, iterations=3, resume=True))  # nothing left to do
+    assert done.rows == [] and done.checkpoint == more.checkpoint
