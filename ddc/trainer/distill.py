@@ -124,21 +124,17 @@ class PoseTeacher:
     def __init__(self, cfg: BalanceCfg | None = None) -> None:
         from ddc.trainer.sac import resolve_bound
 
-        self.controller = BalanceController(cfg or teacher_cfg())
+        self.teacher = Teacher(cfg)
         self.bound = resolve_bound("joint_limits", g1.NUM_DOF).astype(np.float64)
 
     def reset(self, env: int = 0) -> None:
-        self.controller.reset(env)
+        self.teacher.reset(env)
 
     def identity(self) -> str:
-        return self.controller.identity().replace("builtin:balance:", "builtin:balance-pose:")
+        return self.teacher.controller.identity().replace("builtin:balance:", "builtin:balance-pose:")
 
     def act(self, steps: list[StepInput]) -> tuple[list[MotorTargets], Array]:
-        actions = np.empty((len(steps), g1.NUM_DOF))
-        for k, step in enumerate(steps):
-            targets, _ = self.controller.compute(step)
-            actions[k] = pose_action(targets, step.proprio.q, step.proprio.dq)
-        actions = np.clip(actions, -self.bound, self.bound)
+        actions = np.clip(self.teacher.actions(steps), -self.bound, self.bound)
         return targets_from_actions(actions), actions
 
 
@@ -221,9 +217,8 @@ class DistillCfg:
     """Show a tqdm progress bar on stderr."""
     resume: bool = False
     """Continue the run ``<runs_dir>/<name>/`` after its last iteration, up to ``iterations`` in all: the
-    actor, its normalizer, the aggregated data (``distill_data.npz``) and the random streams come back;
-    the episodes that were in flight start over. Each iteration keeps its data as ``distill_data_<n>.npz``
-next to the checkpoint (the newest only)."""
+    actor, its normalizer, the aggregated data (``distill_data_<n>.npz`` beside checkpoint ``n``, the newest
+    kept) and the random streams come back; the episodes that were in flight start over."""
 
     def __post_init__(self) -> None:
         if not self.name or "/" in self.name:

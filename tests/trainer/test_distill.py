@@ -173,3 +173,21 @@ def test_tiny_run_writes_a_run_that_exports(motions: str, tmp_path: pathlib.Path
     assert len((run_dir / "curves.csv").read_text().splitlines()) == 1 + 3
     done = D.run(dataclasses.replace(cfg, iterations=3, resume=True))  # nothing left to do
     assert done.rows == [] and done.checkpoint == more.checkpoint
+
+    # a resume that cannot be trusted stops before it trains
+    again = dataclasses.replace(cfg, iterations=4, resume=True)
+    hidden = newest.with_suffix(".hidden")
+    newest.rename(hidden)
+    with pytest.raises(FileNotFoundError, match="is missing"):
+        D.run(again)
+    with np.load(hidden) as z:
+        np.savez(newest, obs=z["obs"][:-1], act=z["act"][:-1])  # one sample short of the checkpoint's count
+    with pytest.raises(ValueError, match="holds"):
+        D.run(again)
+    hidden.replace(newest)
+    payload = torch.load(more.checkpoint, weights_only=True)
+    del payload["distill_rng"]
+    torch.save(payload, more.checkpoint)  # a checkpoint from before --resume
+    with pytest.raises(ValueError, match="not a resumable"):
+        D.run(again)
+    assert len(list((run_dir / "checkpoints").glob("ckpt_*.pt"))) == 3  # nothing was written
