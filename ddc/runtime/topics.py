@@ -35,8 +35,11 @@ position in the batch) on ``ddc/sim0/lowstate_batch`` and reads ``LowCmdBatch`` 
 real-robot bridge uses the plain topics (``ddc/g1/lowstate``). One message per tick for all K envs
 amortizes the per-message cost (docs/architecture.md §7) and keeps a lockstep tick atomic.
 
-QoS: every command/state stream is ``express`` (no batching delay), priority ``REAL_TIME`` and
-congestion control ``DROP`` (a stale command is worse than a lost one); bulk traffic sits on
+QoS: every command/state stream is ``express`` (no batching delay), priority ``REAL_TIME`` and, in
+realtime, congestion control ``DROP`` (a stale command is worse than a lost one). The batched lockstep
+streams (``lowstate_batch``, ``lowcmd_batch``, ``truth_batch``) ``BLOCK`` instead: a lockstep pair waits
+for every tick anyway, and one message dropped at a full queue on a loaded machine stalled a scoring
+batch until its timeout (600 s) — nothing resends a tick. Bulk traffic sits on
 ``DATA_LOW``/``BACKGROUND`` with ``BLOCK`` (it must arrive, but may never delay a command). All topics
 ask for reliable links: the stack only configures TCP links, lockstep needs every tick's message,
 and freshness in realtime comes from ``DROP`` + ``express``, not from losing packets.
@@ -199,9 +202,9 @@ _RELIABILITY: dict[str, Callable[[], zenoh.Reliability]] = {
 
 
 def _realtime(name: str, key: str, message: str, doc: str, *, writers: tuple[str, ...],
-              readers: tuple[str, ...] = _TELEMETRY_READERS) -> Topic:
+              readers: tuple[str, ...] = _TELEMETRY_READERS, congestion: Congestion = "drop") -> Topic:
     return Topic(
-        name=name, key=key, message=message, priority="real_time", congestion="drop", express=True, doc=doc,
+        name=name, key=key, message=message, priority="real_time", congestion=congestion, express=True, doc=doc,
         writers=writers, readers=readers,
     )
 
@@ -226,12 +229,12 @@ _REGISTRY: tuple[Topic, ...] = (
     _realtime(
         "lowstate_batch", "ddc/{robot}/lowstate_batch", "LowStateBatch",
         "batched sim worker (robot = worker name, e.g. sim0) -> batched controller/rollout; per tick",
-        writers=("sim",),
+        writers=("sim",), congestion="block",
     ),
     _realtime(
         "lowcmd_batch", "ddc/{robot}/lowcmd_batch", "LowCmdBatch",
         "batched controller/rollout -> batched sim worker; per tick",
-        writers=("control",),
+        writers=("control",), congestion="block",
     ),
     Topic(
         name="truth", key="ddc/{robot}/truth", message="SimTruth", priority="data_high", congestion="drop",
@@ -240,7 +243,7 @@ _REGISTRY: tuple[Topic, ...] = (
     ),
     Topic(
         name="truth_batch", key="ddc/{robot}/truth_batch", message="SimTruthBatch", priority="data_high",
-        congestion="drop", doc="batched sim worker -> scorer, trainer; once per control tick",
+        congestion="block", doc="batched sim worker -> scorer, trainer; once per control tick",
         writers=("sim",), readers=_TELEMETRY_READERS,
     ),
     Topic(

@@ -808,8 +808,24 @@ def _is_a_vecenv(env: G1TrainEnv) -> VecEnv:
 # Factory and speed
 
 
+def replace_nested(cfg: Any, changes: dict[str, Any], *, where: str = "") -> Any:
+    """A copy of the dataclass ``cfg`` with ``changes`` applied; a dict value replaces fields of a nested
+    dataclass (``{"rewards": {"alive": 50.0}}``), lists become tuples. Unknown names raise ``ValueError``."""
+    fields = {f.name: f for f in dataclasses.fields(cfg)}
+    out: dict[str, Any] = {}
+    for name, value in changes.items():
+        if name not in fields:
+            raise ValueError(f"{type(cfg).__name__} has no field {where}{name!r}; fields are {sorted(fields)}")
+        current = getattr(cfg, name)
+        if isinstance(value, dict) and dataclasses.is_dataclass(current):
+            out[name] = replace_nested(current, value, where=f"{where}{name}.")
+        else:
+            out[name] = tuple(value) if isinstance(value, list) else value
+    return dataclasses.replace(cfg, **out)
+
+
 def make_env(num_envs: int = 8, seed: int = 0, *, cfg: EnvTrainCfg | None = None, motions: str | None = None,
-             ablation: str = "full") -> G1TrainEnv:
+             ablation: str = "full", overrides: dict[str, Any] | None = None) -> G1TrainEnv:
     """The learner's default env factory (``ddc.trainer.env:make_env``): a `G1TrainEnv` of ``num_envs``
     envs seeded with ``seed``.
 
@@ -820,10 +836,13 @@ def make_env(num_envs: int = 8, seed: int = 0, *, cfg: EnvTrainCfg | None = None
         motions: motion set folder (replaces ``cfg.motions`` when given).
         ablation: a row of the paper's ablation table (`ddc.trainer.ablations.ABLATIONS`), applied to
             ``cfg`` (``full``: none).
+        overrides: `EnvTrainCfg` fields to change, nested groups as dicts (`replace_nested`), applied before
+            the ablation — from the CLI: ``--rollout.env-kwargs '{"overrides": {"random_start": false,
+            "rewards": {"alive": 50.0, "rate_units": "range"}}}'``.
     """
     from ddc.trainer.ablations import apply_ablation
 
-    base = apply_ablation(cfg or EnvTrainCfg(), ablation)
+    base = apply_ablation(replace_nested(cfg or EnvTrainCfg(), overrides or {}), ablation)
     changes: dict[str, Any] = {"num_envs": int(num_envs)}
     if motions is not None:
         changes["motions"] = motions

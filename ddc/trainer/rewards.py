@@ -28,6 +28,7 @@ term                      weight  raw value (per env, per control step)
 ``body_ang_vel``          +1      exp(−ē/σ²), ē = mean squared world angular-velocity error
 ``action_rate``           −1      Σ (a_t − a_{t−1})² over all joints
 ``dof_limits``            −10     Σ joint excursion (rad) beyond the soft limits (90 % of the range)
+``alive``                 0       1 per step (not in the paper; off by default): see below
 ========================  ======  ================================================================
 
 Choices the paper leaves open (stated here, in one place):
@@ -44,6 +45,15 @@ Choices the paper leaves open (stated here, in one place):
   up to ``mos_cap``. "Stance legs" are those of the reference's support feet (both in double support).
 - **Tracking kernels** follow BeyondMimic / Holosoma's motion-tracking terms (σ = 0.3 m, 0.4 rad,
   1 m/s, π rad/s); "rel" compares body poses in each root's heading frame, "global" the root in the world.
+- **Survival and rate units** (not in the paper, both off by default): every balance and regularization
+  term is a penalty and the paper's table has no termination penalty, so for an actor that is not yet
+  good (its per-step reward below 0) a shorter life has the higher return, and SAC learns to fall
+  (docs/training.md §7). ``alive`` (a constant 1 per step) lets a run make living worth something.
+  ``rate_units = "range"`` measures the three action-rate terms and the jerk in units of each joint's
+  reach (`action_reach`: |limit − default| / ACTION_SCALE, the actor's bound b), so a full swing costs the
+  same on every joint; in the paper's action units a wrist (b = 21.7) swinging through its range costs
+  ~1,300 times what an ankle roll (b = 0.6) does, and an exploring actor's action rate drowns every
+  other term.
 - **Scaling**: like the IsaacLab / Holosoma reward manager, each weighted term is multiplied by the control
   period (``dt_scale``), so the paper's weights give per-step rewards whose discounted return fits the
   critic's [−20, 20] value support.
@@ -68,7 +78,7 @@ Array = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
 BoolArray = npt.NDArray[np.bool_]
 
-TERMS: tuple[str, ...] = (
+PAPER_TERMS: tuple[str, ...] = (
     "mos",
     "ttb",
     "stance_ankle_rate",
@@ -86,7 +96,15 @@ TERMS: tuple[str, ...] = (
     "action_rate",
     "dof_limits",
 )
+"""The paper's terms (its reward table), in the order `compute` returns them."""
+EXTRA_TERMS: tuple[str, ...] = ("alive",)
+"""Terms the paper does not have (weight 0 by default)."""
+TERMS: tuple[str, ...] = PAPER_TERMS + EXTRA_TERMS
 """Every term of the library, in the order `compute` returns them."""
+RATE_UNITS: tuple[str, ...] = ("action", "range")
+"""Units of the action-rate and jerk terms: the actor's action (the paper), or each joint's reach."""
+RATE_TERMS: frozenset[str] = frozenset({"stance_ankle_rate", "stance_knee_rate", "jerk", "action_rate"})
+"""The terms `RewardCfg.rate_units` applies to."""
 
 ANKLE_JOINTS: tuple[tuple[int, ...], tuple[int, ...]] = (
     (g1.JOINT_INDEX["left_ankle_pitch_joint"], g1.JOINT_INDEX["left_ankle_roll_joint"]),
@@ -138,6 +156,13 @@ class RewardCfg:
     """Regularization: L2 action rate over all joints."""
     dof_limits: float = -10.0
     """Regularization: joint excursion beyond the soft position limits."""
+    alive: float = 0.0
+    """Survival: a constant 1 per step of an episode (not in the paper; 0 = off). With the paper's
+    all-penalty balance terms, falling early otherwise pays for an actor that is not yet good."""
+    rate_units: str = "action"
+    """Units of the action-rate and jerk terms: ``action`` (the paper: the actor's ``a``) or ``range``
+    (``a`` divided per joint by its reach |limit − default| / ACTION_SCALE, so every joint's full swing
+    costs the same)."""
 
     mos_margin_single: float = 0.02
     """Safety margin of the MoS term in single support (m)."""
@@ -184,6 +209,8 @@ class RewardCfg:
         for name in TERMS:
             if not np.isfinite(getattr(self, name)):
                 raise ValueError(f"RewardCfg.{name}: weight must be finite")
+        if self.rate_units not in RATE_UNITS:
+            raise ValueError(f"RewardCfg.rate_units must be one of {list(RATE_UNITS)}, got {self.rate_units!r}")
         if not 0.0 < self.soft_dof_limit <= 1.0:
             raise ValueError(f"RewardCfg.soft_dof_limit must be in (0, 1], got {self.soft_dof_limit}")
 
@@ -453,6 +480,14 @@ def dof_limit_excess(joint_pos: npt.ArrayLike, lower: npt.ArrayLike, upper: npt.
     return np.asarray((np.maximum(q - (mid + half), 0.0) + np.maximum((mid - half) - q, 0.0)).sum(-1))
 
 
+def action_reach(lower: npt.ArrayLike, upper: npt.ArrayLike) -> Array:
+    """(29,) each joint's reach in action units: the larger of |limit − default| over ACTION_SCALE (the
+    actor's ``joint_limits`` bound b)."""
+    lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    reach = np.maximum(np.abs(lo - g1.DEFAULT_POSE), np.abs(hi - g1.DEFAULT_POSE)) / g1.ACTION_SCALE
+    return np.asarray(reach)
+
+
 # --------------------------------------------------------------------------------------------------
 # All terms
 
@@ -474,15 +509,22 @@ def raw_terms(cfg: RewardCfg, s: RewardState, terms: tuple[str, ...] | None = No
             out["ttb"] = ttb_penalty(time_to_boundary(xi, s.xcom_vel, boundary), double,
                                      threshold_single=cfg.ttb_threshold_single,
                                      threshold_double=cfg.ttb_threshold_double)
+    action, prev_action, prev_prev_action = s.action, s.prev_action, s.prev_prev_action
+    if cfg.rate_units == "range" and RATE_TERMS & set(wanted):
+        reach = action_reach(s.joint_lower, s.joint_upper)
+        action, prev_action, prev_prev_action = (np.asarray(a) / reach for a in (action, prev_action,
+                                                                                  prev_prev_action))
     for name in wanted:
         if name in out:
             continue
-        if name == "stance_ankle_rate":
-            out[name] = stance_rate(s.action, s.prev_action, s.support, ANKLE_JOINTS)
+        if name == "alive":
+            out[name] = np.ones(s.com_pos.shape[0])
+        elif name == "stance_ankle_rate":
+            out[name] = stance_rate(action, prev_action, s.support, ANKLE_JOINTS)
         elif name == "stance_knee_rate":
-            out[name] = stance_rate(s.action, s.prev_action, s.support, KNEE_JOINTS)
+            out[name] = stance_rate(action, prev_action, s.support, KNEE_JOINTS)
         elif name == "jerk":
-            out[name] = action_jerk(s.action, s.prev_action, s.prev_prev_action)
+            out[name] = action_jerk(action, prev_action, prev_prev_action)
         elif name == "contact_mismatch":
             out[name] = contact_mismatch(s.contact, s.support)
         elif name == "support_slip":
@@ -503,7 +545,7 @@ def raw_terms(cfg: RewardCfg, s: RewardState, terms: tuple[str, ...] | None = No
         elif name == "body_ang_vel":
             out[name] = _kernel(mean_sq_error(s.body_ang_vel, s.ref_body_ang_vel), cfg.sigma_body_ang_vel)
         elif name == "action_rate":
-            out[name] = action_rate(s.action, s.prev_action)
+            out[name] = action_rate(action, prev_action)
         elif name == "dof_limits":
             out[name] = dof_limit_excess(s.joint_pos, s.joint_lower, s.joint_upper, cfg.soft_dof_limit)
         else:

@@ -85,9 +85,9 @@ def resolve_bound(action_bound: str, action_dim: int) -> npt.NDArray[np.float32]
     if action_dim != g1.NUM_DOF:
         raise ValueError(f"action_bound 'joint_limits' is for the G1's {g1.NUM_DOF} joints, the env has "
                          f"{action_dim} actions: give a number (--sac.action-bound 1.0)")
-    lo, hi = kinematics.joint_limits()
-    reach = np.maximum(np.abs(lo - g1.DEFAULT_POSE), np.abs(hi - g1.DEFAULT_POSE))
-    return (reach / g1.ACTION_SCALE).astype(np.float32)
+    from ddc.trainer.rewards import action_reach
+
+    return action_reach(*kinematics.joint_limits()).astype(np.float32)
 
 
 class Learner:

@@ -11,6 +11,7 @@ from ddc.runtime import topics
 from ddc.runtime.topics import TOPICS, Node, TopicError, TopicTypeError, key
 
 REALTIME = ("lowstate", "lowcmd", "lowstate_batch", "lowcmd_batch")
+LOCKSTEP = ("lowstate_batch", "lowcmd_batch", "truth_batch")
 SAMPLE_FIELDS = {"robot": "g1", "worker": "w0", "role": "sim", "id": "0"}
 
 
@@ -55,13 +56,20 @@ def test_keys_are_unique_and_spelled_once() -> None:
 
 
 @pytest.mark.parametrize("name", REALTIME)
-def test_command_and_state_qos_is_express_realtime_drop(name: str) -> None:
+def test_command_and_state_qos_is_express_realtime_drop_except_lockstep_blocks(name: str) -> None:
     t = TOPICS[name]
-    assert (t.express, t.priority, t.congestion) == (True, "real_time", "drop")
+    congestion = "block" if name in LOCKSTEP else "drop"
+    assert (t.express, t.priority, t.congestion) == (True, "real_time", congestion)
     qos = t.publisher_qos()
     assert qos["express"] is True
     assert qos["priority"] == zenoh.Priority.REAL_TIME
-    assert qos["congestion_control"] == zenoh.CongestionControl.DROP
+    assert qos["congestion_control"] == (zenoh.CongestionControl.BLOCK if name in LOCKSTEP
+                                         else zenoh.CongestionControl.DROP)
+
+
+def test_lockstep_ticks_are_never_dropped_at_a_full_queue() -> None:
+    for name in LOCKSTEP:  # nothing resends a lockstep tick: a dropped one stalls the pair
+        assert TOPICS[name].congestion == "block" and TOPICS[name].reliability == "reliable", name
 
 
 def test_bulk_traffic_stays_below_commands() -> None:

@@ -39,7 +39,7 @@ def test_shapes_and_finite_values(motions: str) -> None:
             assert getattr(r, name).shape == (3, 593)
         assert r.reward.shape == r.terminated.shape == r.truncated.shape == (3,)
         assert np.isfinite(r.obs).all() and np.isfinite(r.critic_obs).all() and np.isfinite(r.reward).all()
-        assert set(r.terms) == set(R.TERMS)
+        assert set(r.terms) == set(R.PAPER_TERMS)
         np.testing.assert_allclose(sum(r.terms.values()), r.reward, rtol=1e-5, atol=1e-7)
     with pytest.raises(ValueError, match="shape"):
         env.step(np.zeros((2, 29), np.float32))
@@ -215,6 +215,23 @@ def test_factory_and_speed_probe(motions: str) -> None:
         make_env(1, 0, motions=motions, ablation="nope")
     with pytest.raises(ValueError, match="no train clips"):
         make_env(1, 0, cfg=dataclasses.replace(EnvTrainCfg(), classes=("P0F0",)), motions=motions)
+
+
+def test_factory_overrides_reach_nested_groups_and_reject_unknown_names(motions: str) -> None:
+    env = make_env(num_envs=1, seed=0, motions=motions, ablation="no_jerk", overrides={
+        "random_start": False, "classes": ["P2F0"], "rewards": {"alive": 50.0, "rate_units": "range"},
+        "push": {"enabled": False}})
+    c = env.cfg
+    assert (c.random_start, c.classes, c.rewards.alive, c.rewards.rate_units, c.push.enabled) == (
+        False, ("P2F0",), 50.0, "range", False)
+    assert c.rewards.jerk == 0.0 and c.rewards.mos == -20.0  # the ablation still applies; the rest is default
+    env.reset(0)
+    r = env.step(env.playback_actions())
+    assert r.terms["alive"][0] == pytest.approx(50.0 * c.rewards.dt)
+    with pytest.raises(ValueError, match=r"rewards\.'alvie'"):
+        make_env(1, 0, motions=motions, overrides={"rewards": {"alvie": 1.0}})
+    with pytest.raises(ValueError, match="rate_units"):
+        make_env(1, 0, motions=motions, overrides={"rewards": {"rate_units": "rad"}})
 
 
 def test_body_velocities_match_mujoco_and_the_clip(motions: str) -> None:

@@ -184,7 +184,7 @@ def test_dof_limits_beyond_the_soft_range() -> None:
 def test_compute_weights_scales_and_sums() -> None:
     s = state(2, action=np.full((2, g1.NUM_DOF), 0.1))
     reward, terms = R.compute(CFG, s)
-    assert set(terms) == set(R.TERMS)
+    assert set(terms) == set(R.PAPER_TERMS)
     rawv = R.raw_terms(CFG, s)
     for name, value in terms.items():
         np.testing.assert_allclose(value, getattr(CFG, name) * CFG.dt * rawv[name], rtol=1e-6)
@@ -197,9 +197,9 @@ def test_compute_weights_scales_and_sums() -> None:
 def test_switching_a_term_off_removes_exactly_it() -> None:
     cfg = CFG.without("ttb", "jerk")
     assert cfg.ttb == 0.0 and cfg.jerk == 0.0
-    assert set(cfg.enabled()) == set(R.TERMS) - {"ttb", "jerk"}
+    assert set(cfg.enabled()) == set(R.PAPER_TERMS) - {"ttb", "jerk"}
     _, terms = R.compute(cfg, state(1))
-    assert set(terms) == set(R.TERMS) - {"ttb", "jerk"}
+    assert set(terms) == set(R.PAPER_TERMS) - {"ttb", "jerk"}
     with pytest.raises(ValueError, match="unknown reward terms"):
         CFG.without("nope")
     with pytest.raises(ValueError, match="mos_margin_single"):
@@ -211,6 +211,39 @@ def test_paper_weights_are_the_defaults() -> None:
         "mos": -20.0, "ttb": -15.0, "stance_ankle_rate": -0.3, "stance_knee_rate": -0.1, "jerk": -0.1,
         "contact_mismatch": -2.0, "support_slip": -1.0, "undesired_contacts": -0.1, "body_pos_rel": 2.0,
         "body_pos_global": 1.0, "body_ori_rel": 1.0, "body_ori_global": 0.5, "body_lin_vel": 1.0,
-        "body_ang_vel": 1.0, "action_rate": -1.0, "dof_limits": -10.0}
+        "body_ang_vel": 1.0, "action_rate": -1.0, "dof_limits": -10.0, "alive": 0.0}
+    assert CFG.rate_units == "action"
     assert (CFG.mos_margin_single, CFG.mos_margin_double) == (0.02, 0.03)
     assert (CFG.ttb_threshold_single, CFG.ttb_threshold_double) == (0.3, 0.2)
+
+
+def test_alive_is_one_per_step_and_off_by_default() -> None:
+    assert "alive" not in CFG.enabled()
+    cfg = dataclasses.replace(CFG, alive=50.0)
+    reward, terms = R.compute(cfg, state(3))
+    np.testing.assert_allclose(terms["alive"], 50.0 * CFG.dt, rtol=1e-6)
+    np.testing.assert_allclose(reward - R.compute(CFG, state(3))[0], 50.0 * CFG.dt, rtol=1e-5)
+
+
+def test_range_units_divide_each_joint_by_its_reach() -> None:
+    lo, hi = g1.DEFAULT_POSE - 1.0, g1.DEFAULT_POSE + 2.0  # reach 2 rad on every joint
+    reach = R.action_reach(lo, hi)
+    np.testing.assert_allclose(reach, 2.0 / g1.ACTION_SCALE)
+    a = np.zeros((2, g1.NUM_DOF))
+    wrist, ankle = g1.JOINT_INDEX["left_wrist_pitch_joint"], g1.JOINT_INDEX["left_ankle_roll_joint"]
+    a[0, wrist] = reach[wrist]  # a full-reach step of the wrist ...
+    a[1, ankle] = reach[ankle]  # ... and of the ankle roll cost the same in range units
+    s = state(2, action=a, joint_lower=lo, joint_upper=hi, support=left_support(2))
+    rng = dataclasses.replace(CFG, rate_units="range")
+    got = R.raw_terms(rng, s, ("action_rate", "jerk", "stance_ankle_rate"))
+    np.testing.assert_allclose(got["action_rate"], [1.0, 1.0])
+    np.testing.assert_allclose(got["jerk"], [1.0, 1.0])
+    np.testing.assert_allclose(got["stance_ankle_rate"], [0.0, 1.0])
+    paper = R.raw_terms(CFG, s, ("action_rate",))["action_rate"]
+    assert paper[0] / paper[1] == pytest.approx((reach[wrist] / reach[ankle]) ** 2)
+    # the G1's own limits: the wrist's reach is the actor's largest bound, the ankle roll's the smallest
+    from ddc.robot import kinematics
+    g1_reach = R.action_reach(*kinematics.joint_limits())
+    assert g1_reach[wrist] == pytest.approx(g1_reach.max()) and g1_reach[ankle] == pytest.approx(g1_reach.min())
+    with pytest.raises(ValueError, match="rate_units"):
+        R.RewardCfg(rate_units="radians")
