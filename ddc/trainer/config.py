@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import pathlib
 from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal
@@ -86,6 +87,11 @@ class SacCfg:
     actor_delay: int = 0
     """Updates at the start of a run in which only the critics (and their targets) learn: a warm-started
     actor (``--init-from``) is kept as it is until the critics have learnt its values."""
+    anchor_weight: float = 0.0
+    """Weight λ of a behaviour-cloning anchor in the actor's loss (not in the paper; 0 = off): λ · Σ
+    (tanh μ(s) − tanh μ₀(s))², in squashed units, toward the warm-start actor μ₀ (``--init-from``), kept
+    frozen with its own normalizer. It keeps a distilled actor near what it knows while a young critic's
+    action gradients are still unreliable (without it the fine-tune collapses; docs/training.md §7)."""
     action_bound: str = "joint_limits"
     """Per-dimension bound b of the squashed action ``a = b * tanh(u)`` in the env's units: ``joint_limits``
     (G1: per joint, the largest |limit - default| / ACTION_SCALE, so every joint can reach both of its URDF
@@ -98,6 +104,8 @@ class SacCfg:
             raise ValueError("0 < gamma <= 1 and 0 < tau <= 1 are required")
         if self.batch_size < 1 or self.updates_per_step <= 0 or self.buffer_size < self.batch_size:
             raise ValueError("batch_size >= 1, updates_per_step > 0 and buffer_size >= batch_size are required")
+        if not (math.isfinite(self.anchor_weight) and self.anchor_weight >= 0):
+            raise ValueError(f"anchor_weight must be finite and ≥ 0, got {self.anchor_weight}")
         if self.action_bound != "joint_limits":
             try:
                 bound = float(self.action_bound)

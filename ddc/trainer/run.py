@@ -146,6 +146,9 @@ def warm_start(learner: Learner, ckpt: pathlib.Path) -> None:
     learner.actor.load_state_dict(state["actor"])
     learner.obs_norm.load_state_dict(state["obs_norm"])
     log.info("actor and observation normalizer from %s", ckpt)
+    if learner.sac_cfg.anchor_weight > 0:
+        learner.set_anchor()
+        log.info("behaviour-cloning anchor on that actor, weight %g", learner.sac_cfg.anchor_weight)
 
 
 def _cfg_from_json(text: str) -> TrainCfg:

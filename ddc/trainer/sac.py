@@ -22,6 +22,7 @@ makes the bit-identical next update.
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
 from collections.abc import Iterator
 from typing import Any
@@ -135,6 +136,14 @@ class Learner:
         self.updates = 0
         self.env_steps = 0
         self.use_bf16 = sac.bf16 and self.device.type == "cuda"
+        self.anchor: tuple[Actor, Normalizer] | None = None
+
+    def set_anchor(self) -> None:
+        """Freeze a copy of the current actor and its normalizer as the behaviour-cloning anchor of
+        `SacCfg.anchor_weight` (called after a warm start, before the first update)."""
+        actor, norm = copy.deepcopy(self.actor), copy.deepcopy(self.obs_norm)
+        actor.requires_grad_(False)
+        self.anchor = (actor, norm)
 
     # -- acting --------------------------------------------------------------------------------------
 
@@ -236,8 +245,9 @@ class Learner:
         q_mean = float(torch.minimum(self._expected(q1.detach()), self._expected(q2.detach())).mean())
         if self.updates < cfg.actor_delay:  # a warm-started actor waits for the critics
             self._update_targets()
-            return {"critic_loss": float(critic_loss.detach()), "actor_loss": math.nan, "alpha": float(alpha),
-                    "entropy": math.nan, "q_mean": q_mean}
+            waiting = {"critic_loss": float(critic_loss.detach()), "actor_loss": math.nan, "alpha": float(alpha),
+                       "entropy": math.nan, "q_mean": q_mean}
+            return waiting | ({"anchor_dev": 0.0} if self.anchor is not None else {})
 
         # -- actor and temperature (the critics' weights are constants here)
         self.critic.requires_grad_(False)
@@ -247,6 +257,12 @@ class Learner:
         logp = logp.float()
         q = torch.minimum(self._expected(a1), self._expected(a2))
         actor_loss = (alpha * logp - q).mean()
+        anchor_dev = math.nan
+        if self.anchor is not None:
+            dev = self._anchor_deviation(obs_n, batch["obs"])
+            anchor_dev = float(dev.detach())
+            if cfg.anchor_weight > 0:
+                actor_loss = actor_loss + cfg.anchor_weight * dev
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.critic.requires_grad_(True)
@@ -258,13 +274,26 @@ class Learner:
         self.alpha_opt.step()
 
         self._update_targets()
-        return {
+        out = {
             "critic_loss": float(critic_loss.detach()),
             "actor_loss": float(actor_loss.detach()),
             "alpha": float(alpha),
             "entropy": float(-logp.detach().mean()),
             "q_mean": q_mean,
         }
+        if self.anchor is not None:
+            out["anchor_dev"] = anchor_dev
+        return out
+
+    def _anchor_deviation(self, obs_n: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        """Mean over the batch of Σ (tanh μ(s) − tanh μ₀(s))², μ₀ the frozen anchor on its own normalizer."""
+        assert self.anchor is not None
+        anchor, anchor_norm = self.anchor
+        with torch.no_grad(), self._autocast():
+            y0 = torch.tanh(anchor(anchor_norm(obs))[0].float())
+        with self._autocast():
+            mean, _ = self.actor(obs_n)
+        return (torch.tanh(mean.float()) - y0).square().sum(-1).mean()
 
     @torch.no_grad()
     def _update_targets(self) -> None:
@@ -301,6 +330,8 @@ class Learner:
             "generator": self.generator.get_state(),
             "updates": self.updates,
             "env_steps": self.env_steps,
+            "anchor": None if self.anchor is None else {"actor": self.anchor[0].state_dict(),
+                                                        "obs_norm": self.anchor[1].state_dict()},
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -323,3 +354,9 @@ class Learner:
         self.generator.set_state(state["generator"].cpu())
         self.updates = int(state["updates"])
         self.env_steps = int(state["env_steps"])
+        self.anchor = None
+        if state.get("anchor") is not None:
+            self.set_anchor()
+            assert self.anchor is not None
+            self.anchor[0].load_state_dict(state["anchor"]["actor"])
+            self.anchor[1].load_state_dict(state["anchor"]["obs_norm"])

@@ -160,6 +160,41 @@ def test_actor_delay_keeps_the_actor_and_temperature_while_the_critics_learn() -
     assert not all(torch.equal(p, q) for p, q in zip(a.actor.parameters(), actor0))
 
 
+def _anchored_deviation(weight: float, updates: int = 60) -> tuple[float, Learner]:
+    import dataclasses
+
+    a = _filled_learner("cpu")
+    a.sac_cfg = dataclasses.replace(a.sac_cfg, anchor_weight=weight, lr_actor=3e-3)
+    a.set_anchor()
+    out: dict[str, float] = {}
+    for _ in range(updates):
+        out = a.update()
+    return out["anchor_dev"], a
+
+
+def test_anchor_holds_the_actor_near_its_warm_start_and_survives_a_checkpoint(tmp_path: pathlib.Path) -> None:
+    free, _ = _anchored_deviation(0.0)  # measured, not applied
+    held, a = _anchored_deviation(100.0)
+    assert free > 0 and held < 0.1 * free
+    # the frozen anchor is the actor as it was: the deviation is measured against it, not the moving actor
+    first = _filled_learner("cpu")
+    first.set_anchor()
+    assert first.update()["anchor_dev"] == 0.0
+    # checkpointed: a resumed learner keeps the anchor (not the current actor) and makes the same update
+    path = tmp_path / "state.pt"
+    torch.save(a.state_dict(), path)
+    b = _filled_learner("cpu", seed=99)
+    b.sac_cfg = a.sac_cfg
+    b.replay = a.replay
+    b.load_state_dict(torch.load(path, weights_only=True))
+    assert b.anchor is not None
+    assert b.update() == a.update()
+    plain = _filled_learner("cpu")
+    assert "anchor_dev" not in plain.update()
+    with pytest.raises(ValueError, match="anchor_weight"):
+        SacCfg(anchor_weight=-1.0)
+
+
 def test_init_from_loads_the_actor_and_normalizer_only(tmp_path: pathlib.Path) -> None:
     src = run(pendulum_cfg(tmp_path, name="src", total_updates=100, checkpoint_every=100))
     ckpt = latest_checkpoint(tmp_path / "src")
@@ -171,6 +206,15 @@ def test_init_from_loads_the_actor_and_normalizer_only(tmp_path: pathlib.Path) -
     fresh = run(pendulum_cfg(tmp_path, name="fresh2", total_updates=0, seed=11)).learner
     for k, v in fresh.critic.state_dict().items():  # the critics start fresh (this seed's init)
         assert torch.equal(warm.critic.state_dict()[k], v)
+    assert warm.anchor is None  # no anchor unless asked for
+    anchored_cfg = pendulum_cfg(tmp_path, name="anchored", total_updates=0, init_from=ckpt)
+    import dataclasses
+
+    anchored_cfg = dataclasses.replace(anchored_cfg, sac=dataclasses.replace(anchored_cfg.sac, anchor_weight=1.0))
+    anchored = run(anchored_cfg).learner
+    assert anchored.anchor is not None
+    for k, v in src.learner.actor.state_dict().items():
+        assert torch.equal(anchored.anchor[0].state_dict()[k], v)
     with pytest.raises(FileNotFoundError, match="init-from"):
         run(pendulum_cfg(tmp_path, name="bad", total_updates=0, init_from=tmp_path / "nope.pt"))
     wide = pendulum_cfg(tmp_path, name="wide", total_updates=0, init_from=ckpt)
