@@ -88,9 +88,9 @@ class SacCfg:
     """Updates at the start of a run in which only the critics (and their targets) learn: a warm-started
     actor (``--init-from``) is kept as it is until the critics have learnt its values."""
     anchor_weight: float = 0.0
-    """Weight λ of a behaviour-cloning anchor in the actor's loss (not in the paper; 0 = off): λ · Σ
-    (tanh μ(s) − tanh μ₀(s))², in squashed units, toward the warm-start actor μ₀ (``--init-from``), kept
-    frozen with its own normalizer. It keeps a distilled actor near what it knows while a young critic's
+    """Weight λ of a behaviour-cloning anchor in the actor's loss (not in the paper; 0 = off): λ · (Σ
+    (tanh μ(s) − tanh μ₀(s))² + Σ (log σ(s) − log σ₀(s))²), toward the warm-start actor (μ₀, σ₀)
+    (``--init-from``), kept frozen with its own normalizer. It keeps a distilled actor near what it knows while a young critic's
     action gradients are still unreliable (without it the fine-tune collapses; docs/training.md §7)."""
     action_bound: str = "joint_limits"
     """Per-dimension bound b of the squashed action ``a = b * tanh(u)`` in the env's units: ``joint_limits``

@@ -352,8 +352,9 @@ def _train_over_zenoh(loop: _Loop, stop: threading.Event, session: Any, endpoint
                 server.new_worker.clear()
                 publish()
             got = 0
-            # drain what arrived; wait a little only when nothing is owed
-            while True:
+            # drain what arrived (a bounded number: workers faster than the learner keep a backlog queued,
+            # and a stop must still be seen); wait a little only when nothing is owed
+            while got < _MAX_DRAIN and not stop.is_set():
                 chunk = server.get(0.0 if (got or loop.owed >= 1.0) else 0.2)
                 if chunk is None:
                     break
@@ -379,6 +380,10 @@ def _train_over_zenoh(loop: _Loop, stop: threading.Event, session: Any, endpoint
         for p in procs:
             stop_role(p)
         server.close()
+
+
+_MAX_DRAIN = 64
+"""Chunks ingested between two bursts of updates at most."""
 
 
 def _spawn_worker(cfg: TrainCfg, i: int, endpoint: str, spawn_role: Any) -> subprocess.Popen[Any]:

@@ -286,14 +286,17 @@ class Learner:
         return out
 
     def _anchor_deviation(self, obs_n: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
-        """Mean over the batch of Σ (tanh μ(s) − tanh μ₀(s))², μ₀ the frozen anchor on its own normalizer."""
+        """Mean over the batch of Σ (tanh μ(s) − tanh μ₀(s))² + Σ (log σ(s) − log σ₀(s))², (μ₀, σ₀) the frozen
+        anchor on its own normalizer: the mean and the exploration noise both stay near the warm start."""
         assert self.anchor is not None
         anchor, anchor_norm = self.anchor
         with torch.no_grad(), self._autocast():
-            y0 = torch.tanh(anchor(anchor_norm(obs))[0].float())
+            mean0, log_std0 = anchor(anchor_norm(obs))
         with self._autocast():
-            mean, _ = self.actor(obs_n)
-        return (torch.tanh(mean.float()) - y0).square().sum(-1).mean()
+            mean, log_std = self.actor(obs_n)
+        dev = (torch.tanh(mean.float()) - torch.tanh(mean0.float())).square().sum(-1)
+        dev = dev + (log_std.float() - log_std0.float()).square().sum(-1)
+        return dev.mean()
 
     @torch.no_grad()
     def _update_targets(self) -> None:
