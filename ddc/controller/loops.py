@@ -42,7 +42,7 @@ from ddc.schemas.build import LOCKSTEP_EPOCH_WORD, LOCKSTEP_TICK_WORD, lockstep_
 from ddc.schemas.messages import ControlStatus, Episode, LowCmd, LowCmdBatch, LowState, LowStateBatch, Operator
 
 __all__ = ["Answer", "EpisodeRejects", "LockstepLoop", "RealtimeLoop", "control_status", "episode_reference",
-           "lockstep_loop", "make_core", "realtime_loop"]
+           "lockstep_loop", "make_core", "realtime_loop", "tracked_reference"]
 
 log = logging.getLogger("ddc.control")
 
@@ -75,7 +75,29 @@ def realtime_loop(cfg: ControlCfg) -> RealtimeLoop:
 
 def lockstep_loop(cfg: ControlCfg) -> LockstepLoop:
     """The lockstep core a config describes (its K is taken from the first state batch)."""
-    return LockstepLoop(lambda k: make_core(cfg, k), lambda clip: resolve_reference(clip, cfg.motions or None))
+    return LockstepLoop(lambda k: make_core(cfg, k), lambda clip: tracked_reference(clip, cfg.motions or None))
+
+
+def tracked_reference(clip_id: str, motions_dir: str | None = None) -> Reference:
+    """`resolve_reference` — the same `Reference`, bit for bit — without deriving the whole clip.
+
+    A controller tracks a clip's joint positions, their velocities, the root pose and the support flags;
+    `motions.clip.Clip.reference` takes the velocities from the clip's `Clip.derived`, which also runs
+    forward kinematics over every frame for the keypoints, bodies and CoM (≈ 0.3 s per 249-frame clip:
+    in noisy scoring ≈ 15 % of a controller's CPU). Here the velocities are the same central
+    differences (`np.gradient` at the clip's rate, as `motions.clip.derive` takes them) and nothing else
+    is derived; a clip already derived gives its own reference (tests/controller/test_reference_cache.py
+    checks that the two agree)."""
+    if clip_id in OPEN_ENDED_CLIPS:
+        return resolve_reference(clip_id, motions_dir)
+    from ddc.motions.dataset import open_motion_set
+
+    clip = open_motion_set(motions_dir).clip(clip_id)
+    if "derived" in vars(clip) or clip.num_frames < 2:  # derived already (or too short to difference)
+        return clip.reference()
+    return Reference(joint_pos=clip.joint_pos.copy(), joint_vel=np.gradient(clip.joint_pos, 1.0 / clip.fps, axis=0),
+                     root_quat=clip.root_quat.copy(), root_pos=clip.root_pos.copy(),
+                     support=clip.support.astype(np.float64), clip_id=clip.clip_id, ss_window=clip.ss_window)
 
 
 @dataclass

@@ -13,7 +13,8 @@ seconds one status line (`guard.status_line`): mode, fault or refused start, sta
 Lockstep (batched topics of a lockstep worker): each `LowStateBatch` is answered with one
 `LowCmdBatch` stamped with the states' (tick, epoch). A state whose epoch is newer than the last
 `Episode` the controller saw for that env waits until the episode arrives: the reference always
-matches the sim's reset.
+matches the sim's reset. The status (of env 0) goes out when its mode, fault, episode or drop counts
+change, else at most every `LOCKSTEP_STATUS_PERIOD` of wall time, and once more when the pair stops.
 """
 
 from __future__ import annotations
@@ -37,6 +38,10 @@ from ddc.runtime.topics import Node
 from ddc.schemas.messages import Episode, LowStateBatch, Operator
 
 log = logging.getLogger("ddc.control")
+
+LOCKSTEP_STATUS_PERIOD = 0.1
+"""Lockstep: wall seconds between two control statuses whose mode, fault, episode and drop counts are the
+same (any change is published at once, and so is the newest one when the pair stops answering)."""
 
 
 @dataclass
@@ -194,17 +199,36 @@ def _run_lockstep(cfg: ControlCfg, node: Node, stop: threading.Event) -> Control
     t0 = time.perf_counter()
 
     rejected = [0]
+    shown: list[Any] = [None, -np.inf, False, 0.0]  # the last status's key, wall time; one withheld (its time)
+
+    def status(now: float, *, force: bool = False) -> None:
+        """The status, at once where its mode, fault, episode or drop counts changed, else at most every
+        `LOCKSTEP_STATUS_PERIOD` (a lockstep pair answers thousands of batches a second; a viewer needs ~10
+        a second): building and sending one per batch cost ≈ 6 % of a noisy balance controller."""
+        core = loop.core
+        assert core is not None
+        core.drops.undecodable = sum(node.drop_counts.values())
+        sm = core.slots[0].safety
+        key = (sm.mode, sm.fault, sm.refusal, core.slots[0].episode_id, core.drops.total(), core.drops.undecodable,
+               loop.rejects.count)
+        t = time.perf_counter()
+        if force or key != shown[0] or t - shown[1] >= LOCKSTEP_STATUS_PERIOD:
+            node.publish("control_status", control_status(core, stats.states_received, now, rejects=loop.rejects))
+            shown[:] = [key, t, False, now]
+        else:
+            shown[2:] = [True, now]
 
     def publish(answer: Answer | None) -> None:
         if loop.core is not None and loop.rejects.count != rejected[0]:  # a refused episode: say so at once
             rejected[0] = loop.rejects.count
-            node.publish("control_status", control_status(loop.core, stats.states_received, loop.sim_time,
-                                                          rejects=loop.rejects))
-        if answer is None or loop.core is None:
+            status(loop.sim_time, force=True)
+        if loop.core is None:
             return
-        loop.core.drops.undecodable = sum(node.drop_counts.values())
-        node.publish("control_status", control_status(loop.core, stats.states_received, answer.now,
-                                                      rejects=loop.rejects))
+        if answer is None:
+            if shown[2]:  # the pair waits or is done: the newest status, not one from up to a period ago
+                status(shown[3], force=True)
+            return
+        status(answer.now)
         if answer.cmds is not None:
             node.publish("lowcmd_batch", answer.cmds)
 

@@ -56,3 +56,40 @@ def test_the_lockstep_loop_resolves_each_clip_once() -> None:
     assert a is b and resolved == ["c1"]
     loop.reference("c2")
     assert resolved == ["c1", "c2"]
+
+
+def _clip(frames: int = 40) -> object:
+    from ddc.motions.clip import Clip
+
+    t = np.linspace(0.0, 1.0, frames)[:, None]
+    rng = np.random.default_rng(3)
+    joint_pos = Reference.hold(frames=frames).joint_pos + 0.2 * np.sin(6.0 * t + rng.uniform(0, 3, 29))
+    root_quat = np.tile([1.0, 0.0, 0.0, 0.0], (frames, 1))
+    root_pos = np.tile([0.0, 0.0, 0.78], (frames, 1)) + 0.01 * t
+    support = np.ones((frames, 2), dtype=np.uint8)
+    support[10:30, 1] = 0
+    return Clip(root_pos=root_pos, root_quat=root_quat, joint_pos=joint_pos, support=support, ss_window=(10, 30),
+                meta={"clip_id": "c0", "side": "left"})
+
+
+def test_the_lockstep_reference_equals_the_clips_own_without_deriving_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    from ddc.controller import loops
+    from ddc.motions import dataset
+
+    clip = _clip()
+
+    class Set:
+        def clip(self, clip_id: str) -> object:
+            assert clip_id == "c0"
+            return clip
+
+    monkeypatch.setattr(dataset, "open_motion_set", lambda motions_dir=None: Set())
+    fast = loops.tracked_reference("c0")
+    assert "derived" not in vars(clip)  # the forward kinematics of every frame never ran
+    own = _clip().reference()  # type: ignore[attr-defined]
+    for name in ("joint_pos", "joint_vel", "root_quat", "root_pos", "support"):
+        a, b = getattr(fast, name), getattr(own, name)
+        assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), name
+    assert (fast.clip_id, fast.ss_window) == (own.clip_id, own.ss_window)
+    assert np.abs(fast.joint_vel).max() > 0.1  # a moving clip: the velocities are not trivially zero
+    assert loops.tracked_reference("hold").clip_id == "hold"
