@@ -68,6 +68,7 @@ import json
 import math
 import weakref
 from collections import OrderedDict
+from collections.abc import Generator
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -76,7 +77,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ddc.controller.dyncom import DOUBLE_SUPPORT_BAND
-from ddc.controller.estimator import EstimatorCfg, ProprioEstimator, cross3, norm3
+from ddc.controller.estimator import EstimatorCfg, ProprioEstimator, attitude_batch, cross3, norm3
 from ddc.controller.policies import StepInput
 from ddc.controller.safety import MotorTargets
 from ddc.motions.reference import FPS, Reference
@@ -656,11 +657,22 @@ class BalanceController:
         return f"builtin:balance:{hashlib.sha256(blob.encode()).hexdigest()[:16]}"
 
     def act(self, steps: list[StepInput]) -> tuple[list[MotorTargets], Array]:
+        """`compute` for each env, bit for bit, with the estimators' attitude step (the tilt EKF) for all the
+        envs at once (`estimator.attitude_batch`): every env's control law runs to that step, the batch
+        runs, then every env's law goes on."""
         out: list[MotorTargets] = []
         actions = np.zeros((len(steps), g1.NUM_DOF))
         self.last = []
-        for k, step in enumerate(steps):
-            targets, diag = self.compute(step)
+        laws = [self._law(step) for step in steps]
+        asks = [next(law) for law in laws]
+        batch = [k for k, ask in enumerate(asks) if ask is not None]
+        answers: list[tuple[Array, Array] | None] = [None] * len(steps)
+        if batch:
+            got = attitude_batch(*zip(*(asks[k] for k in batch)))  # type: ignore[misc]
+            for k, a in zip(batch, got):
+                answers[k] = a
+        for k, (law, answer) in enumerate(zip(laws, answers)):
+            targets, diag = _finish(law, answer)
             out.append(targets)
             self.last.append(diag)
             actions[k] = (targets.q - g1.DEFAULT_POSE) / g1.ACTION_SCALE
@@ -689,6 +701,16 @@ class BalanceController:
 
     def compute(self, step: StepInput) -> tuple[MotorTargets, BalanceDiagnostics]:
         """Motor targets for one env at one tick, and what the controller computed on the way."""
+        law = self._law(step)
+        ask = next(law)
+        return _finish(law, None if ask is None else ask[0].attitude(*ask[1:]))
+
+    def _law(self, step: StepInput) -> Generator[_AttitudeAsk | None, tuple[Array, Array] | None,
+                                                 tuple[MotorTargets, BalanceDiagnostics]]:
+        """The control law of `compute` as a generator: it yields what the estimator's attitude step needs
+        (None without an estimator), is sent that step's (attitude, angular velocity), and returns the
+        targets and diagnostics — so that `act` can run the attitude step of all envs at once. The law
+        keeps nothing of the shared pinocchio data across the yield: it recomputes the kinematics after."""
         cfg = self.cfg
         model, data = self._model, self._data
         ref = step.reference
@@ -715,10 +737,15 @@ class BalanceController:
         # 2. state estimate (`estimator`): joint velocities, gravity direction, gyro bias; with exact
         # sensors it passes them through
         R = R_imu
+        answer = None
         if est is not None:
             dq = est.joint_velocity(q, dq)
             normals = np.array([oMf[fid].rotation[:, 2] for fid in self._soles])
-            R, gyro = est.attitude(R_imu, gyro, stance, normals)
+            answer = yield est, R_imu, gyro, stance, normals
+        else:
+            yield None
+        if answer is not None:
+            R, gyro = answer
         trust = est.velocity.trust if est is not None else 1.0
 
         # 3. kinematics in the gravity-aligned frame at the base origin
@@ -919,6 +946,20 @@ class BalanceController:
             lam[i, 3] = fz * d_w[1]
             lam[i, 4] = -fz * d_w[0]
         return lam
+
+
+_AttitudeAsk = tuple[ProprioEstimator, Array, Array, tuple[bool, bool], Array]
+"""What a control law asks of its estimator's attitude step: the estimator and the step's arguments."""
+
+
+def _finish(law: Generator[_AttitudeAsk | None, tuple[Array, Array] | None, tuple[MotorTargets, BalanceDiagnostics]],
+            answer: tuple[Array, Array] | None) -> tuple[MotorTargets, BalanceDiagnostics]:
+    """Send a control law its attitude step's answer and run it to its end: its result."""
+    try:
+        law.send(answer)
+    except StopIteration as done:
+        return done.value  # type: ignore[no-any-return]
+    raise RuntimeError("a balance control law yielded twice")
 
 
 def _free_joints(stance: tuple[bool, bool]) -> npt.NDArray[np.bool_]:

@@ -45,6 +45,7 @@ memory — never of simulator truth.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -337,84 +338,157 @@ class TiltFilter:
         self._prev = (R_imu, gyro)
 
     def update(self, gyro: Array, R_imu: Array, up_soles: Array | None) -> Array:
-        """One tick: propagate with ``gyro``, correct with the IMU's and the soles' up axes; the new ``u``.
+        """One tick: propagate with ``gyro``, correct with the IMU's and the soles' up axes; the new ``u``
+        (`tilt_update_batch` of this filter alone).
 
         Args:
             gyro: (3,) measured base angular velocity (base frame, rad/s).
             R_imu: (3, 3) the IMU attitude, base → world (its last row: the world's up in base coordinates).
             up_soles: (3,) the flat support soles' mean normal in base coordinates, or None.
         """
-        cfg = self.cfg
-        self._measure_imu_noise(R_imu, gyro)
-        up_imu = R_imu[2]
-        if self.x is None or self.imu_tilt_std == 0.0:
+        return tilt_update_batch([self], [gyro], [R_imu], [up_soles])[0]
+
+
+def tilt_update_batch(filters: Sequence[TiltFilter], gyro: Sequence[Array], R_imu: Sequence[Array],
+                      up_soles: Sequence[Array | None]) -> list[Array]:
+    """`TiltFilter.update` of several filters at once (the K envs of a controller, one tick): each filter's
+    new ``u``, bit for bit what its own update gives — the EKF's arithmetic on (K, 9) states and (K, 9, 9)
+    covariances, stacked ``np.matmul`` calling the same BLAS kernel per env as the 2-d products do, the
+    branches per env as masks — in one pass of numpy calls instead of one per env.
+
+    Args:
+        filters: the filters (each updated in place; filters of different configs are run group by group).
+        gyro: per filter, (3,) measured base angular velocity (base frame, rad/s).
+        R_imu: per filter, (3, 3) the IMU attitude, base → world.
+        up_soles: per filter, (3,) the flat support soles' mean normal in base coordinates, or None.
+    """
+    out: list[Array] = [_I3[2]] * len(filters)
+    groups: dict[int, list[int]] = {}
+    for i, f in enumerate(filters):
+        f._measure_imu_noise(R_imu[i], gyro[i])
+        if f.x is None or f.imu_tilt_std == 0.0:
             # an exact IMU (or none measured yet): its attitude is the estimate, the gyro is unbiased
-            self.x = np.concatenate([up_imu, np.zeros(6)])
-            self.P[3:9, :] = 0.0
-            self.P[:, 3:9] = 0.0
-            return np.asarray(up_imu.copy())
-        dt = cfg.dt
-        u, b, e = self.x[:3], self.x[3:6], self.x[6:9]
-        w = gyro - b
-        F = self._F
-        F[:3, :3] = _I3 - dt * _skew(w)
-        F[:3, 3:6] = -dt * _skew(u)
-        u = u + dt * cross3(u, w)
-        b = self._ab * b
-        e = self._ae * e
-        P = F @ self.P @ F.T
-        level = self.level
-        q = self._qdiag
-        q[:3] = self._q_rate
-        q[3:6] = self._q_bias * level**2
-        q[6:9] = self.imu_tilt_std**2 * (1.0 - self._ae**2)
-        P[self._diag] += q
-        # the measured level bounds the bias's and the IMU error's variances (their stationary values), and
-        # a mean beyond what its variance allows shrinks with it
-        bound = self._bound
-        bound[:3] = cfg.gyro_bias_std * level
-        bound[3:] = self.imu_tilt_std
-        scale = np.minimum(1.0, bound / np.sqrt(np.maximum(P.diagonal()[3:9], 1e-30)))
-        if scale.min() < 1.0:
-            D = self._D
-            D[3:] = scale
-            P = P * D[:, None] * D[None, :]
-            b = b * scale[:3]
-            e = e * scale[3:]
-        x = np.concatenate([u, b, e])
-        H = self._H_imu
-        H[:, 6:9] = _skew(u)
-        x, P = _correct(x, P, H, up_imu - (u + cross3(u, e)), cfg.imu_std**2, gate=None)
-        if up_soles is not None and float(up_soles @ x[:3]) >= self._cos_trust * norm3(x[:3]):
-            x, P = _correct(x, P, self._H_sole, up_soles - x[:3], cfg.sole_tilt_std**2, gate=cfg.sole_gate)
-        x[:3] /= norm3(x[:3])
-        self.x = x
-        self.P = 0.5 * (P + P.T)
-        return np.asarray(x[:3])
+            up_imu = R_imu[i][2]
+            f.x = np.concatenate([up_imu, np.zeros(6)])
+            f.P[3:9, :] = 0.0
+            f.P[:, 3:9] = 0.0
+            out[i] = np.asarray(up_imu.copy())
+        else:
+            groups.setdefault(id(f.cfg), []).append(i)
+    for idx in groups.values():
+        _tilt_ekf([filters[i] for i in idx], np.array([gyro[i] for i in idx]),
+                  np.array([R_imu[i][2] for i in idx]), [up_soles[i] for i in idx])
+        for i in idx:
+            out[i] = np.asarray(filters[i].x[:3])  # type: ignore[index]
+    return out
 
 
-def _correct(x: Array, P: Array, H: Array, z: Array, var: float, gate: float | None) -> tuple[Array, Array]:
-    """Kalman correction with innovation ``z`` (3,) of a measurement with isotropic noise ``var``, skipped
-    where the normalized squared innovation exceeds ``gate``."""
+def _tilt_ekf(filters: list[TiltFilter], gyro: Array, up_imu: Array, up_soles: list[Array | None]) -> None:
+    """The EKF step of `tilt_update_batch` for m filters of one config that have a state (module doc)."""
+    f0 = filters[0]
+    cfg, dt, m = f0.cfg, f0.cfg.dt, len(filters)
+    x = np.array([f.x for f in filters])
+    u, b, e = x[:, :3], x[:, 3:6], x[:, 6:9]
+    w = gyro - b
+    F = np.repeat(f0._F[None], m, axis=0)  # the constant blocks; the others written here
+    F[:, :3, :3] = _I3 - dt * _skew_rows(w)
+    F[:, :3, 3:6] = -dt * _skew_rows(u)
+    u = u + dt * _cross_rows(u, w)
+    b = f0._ab * b
+    e = f0._ae * e
+    P = F @ np.array([f.P for f in filters]) @ F.transpose(0, 2, 1)
+    q_rate, q_bias, q_imu = f0._q_rate, f0._q_bias, 1.0 - f0._ae**2
+    qs, bounds = [], []
+    for f in filters:  # plain floats per filter, as its own update computes them
+        level, std = f.level, f.imu_tilt_std
+        qb, qe, bb = q_bias * level**2, std**2 * q_imu, cfg.gyro_bias_std * level
+        qs.append((q_rate, q_rate, q_rate, qb, qb, qb, qe, qe, qe))
+        bounds.append((bb, bb, bb, std, std, std))
+    diag = np.arange(9)
+    P[:, diag, diag] += np.array(qs)
+    # the measured level bounds the bias's and the IMU error's variances (their stationary values), and
+    # a mean beyond what its variance allows shrinks with it
+    scale = np.minimum(1.0, np.array(bounds) / np.sqrt(np.maximum(P[:, diag[3:], diag[3:]], 1e-30)))
+    shrink = scale.min(axis=1) < 1.0
+    if shrink.any():
+        D = np.ones((m, 9))
+        D[:, 3:] = scale
+        P = np.where(shrink[:, None, None], P * D[:, :, None] * D[:, None, :], P)
+        b = np.where(shrink[:, None], b * scale[:, :3], b)
+        e = np.where(shrink[:, None], e * scale[:, 3:], e)
+    x = np.concatenate([u, b, e], axis=1)
+    H = np.repeat(f0._H_imu[None], m, axis=0)
+    H[:, :, 6:9] = _skew_rows(u)
+    x, P = _correct_rows(x, P, H, up_imu - (u + _cross_rows(u, e)), cfg.imu_std**2, gate=None)
+    sole = [j for j, up in enumerate(up_soles)
+            if up is not None and float(up @ x[j, :3]) >= f0._cos_trust * norm3(x[j, :3])]
+    if sole:
+        ups = np.array([up_soles[j] for j in sole])
+        xs, Ps = _correct_rows(x[sole], P[sole], np.repeat(f0._H_sole[None], len(sole), axis=0), ups - x[sole, :3],
+                               cfg.sole_tilt_std**2, gate=cfg.sole_gate)
+        x[sole] = xs
+        P[sole] = Ps
+    u = np.ascontiguousarray(x[:, :3])
+    x[:, :3] /= np.sqrt((u[:, None, :] @ u[:, :, None])[:, 0, 0])[:, None]  # norm3 per row, the same dot
+    P = 0.5 * (P + P.transpose(0, 2, 1))
+    for j, f in enumerate(filters):
+        f.x = x[j]
+        f.P = P[j]
+
+
+def _skew_rows(a: Array) -> Array:
+    """`_skew` of each row of an (m, 3) array: (m, 3, 3)."""
+    S = np.zeros((len(a), 3, 3))
+    S[:, 0, 1] = -a[:, 2]
+    S[:, 0, 2] = a[:, 1]
+    S[:, 1, 0] = a[:, 2]
+    S[:, 1, 2] = -a[:, 0]
+    S[:, 2, 0] = -a[:, 1]
+    S[:, 2, 1] = a[:, 0]
+    return S
+
+
+def _cross_rows(a: Array, b: Array) -> Array:
+    """`cross3` of each row pair of (m, 3) arrays (the same products and differences)."""
+    out = np.empty_like(b)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
+def _correct_rows(x: Array, P: Array, H: Array, z: Array, var: float, gate: float | None) -> tuple[Array, Array]:
+    """Kalman correction of m states (m, n) and covariances (m, n, n) with innovations ``z`` (m, 3) of
+    measurements with isotropic noise ``var``; a state whose normalized squared innovation exceeds ``gate``
+    is left as it was."""
     HP = H @ P
-    S = HP @ H.T
-    S[0, 0] += var
-    S[1, 1] += var
-    S[2, 2] += var
-    S_inv = _inv3(S)
-    if gate is not None and float(z @ S_inv @ z) > gate:
-        return x, P
-    K = HP.T @ S_inv
-    return x + K @ z, P - K @ HP
+    S = HP @ H.transpose(0, 2, 1)
+    S[:, 0, 0] += var
+    S[:, 1, 1] += var
+    S[:, 2, 2] += var
+    S_inv = _inv3_rows(S)
+    K = HP.transpose(0, 2, 1) @ S_inv
+    x_new = x + (K @ z[:, :, None])[:, :, 0]
+    P_new = P - K @ HP
+    if gate is not None:
+        out = (z[:, None, :] @ S_inv @ z[:, :, None])[:, 0, 0] > gate
+        if out.any():
+            x_new = np.where(out[:, None], x, x_new)
+            P_new = np.where(out[:, None, None], P, P_new)
+    return x_new, P_new
 
 
-def _inv3(S: Array) -> Array:
-    """Inverse of a 3 × 3 matrix by its adjugate (``np.linalg`` costs ~20 µs of overhead per call)."""
-    (a, b, c), (d, e, f), (g, h, i) = S.tolist()
+def _inv3_rows(S: Array) -> Array:
+    """Inverses of (m, 3, 3) matrices by their adjugates (``np.linalg.inv`` costs ~20 µs of overhead per call;
+    these are the same few products for all m at once)."""
+    a, b, c = S[:, 0, 0], S[:, 0, 1], S[:, 0, 2]
+    d, e, f = S[:, 1, 0], S[:, 1, 1], S[:, 1, 2]
+    g, h, i = S[:, 2, 0], S[:, 2, 1], S[:, 2, 2]
     A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
     det = a * A + b * B + c * C
-    return np.array(((A, c * h - b * i, b * f - c * e), (B, a * i - c * g, c * d - a * f),
-                     (C, b * g - a * h, a * e - b * d))) / det
+    adj = np.stack([A, c * h - b * i, b * f - c * e, B, a * i - c * g, c * d - a * f,
+                    C, b * g - a * h, a * e - b * d], axis=1).reshape(len(S), 3, 3)
+    return np.asarray(adj / det[:, None, None])
 
 
 class CapturePointFilter:
@@ -505,7 +579,8 @@ class ProprioEstimator:
 
     def attitude(self, R_imu: Array, gyro: Array, stance: tuple[bool, bool],
                  sole_normals: Array) -> tuple[Array, Array]:
-        """Step 2: (attitude base → world, bias-corrected angular velocity).
+        """Step 2: (attitude base → world, bias-corrected angular velocity) (`attitude_batch` of this
+        estimator alone).
 
         Args:
             R_imu: (3, 3) IMU attitude, base → world.
@@ -513,20 +588,19 @@ class ProprioEstimator:
             stance: the controller's support feet (left, right).
             sole_normals: (2, 3) the soles' normals in base coordinates (encoder kinematics).
         """
+        return attitude_batch([self], [R_imu], [gyro], [stance], [sole_normals])[0]
+
+    def _sole_up(self, stance: tuple[bool, bool], sole_normals: Array) -> Array | None:
+        """The flat soles of this tick (`flat`, `flat_share`) and their mean normal (None: no flat sole)."""
         share = np.asarray(stance, dtype=np.float64) * self.sole_load
         share = share / max(float(share.sum()), 1e-9)
         self.flat = (share >= self.cfg.loaded_share) & self.sole_inside
-        up_soles = None
         if self.flat.any():
             self.flat_share = np.where(self.flat, share, 0.0) / float(share[self.flat].sum())
             up = self.flat_share @ sole_normals
-            up_soles = up / norm3(up)
-        else:
-            self.flat_share = np.zeros(2)
-        u = self.tilt.update(gyro, R_imu, up_soles)
-        if self.tilt.imu_tilt_std == 0.0:
-            return R_imu, gyro  # an exact IMU passes through
-        return R_imu @ align_rotation(R_imu[2], u).T, gyro - self.tilt.bias  # turned so the up row is u
+            return np.asarray(up / norm3(up))
+        self.flat_share = np.zeros(2)
+        return None
 
     def capture_point(self, xi_meas: Array, omega: float, weights: Array, soles_xy: Array,
                       double: bool) -> Array:
@@ -543,3 +617,18 @@ class ProprioEstimator:
         self.capture.command(cmp)
         self.sole_load = np.maximum(sole_load, 0.0)
         self.sole_inside = sole_inside.copy()
+
+
+def attitude_batch(estimators: Sequence[ProprioEstimator], R_imu: Sequence[Array], gyro: Sequence[Array],
+                   stance: Sequence[tuple[bool, bool]], sole_normals: Sequence[Array]) -> list[tuple[Array, Array]]:
+    """`ProprioEstimator.attitude` of several estimators (the K envs of a controller) at once, bit for bit:
+    the soles per env, the tilt filters' EKF in one `tilt_update_batch`."""
+    ups = [est._sole_up(stance[i], sole_normals[i]) for i, est in enumerate(estimators)]
+    us = tilt_update_batch([est.tilt for est in estimators], gyro, R_imu, ups)
+    out = []
+    for i, est in enumerate(estimators):
+        if est.tilt.imu_tilt_std == 0.0:
+            out.append((R_imu[i], gyro[i]))  # an exact IMU passes through
+        else:  # turned so the up row is u
+            out.append((R_imu[i] @ align_rotation(R_imu[i][2], us[i]).T, gyro[i] - est.tilt.bias))
+    return out
