@@ -68,9 +68,9 @@ import json
 import math
 import weakref
 from collections import OrderedDict
-from collections.abc import Generator
+from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -657,21 +657,19 @@ class BalanceController:
         return f"builtin:balance:{hashlib.sha256(blob.encode()).hexdigest()[:16]}"
 
     def act(self, steps: list[StepInput]) -> tuple[list[MotorTargets], Array]:
-        """`compute` for each env, bit for bit, with the estimators' attitude step (the tilt EKF) for all the
-        envs at once (`estimator.attitude_batch`): every env's control law runs to that step, the batch
-        runs, then every env's law goes on."""
+        """`compute` for each env, bit for bit, with the two steps that are the same small linear algebra in
+        every env run for all the envs at once: the estimators' attitude (the tilt EKF,
+        `estimator.attitude_batch`) and the whole-body torques (`_whole_body_batch`). Every env's control law
+        runs to the first, the batch runs, every law goes on to the second, and so on (`_law`)."""
         out: list[MotorTargets] = []
         actions = np.zeros((len(steps), g1.NUM_DOF))
         self.last = []
         laws = [self._law(step) for step in steps]
         asks = [next(law) for law in laws]
-        batch = [k for k, ask in enumerate(asks) if ask is not None]
-        answers: list[tuple[Array, Array] | None] = [None] * len(steps)
-        if batch:
-            got = attitude_batch(*zip(*(asks[k] for k in batch)))  # type: ignore[misc]
-            for k, a in zip(batch, got):
-                answers[k] = a
-        for k, (law, answer) in enumerate(zip(laws, answers)):
+        attitudes = _batched(asks, lambda a: attitude_batch(*zip(*a)))
+        asks = [law.send(answer) for law, answer in zip(laws, attitudes)]
+        torques = _batched(asks, self._whole_body_batch)
+        for k, (law, answer) in enumerate(zip(laws, torques)):
             targets, diag = _finish(law, answer)
             out.append(targets)
             self.last.append(diag)
@@ -703,14 +701,16 @@ class BalanceController:
         """Motor targets for one env at one tick, and what the controller computed on the way."""
         law = self._law(step)
         ask = next(law)
-        return _finish(law, None if ask is None else ask[0].attitude(*ask[1:]))
+        ask = law.send(None if ask is None else ask[0].attitude(*ask[1:]))
+        return _finish(law, None if ask is None else self._whole_body_torques(*ask))
 
-    def _law(self, step: StepInput) -> Generator[_AttitudeAsk | None, tuple[Array, Array] | None,
-                                                 tuple[MotorTargets, BalanceDiagnostics]]:
-        """The control law of `compute` as a generator: it yields what the estimator's attitude step needs
-        (None without an estimator), is sent that step's (attitude, angular velocity), and returns the
-        targets and diagnostics — so that `act` can run the attitude step of all envs at once. The law
-        keeps nothing of the shared pinocchio data across the yield: it recomputes the kinematics after."""
+    def _law(self, step: StepInput) -> Generator[Any, Any, tuple[MotorTargets, BalanceDiagnostics]]:
+        """The control law of `compute` as a generator, so that `act` can run two of its steps for all envs
+        at once: it yields what the estimator's attitude step needs (an `_AttitudeAsk`; None without an
+        estimator) and is sent that step's (attitude, angular velocity); it yields the arguments of
+        `_whole_body_torques` (a `_TorquesAsk`; None without `BalanceCfg.whole_body_dynamics`) and is sent
+        the torques; it returns the targets and diagnostics. Nothing it reads of the shared pinocchio data
+        is computed before a yield and read after it."""
         cfg = self.cfg
         model, data = self._model, self._data
         ref = step.reference
@@ -821,8 +821,9 @@ class BalanceController:
         if est is not None:
             est.command(cmp_force, lam[:, 2], self._cop_inside(lam, yaw) >= cfg.estimator.sole_edge)
         if cfg.whole_body_dynamics:
-            tau = self._whole_body_torques(qp, vel, acc[_NB:], J, stance, lam)
+            tau = yield qp, vel, acc[_NB:], J, stance, lam
         else:
+            yield None
             tau = tau_full[_NB:] - (J[0][:, _NB:].T @ lam[0] + J[1][:, _NB:].T @ lam[1])
         tau = np.clip(tau, -self._limit, self._limit)
 
@@ -864,22 +865,51 @@ class BalanceController:
         weighted least-norm deviation from ``acc_des`` (`BalanceCfg.accel_weights`): cheap stance ankles
         make the whole body pivot about them (ankle strategy); a CMP the feet cannot provide is found
         in the next cheapest joints — the stance hip and the waist (hip strategy). Then
-        ``τ = (M a + h)_j − Σ J_{i,j}ᵀ λᵢ``.
+        ``τ = (M a + h)_j − Σ J_{i,j}ᵀ λᵢ`` (`_whole_body_batch` of this one env).
         """
+        return self._whole_body_batch([(qp, vel, acc_des, J, stance, lam)])[0]
+
+    def _whole_body_batch(self, asks: Sequence[_TorquesAsk]) -> list[Array]:
+        """`_whole_body_torques` of several envs at once, bit for bit: pinocchio's mass matrix and bias
+        forces per env, then the least-norm solve of all envs with as many support soles in stacked
+        products (``np.matmul`` runs the same BLAS kernel per env as the 2-d products) and one batched
+        LAPACK solve."""
         model, data = self._model, self._data
-        M = pin.crba(model, data, qp) + 0.0  # the upper triangle (pinocchio fills only that), + 0.0 as in
-        M[self._lower] = M.T[self._lower]   # triu(M) + triu(M, 1).T, bit for bit
-        h = pin.rnea(model, data, qp, vel, np.zeros(model.nv))
-        rows = [i for i in range(2) if stance[i]]
-        wrench_b = sum(J[i][:, :_NB].T @ lam[i] for i in rows)
-        E = np.concatenate([M[:_NB], *(J[i] for i in rows)])
-        d = np.zeros(len(E))
-        d[:_NB] = wrench_b - h[:_NB]
-        x0 = np.zeros(model.nv)
-        x0[_NB:] = acc_des
-        EH = E * self._hinv[stance]
-        x = x0 + EH.T @ _solve(EH @ E.T, d - E @ x0)
-        return np.asarray((M[_NB:] @ x + h[_NB:]) - sum(J[i][:, _NB:].T @ lam[i] for i in rows))
+        zero = np.zeros(model.nv)
+        Ms, hs = [], []
+        groups: dict[int, list[int]] = {}
+        for k, (qp, vel, _acc, _J, stance, _lam) in enumerate(asks):
+            M = pin.crba(model, data, qp) + 0.0  # the upper triangle (pinocchio fills only that), + 0.0 as in
+            M[self._lower] = M.T[self._lower]   # triu(M) + triu(M, 1).T, bit for bit
+            Ms.append(M)
+            hs.append(pin.rnea(model, data, qp, vel, zero))
+            groups.setdefault(int(stance[0]) + int(stance[1]), []).append(k)
+        out: list[Array] = [zero] * len(asks)
+        for n_rows, idx in groups.items():
+            m = len(idx)
+            rows = [[i for i in range(2) if asks[k][4][i]] for k in idx]
+            M = np.array([Ms[k] for k in idx])
+            h = np.array([hs[k] for k in idx])
+            Js = [np.array([asks[k][3][r[j]] for k, r in zip(idx, rows)]) for j in range(n_rows)]  # (m, 6, nv)
+            lams = [np.array([asks[k][5][r[j]] for k, r in zip(idx, rows)])[:, :, None] for j in range(n_rows)]
+            wrench_b: Array | int = 0  # sum(...) over the support soles, as the 1-env formula adds them
+            for Jj, lj in zip(Js, lams):
+                wrench_b = wrench_b + (np.ascontiguousarray(Jj[:, :, :_NB]).transpose(0, 2, 1) @ lj)[:, :, 0]
+            E = np.concatenate([M[:, :_NB], *Js], axis=1)
+            d = np.zeros((m, E.shape[1]))
+            d[:, :_NB] = wrench_b - h[:, :_NB]
+            x0 = np.zeros((m, model.nv))
+            x0[:, _NB:] = np.array([asks[k][2] for k in idx])
+            EH = E * np.array([self._hinv[asks[k][4]] for k in idx])[:, None, :]
+            sol = _solve_rows(EH @ E.transpose(0, 2, 1), d - (E @ x0[:, :, None])[:, :, 0])
+            x = x0 + (EH.transpose(0, 2, 1) @ sol[:, :, None])[:, :, 0]
+            joint: Array | int = 0
+            for Jj, lj in zip(Js, lams):
+                joint = joint + (np.ascontiguousarray(Jj[:, :, _NB:]).transpose(0, 2, 1) @ lj)[:, :, 0]
+            tau = ((M[:, _NB:] @ x[:, :, None])[:, :, 0] + h[:, _NB:]) - joint
+            for j, k in enumerate(idx):
+                out[k] = tau[j]
+        return out
 
     def _com_shift(self, J: list[Array], J_c: Array, d: Array) -> Array:
         """Leg-joint displacement (12,) that moves the CoM horizontally by ``d`` with both soles fixed
@@ -950,16 +980,28 @@ class BalanceController:
 
 _AttitudeAsk = tuple[ProprioEstimator, Array, Array, tuple[bool, bool], Array]
 """What a control law asks of its estimator's attitude step: the estimator and the step's arguments."""
+_TorquesAsk = tuple[Array, Array, Array, list[Array], tuple[bool, bool], Array]
+"""What a control law asks of the whole-body torques: `BalanceController._whole_body_torques`' arguments."""
 
 
-def _finish(law: Generator[_AttitudeAsk | None, tuple[Array, Array] | None, tuple[MotorTargets, BalanceDiagnostics]],
-            answer: tuple[Array, Array] | None) -> tuple[MotorTargets, BalanceDiagnostics]:
-    """Send a control law its attitude step's answer and run it to its end: its result."""
+def _batched(asks: list[Any], run: Callable[[list[Any]], list[Any]]) -> list[Any]:
+    """``run`` on the asks that are not None, at once; its answers in their places (None elsewhere)."""
+    todo = [k for k, ask in enumerate(asks) if ask is not None]
+    answers: list[Any] = [None] * len(asks)
+    if todo:
+        for k, answer in zip(todo, run([asks[k] for k in todo])):
+            answers[k] = answer
+    return answers
+
+
+def _finish(law: Generator[Any, Any, tuple[MotorTargets, BalanceDiagnostics]],
+            answer: Array | None) -> tuple[MotorTargets, BalanceDiagnostics]:
+    """Send a control law its last step's answer and run it to its end: its result."""
     try:
         law.send(answer)
     except StopIteration as done:
         return done.value  # type: ignore[no-any-return]
-    raise RuntimeError("a balance control law yielded twice")
+    raise RuntimeError("a balance control law yielded more than twice")
 
 
 def _free_joints(stance: tuple[bool, bool]) -> npt.NDArray[np.bool_]:
@@ -969,6 +1011,18 @@ def _free_joints(stance: tuple[bool, bool]) -> npt.NDArray[np.bool_]:
         if on:
             free[list(leg)] = False
     return free
+
+
+def _solve_rows(A: Array, b: Array) -> Array:
+    """`_solve` of m systems (m, n, n) and vectors (m, n) at once (the gufunc loops over them with the same
+    LAPACK call per system); a singular system goes through `_solve` for its error."""
+    if _SOLVE1 is None:
+        return np.asarray(np.linalg.solve(A, b[:, :, None])[:, :, 0])
+    x: Array = _SOLVE1(A, b, signature="dd->d")
+    if not np.isfinite(x).all():
+        for j in range(len(A)):
+            x[j] = _solve(A[j], b[j])
+    return x
 
 
 def _solve(A: Array, b: Array) -> Array:
