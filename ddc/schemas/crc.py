@@ -251,13 +251,19 @@ _BIT_REVERSED = bytes(int(f"{v:08b}"[::-1], 2) for v in range(256))
 
 
 def _reverse32(v: int) -> int:
-    return int(f"{v:032b}"[::-1], 2)
+    """The 32 bits of ``v`` in reverse order (each byte's bits reversed, the bytes in reverse order)."""
+    return int.from_bytes(v.to_bytes(4, "little").translate(_BIT_REVERSED), "big")
+
+
+def _stream(words: NDArray[np.uint8]) -> bytes:
+    """The bytes zlib sees for ``words`` (whole little-endian u32 words, any leading shape): b3 b2 b1 b0 per
+    word, each byte's bits reversed."""
+    return words.view("<u4").astype(">u4").tobytes().translate(_BIT_REVERSED)
 
 
 def _crc_stream(words: NDArray[np.uint8]) -> int:
     """The CRC of ``words`` (a contiguous uint8 array of whole little-endian u32 words, CRC word excluded)."""
-    stream = words.view("<u4").astype(">u4").tobytes().translate(_BIT_REVERSED)  # b3 b2 b1 b0, bits reversed
-    return _reverse32(zlib.crc32(stream) ^ _MASK)
+    return _reverse32(zlib.crc32(_stream(words)) ^ _MASK)
 
 
 def crc32_words_table(image: bytes | bytearray | memoryview | NDArray[np.uint8]) -> int:
@@ -297,7 +303,10 @@ def crc32_words_batch(images: NDArray[np.uint8]) -> NDArray[np.uint32]:
     if data.shape[1] == 4:
         return np.full(data.shape[0], _INIT, np.uint32)
     body = np.ascontiguousarray(data[:, :-4])
-    return np.fromiter((_crc_stream(row) for row in body), np.uint32, count=data.shape[0])
+    n = body.shape[1]
+    stream = memoryview(_stream(body))  # every row's stream at once; each row's CRC over its slice
+    return np.fromiter((_reverse32(zlib.crc32(stream[i : i + n]) ^ _MASK) for i in range(0, len(stream), n)),
+                       np.uint32, count=data.shape[0])
 
 
 @overload

@@ -11,8 +11,9 @@ Figures, all measured here and now (real processes over real Zenoh where the fig
 - the CPU a finished lockstep pair burns while it waits for its next episodes (a real pair, its two
   processes' CPU time over a wait);
 - lockstep control ticks over Zenoh at K = 16 and K = 1, as env-ticks/s ÷ the raw limit;
-- controller compute per tick (hold; a 512×512 ONNX MLP), realtime LowState → LowCmd latency,
-  LowState encode / decode.
+- controller compute per tick (hold; a 512×512 ONNX MLP) and LowState encode / decode, as the CPU time of
+  the thread that computes (the wall time, in the notes, is mostly other processes' slices on a shared
+  machine), realtime LowState → LowCmd latency.
 
 ``--quick`` does the same on a small motion set built in a temporary folder (one clip, one worker, short
 measurements): a smoke test of the whole table, not a measurement to quote.
@@ -197,12 +198,15 @@ def run(cfg: AllBenchCfg, *, log: Callable[[str], None] = print) -> list[Figure]
         finally:
             router.close()
         log("controller compute ...")
-        onnx = controller_compute(str(onnx_path))
-        hold = controller_compute("hold")
+        # CPU time of the one thread that computes (wall time in the note): on a shared machine the wall
+        # time of a sub-millisecond step is mostly other processes' time slices
+        onnx, onnx_wall = controller_compute(str(onnx_path), cpu=True), controller_compute(str(onnx_path))
+        hold, hold_wall = controller_compute("hold", cpu=True), controller_compute("hold")
         figs.append(Figure("controller compute, ONNX 512×512 + 463-d obs", onnx * 1e6, "µs/tick", 150.0, False,
-                           onnx / step_s, f"{onnx / CONTROL_PERIOD * 100:.1f} % of the 20 ms period"))
+                           onnx / step_s, f"CPU; {onnx / CONTROL_PERIOD * 100:.1f} % of the 20 ms period; "
+                           f"wall {onnx_wall * 1e6:.0f} µs"))
         figs.append(Figure("controller compute, hold (validate + safety + LowCmd + CRC)", hold * 1e6, "µs/tick", 50.0,
-                           False, hold / step_s))
+                           False, hold / step_s, f"CPU; wall {hold_wall * 1e6:.0f} µs"))
         p50, p99 = float(np.percentile(lat, 50)), float(np.percentile(lat, 99))
         figs.append(Figure("realtime LowState → LowCmd p50", p50, "ms", 1.0, False, p50 * 1e-3 / step_s))
         figs.append(Figure("realtime LowState → LowCmd p99", p99, "ms", 1.0, False, p99 * 1e-3 / step_s,
@@ -210,10 +214,10 @@ def run(cfg: AllBenchCfg, *, log: Callable[[str], None] = print) -> list[Figure]
         st = SimEnv().lowstate()
         blob = codec.encode(st)
         number = 200 if q else 2000
-        dec = per_call_seconds(lambda: codec.decode(blob), number=number)
-        enc = per_call_seconds(lambda: codec.encode(st), number=number)
-        figs.append(Figure("LowState decode (all checks)", dec * 1e6, "µs", 20.0, False, dec / step_s))
-        figs.append(Figure("LowState encode", enc * 1e6, "µs", 20.0, False, enc / step_s))
+        dec = per_call_seconds(lambda: codec.decode(blob), number=number, cpu=True)
+        enc = per_call_seconds(lambda: codec.encode(st), number=number, cpu=True)
+        figs.append(Figure("LowState decode (all checks)", dec * 1e6, "µs", 20.0, False, dec / step_s, "CPU"))
+        figs.append(Figure("LowState encode", enc * 1e6, "µs", 20.0, False, enc / step_s, "CPU"))
         figs.insert(0, Figure("raw mj_step (the baseline)", raw, "steps/s", 0.0, True, 1.0,
                               f"{step_s * 1e6:.1f} µs/step, one core; {cores} cores"))
     return figs

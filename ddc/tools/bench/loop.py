@@ -153,8 +153,9 @@ def write_mlp(path: pathlib.Path, hidden: int = 512, *, seed: int = 0, scale: fl
     write_onnx(path, layers, in_dim=dims[0], out_dim=dims[-1], metadata=contract_metadata(ACTOR_LAYOUT, **meta))
 
 
-def controller_compute(policy: str) -> float:
-    """Seconds per controller step (validate + observation + policy + LowCmd) for one env, in process."""
+def controller_compute(policy: str, *, cpu: bool = False) -> float:
+    """Seconds per controller step (validate + observation + policy + LowCmd) for one env, in process (wall
+    time, or with ``cpu`` the thread's CPU time: the ONNX runner uses one intra-op thread, this one)."""
     from ddc.controller.core import ControllerCore
     from ddc.controller.policies import load_policy
     from ddc.motions.reference import Reference
@@ -172,7 +173,7 @@ def controller_compute(policy: str) -> float:
         core.on_lowstate(t[0], st)
         core.step(t[0])
 
-    return per_call_seconds(step, number=200)
+    return per_call_seconds(step, number=200, cpu=cpu)
 
 
 def main(*, seconds: float = 5.0, ticks: int = 300, envs: tuple[int, ...] = (1, 16)) -> int:
@@ -184,8 +185,8 @@ def main(*, seconds: float = 5.0, ticks: int = 300, envs: tuple[int, ...] = (1, 
     with tempfile.TemporaryDirectory() as tmp:
         onnx_path = pathlib.Path(tmp) / "mlp512.onnx"
         write_mlp(onnx_path)
-        comp_hold = controller_compute("hold")
-        comp_onnx = controller_compute(str(onnx_path))
+        comp_hold, comp_hold_wall = controller_compute("hold", cpu=True), controller_compute("hold")
+        comp_onnx, comp_onnx_wall = controller_compute(str(onnx_path), cpu=True), controller_compute(str(onnx_path))
     endpoint = free_tcp_endpoint()
     router = start_router(endpoint)
     try:
@@ -211,9 +212,11 @@ def main(*, seconds: float = 5.0, ticks: int = 300, envs: tuple[int, ...] = (1, 
         rows.append((f"lockstep K={k}", f"{r:,.1f} ticks/s",
                      f"{r * k:,.0f} env-ticks/s = {r * k / tick_limit:.3f} × raw mj_step limit"))
     rows += [
-        ("controller compute, hold", f"{comp_hold * 1e6:.0f} µs/tick", "validate + safety + LowCmd + CRC"),
+        ("controller compute, hold", f"{comp_hold * 1e6:.0f} µs/tick",
+         f"CPU; validate + safety + LowCmd + CRC (wall {comp_hold_wall * 1e6:.0f} µs)"),
         ("controller compute, ONNX 512×512", f"{comp_onnx * 1e6:.0f} µs/tick",
-         f"+ 463-d observation (dynamic-CoM) + MLP; {comp_onnx / CONTROL_PERIOD * 100:.1f} % of the 20 ms period"),
+         f"CPU; + 463-d observation (dynamic-CoM) + MLP; {comp_onnx / CONTROL_PERIOD * 100:.1f} % of the 20 ms "
+         f"period (wall {comp_onnx_wall * 1e6:.0f} µs)"),
     ]
     print(table(rows, "ddc bench loop — real processes over real Zenoh on loopback (this machine, one run)"))
     return 0

@@ -6,14 +6,17 @@ import time
 from collections.abc import Callable
 
 
-def per_call_seconds(fn: Callable[[], object], *, number: int, repeat: int = 5) -> float:
-    """Best-of-``repeat`` seconds per call of ``fn`` over ``number`` calls."""
+def per_call_seconds(fn: Callable[[], object], *, number: int, repeat: int = 5, cpu: bool = False) -> float:
+    """Best-of-``repeat`` seconds per call of ``fn`` over ``number`` calls: wall time, or with ``cpu`` this
+    thread's CPU time (what the call costs, without the time slices other processes take on a loaded
+    machine — the honest figure for single-threaded compute on a shared one)."""
+    clock = time.thread_time if cpu else time.perf_counter
     best = float("inf")
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(number):
             fn()
-        best = min(best, (time.perf_counter() - t0) / number)
+        best = min(best, (clock() - t0) / number)
     return best
 
 
