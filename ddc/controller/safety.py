@@ -37,8 +37,8 @@ the machine behaves exactly as before.
 
 from __future__ import annotations
 
-import dataclasses
 import enum
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -119,12 +119,18 @@ class MotorTargets:
                    enable=True)
 
 
-def clamp_to_limits(q: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    """Clamp each joint target to its own URDF limit."""
+@functools.cache
+def _limits() -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     from ddc.robot.kinematics import joint_limits
 
-    lo, hi = joint_limits()
-    return np.clip(np.asarray(q, dtype=np.float64), lo, hi)
+    return joint_limits()
+
+
+def clamp_to_limits(q: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """Clamp each joint target to its own URDF limit (``np.clip``'s values — NaN stays NaN — without its
+    wrapper; the limits read once)."""
+    lo, hi = _limits()
+    return np.minimum(np.maximum(np.asarray(q, dtype=np.float64), lo), hi)
 
 
 def tilt_of(quat: npt.ArrayLike) -> float:
@@ -325,5 +331,6 @@ class SafetyMachine:
             start = g1.DEFAULT_POSE if self.ramp_from is None else self.ramp_from
             return MotorTargets.pose((1.0 - alpha) * start + alpha * g1.DEFAULT_POSE)
         if self.mode is Mode.POLICY and policy is not None:
-            return dataclasses.replace(policy, q=clamp_to_limits(policy.q))
+            return MotorTargets(q=clamp_to_limits(policy.q), dq=policy.dq, kp=policy.kp, kd=policy.kd, tau=policy.tau,
+                                enable=policy.enable)
         return MotorTargets.pose(g1.DEFAULT_POSE)

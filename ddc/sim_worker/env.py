@@ -118,6 +118,9 @@ class SimEnv:
         self.last_cmd_time = -np.inf
         self.damping = False
         self._enabled = np.zeros(g1.NUM_DOF, dtype=bool)
+        self._xfrc = self.data.xfrc_applied[self.torso]  # a view: the torso's applied wrench
+        self._band_force = True
+        """Whether the torso's applied wrench may be nonzero (the band pulled since it was last zeroed)."""
         self.reset()
 
     def _body(self, name: str) -> int:
@@ -131,6 +134,7 @@ class SimEnv:
               episode_id: str = "") -> None:
         """Put the robot in ``qpos``/``qvel`` (default stand, at rest, if None) and zero the clock."""
         mujoco.mj_resetData(self.model, self.data)
+        self._band_force = True
         # canonical (motor order) → the model's order (the identity but for a hosted MJCF)
         self.data.qpos[self.index.qpos_perm] = plant.stand_qpos() if qpos is None else np.asarray(qpos, np.float64)
         self.data.qvel[self.index.qvel_perm] = 0.0 if qvel is None else np.asarray(qvel, dtype=np.float64)
@@ -197,10 +201,13 @@ class SimEnv:
 
     # -- physics --------------------------------------------------------------------------------
     def _apply_band(self) -> None:
-        xfrc = self.data.xfrc_applied[self.torso]
+        xfrc = self._xfrc
         if not self.band_on:
-            xfrc[:] = 0.0
+            if self._band_force:  # zeroed once, then nothing to do each physics step (nothing else sets it)
+                xfrc[:] = 0.0
+                self._band_force = False
             return
+        self._band_force = True
         b = self.cfg.band
         vel = np.zeros(6)
         mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self.torso, vel, 0)
