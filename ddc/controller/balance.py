@@ -633,8 +633,7 @@ class BalanceController:
                         for st in self._gains}
         self._hinv = {st: np.concatenate([np.full(_NB, 1e3), 1.0 / w]) for st, w in self._accel_weights.items()}
         self._lower = np.tril_indices(self._model.nv, -1)
-        self._oMf = self._data.oMf  # the containers themselves: attribute lookups cost µs each
-        self._com = self._data.com
+        self._com = self._data.com  # the container itself: attribute lookups cost µs each
         self.last: list[BalanceDiagnostics] = []
         """Diagnostics of the envs of the last `act` call, in order."""
 
@@ -728,9 +727,9 @@ class BalanceController:
         est = self.estimator(step.env) if cfg.estimate else None
         qp = self._q_base.copy()
         qp[7:] = q
-        oMf = self._oMf
-        pin.framesForwardKinematics(model, data, qp)
-        sole_b = np.array([oMf[fid].translation for fid in self._soles])
+        pin.forwardKinematics(model, data, qp)  # the soles' frames only (framesForwardKinematics' values)
+        soles = [pin.updateFramePlacement(model, data, fid).homogeneous for fid in self._soles]
+        sole_b = np.array([m[:3, 3] for m in soles])
         up = R_imu[2] if est is None else est.up_prediction(R_imu, gyro)
         stance = self._stance(ref, f, sole_b @ up)
 
@@ -740,7 +739,7 @@ class BalanceController:
         answer = None
         if est is not None:
             dq = est.joint_velocity(q, dq)
-            normals = np.array([oMf[fid].rotation[:, 2] for fid in self._soles])
+            normals = np.array([m[:3, 2] for m in soles])
             answer = yield est, R_imu, gyro, stance, normals
         else:
             yield None
@@ -754,12 +753,11 @@ class BalanceController:
         v[3:6] = gyro
         v[_NB:] = dq
         pin.computeJointJacobians(model, data, qp)
-        pin.updateFramePlacements(model, data)
+        frames = [pin.updateFramePlacement(model, data, fid).homogeneous for fid in self._soles]  # only these
         J_c = pin.jacobianCenterOfMass(model, data, False).copy()
         c = np.array(self._com[0])
-        frames = [oMf[fid] for fid in self._soles]
-        pos = np.array([m.translation for m in frames])
-        rot = [np.array(m.rotation) for m in frames]
+        pos = np.array([m[:3, 3] for m in frames])
+        rot = [m[:3, :3].copy() for m in frames]
         yaw = [_yaw2(Ri) for Ri in rot]
         J = [pin.getFrameJacobian(model, data, fid, _LWA) for fid in self._soles]
         if est is not None and est.flat.any() and est.tilt.level > 0.0:
