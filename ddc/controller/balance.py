@@ -757,7 +757,9 @@ class BalanceController:
         J_c = pin.jacobianCenterOfMass(model, data, False).copy()
         c = np.array(self._com[0])
         pos = np.array([m[:3, 3] for m in frames])
-        rot = [m[:3, :3].copy() for m in frames]
+        # column-major, as pinocchio's rotations come: a C-ordered copy would take another BLAS path in the
+        # products below and round differently
+        rot = [np.asfortranarray(m[:3, :3]) for m in frames]
         yaw = [_yaw2(Ri) for Ri in rot]
         J = [pin.getFrameJacobian(model, data, fid, _LWA) for fid in self._soles]
         if est is not None and est.flat.any() and est.tilt.level > 0.0:
