@@ -22,6 +22,7 @@ from ddc.controller.estimator import (
     TiltFilter,
     align_rotation,
     rotation_log,
+    tilt_update_batch,
 )
 from ddc.controller.noise import NoiseCfg, ObservationNoise
 from ddc.controller.obs import Proprio
@@ -158,6 +159,30 @@ def test_a_flat_sole_corrects_the_wandering_imu_and_the_gyro_bias() -> None:
     rms = lambda x: float(np.sqrt(np.mean(np.square(x[100:]))))  # noqa: E731
     assert rms(est_err) < 0.1 * rms(imu_err)
     assert rms(est_bias) < 0.8 * rms(raw_bias)  # the bias's own white increments keep it from more
+
+
+def test_the_batched_tilt_filter_is_each_filter_bit_for_bit() -> None:
+    """Filters updated together (`tilt_update_batch`) end where each updated alone does, bit for bit, whatever
+    branch each takes: an exact IMU (passed through), a noisy one without soles, one with a flat sole (and
+    one whose sole is tilted past the gate, so its correction is skipped)."""
+    stds = (0.0, 0.025, 0.025, 0.0125, 0.025)
+    noises = [ObservationNoise(NoiseCfg(orientation_std=s, dof_vel_std=0.0), seed=10 + i) for i, s in enumerate(stds)]
+    twins = [ObservationNoise(NoiseCfg(orientation_std=s, dof_vel_std=0.0), seed=10 + i) for i, s in enumerate(stds)]
+    together, alone = [TiltFilter(EstimatorCfg()) for _ in stds], [TiltFilter(EstimatorCfg()) for _ in stds]
+    tilted = _rotation(np.array([1.0, 0.0, 0.0]), 0.2)
+    for p, R in motion(300):
+        seen = [n(p) for n in noises]
+        assert all(np.array_equal(a.quat, n(p).quat) for a, n in zip(seen, twins))  # the same corrupted inputs
+        ups = [None, None, R[2].copy(), R[2].copy(), tilted @ R[2]]
+        Rs = [quat_wxyz_to_matrix(s.quat) for s in seen]
+        got = tilt_update_batch(together, [s.gyro for s in seen], Rs, ups)
+        want = [f.update(s.gyro, Ri, up) for f, s, Ri, up in zip(alone, seen, Rs, ups)]
+        for a, b in zip(got, want):
+            assert a.tobytes() == b.tobytes()
+    for a, b in zip(together, alone):
+        assert a.x is not None and b.x is not None
+        assert a.x.tobytes() == b.x.tobytes() and a.P.tobytes() == b.P.tobytes()
+    assert together[0].imu_tilt_std == 0.0 and together[1].imu_tilt_std > 0.0  # both branches ran
 
 
 def test_capture_point_filter_smooths_along_its_dynamics() -> None:
