@@ -68,15 +68,16 @@ import json
 import math
 import weakref
 from collections import OrderedDict
+from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
 from ddc.controller.dyncom import DOUBLE_SUPPORT_BAND
-from ddc.controller.estimator import EstimatorCfg, ProprioEstimator, cross3, norm3
+from ddc.controller.estimator import EstimatorCfg, ProprioEstimator, attitude_batch, cross3, norm3
 from ddc.controller.policies import StepInput
 from ddc.controller.safety import MotorTargets
 from ddc.motions.reference import FPS, Reference
@@ -632,8 +633,7 @@ class BalanceController:
                         for st in self._gains}
         self._hinv = {st: np.concatenate([np.full(_NB, 1e3), 1.0 / w]) for st, w in self._accel_weights.items()}
         self._lower = np.tril_indices(self._model.nv, -1)
-        self._oMf = self._data.oMf  # the containers themselves: attribute lookups cost µs each
-        self._com = self._data.com
+        self._com = self._data.com  # the container itself: attribute lookups cost µs each
         self.last: list[BalanceDiagnostics] = []
         """Diagnostics of the envs of the last `act` call, in order."""
 
@@ -656,11 +656,20 @@ class BalanceController:
         return f"builtin:balance:{hashlib.sha256(blob.encode()).hexdigest()[:16]}"
 
     def act(self, steps: list[StepInput]) -> tuple[list[MotorTargets], Array]:
+        """`compute` for each env, bit for bit, with the two steps that are the same small linear algebra in
+        every env run for all the envs at once: the estimators' attitude (the tilt EKF,
+        `estimator.attitude_batch`) and the whole-body torques (`_whole_body_batch`). Every env's control law
+        runs to the first, the batch runs, every law goes on to the second, and so on (`_law`)."""
         out: list[MotorTargets] = []
         actions = np.zeros((len(steps), g1.NUM_DOF))
         self.last = []
-        for k, step in enumerate(steps):
-            targets, diag = self.compute(step)
+        laws = [self._law(step) for step in steps]
+        asks = [next(law) for law in laws]
+        attitudes = _batched(asks, lambda a: attitude_batch(*zip(*a)))
+        asks = [law.send(answer) for law, answer in zip(laws, attitudes)]
+        torques = _batched(asks, self._whole_body_batch)
+        for k, (law, answer) in enumerate(zip(laws, torques)):
+            targets, diag = _finish(law, answer)
             out.append(targets)
             self.last.append(diag)
             actions[k] = (targets.q - g1.DEFAULT_POSE) / g1.ACTION_SCALE
@@ -689,6 +698,18 @@ class BalanceController:
 
     def compute(self, step: StepInput) -> tuple[MotorTargets, BalanceDiagnostics]:
         """Motor targets for one env at one tick, and what the controller computed on the way."""
+        law = self._law(step)
+        ask = next(law)
+        ask = law.send(None if ask is None else ask[0].attitude(*ask[1:]))
+        return _finish(law, None if ask is None else self._whole_body_torques(*ask))
+
+    def _law(self, step: StepInput) -> Generator[Any, Any, tuple[MotorTargets, BalanceDiagnostics]]:
+        """The control law of `compute` as a generator, so that `act` can run two of its steps for all envs
+        at once: it yields what the estimator's attitude step needs (an `_AttitudeAsk`; None without an
+        estimator) and is sent that step's (attitude, angular velocity); it yields the arguments of
+        `_whole_body_torques` (a `_TorquesAsk`; None without `BalanceCfg.whole_body_dynamics`) and is sent
+        the torques; it returns the targets and diagnostics. Nothing it reads of the shared pinocchio data
+        is computed before a yield and read after it."""
         cfg = self.cfg
         model, data = self._model, self._data
         ref = step.reference
@@ -706,19 +727,24 @@ class BalanceController:
         est = self.estimator(step.env) if cfg.estimate else None
         qp = self._q_base.copy()
         qp[7:] = q
-        oMf = self._oMf
-        pin.framesForwardKinematics(model, data, qp)
-        sole_b = np.array([oMf[fid].translation for fid in self._soles])
+        pin.forwardKinematics(model, data, qp)  # the soles' frames only (framesForwardKinematics' values)
+        soles = [pin.updateFramePlacement(model, data, fid).homogeneous for fid in self._soles]
+        sole_b = np.array([m[:3, 3] for m in soles])
         up = R_imu[2] if est is None else est.up_prediction(R_imu, gyro)
         stance = self._stance(ref, f, sole_b @ up)
 
         # 2. state estimate (`estimator`): joint velocities, gravity direction, gyro bias; with exact
         # sensors it passes them through
         R = R_imu
+        answer = None
         if est is not None:
             dq = est.joint_velocity(q, dq)
-            normals = np.array([oMf[fid].rotation[:, 2] for fid in self._soles])
-            R, gyro = est.attitude(R_imu, gyro, stance, normals)
+            normals = np.array([m[:3, 2] for m in soles])
+            answer = yield est, R_imu, gyro, stance, normals
+        else:
+            yield None
+        if answer is not None:
+            R, gyro = answer
         trust = est.velocity.trust if est is not None else 1.0
 
         # 3. kinematics in the gravity-aligned frame at the base origin
@@ -727,12 +753,13 @@ class BalanceController:
         v[3:6] = gyro
         v[_NB:] = dq
         pin.computeJointJacobians(model, data, qp)
-        pin.updateFramePlacements(model, data)
+        frames = [pin.updateFramePlacement(model, data, fid).homogeneous for fid in self._soles]  # only these
         J_c = pin.jacobianCenterOfMass(model, data, False).copy()
         c = np.array(self._com[0])
-        frames = [oMf[fid] for fid in self._soles]
-        pos = np.array([m.translation for m in frames])
-        rot = [np.array(m.rotation) for m in frames]
+        pos = np.array([m[:3, 3] for m in frames])
+        # column-major, as pinocchio's rotations come: a C-ordered copy would take another BLAS path in the
+        # products below and round differently
+        rot = [np.asfortranarray(m[:3, :3]) for m in frames]
         yaw = [_yaw2(Ri) for Ri in rot]
         J = [pin.getFrameJacobian(model, data, fid, _LWA) for fid in self._soles]
         if est is not None and est.flat.any() and est.tilt.level > 0.0:
@@ -794,8 +821,9 @@ class BalanceController:
         if est is not None:
             est.command(cmp_force, lam[:, 2], self._cop_inside(lam, yaw) >= cfg.estimator.sole_edge)
         if cfg.whole_body_dynamics:
-            tau = self._whole_body_torques(qp, vel, acc[_NB:], J, stance, lam)
+            tau = yield qp, vel, acc[_NB:], J, stance, lam
         else:
+            yield None
             tau = tau_full[_NB:] - (J[0][:, _NB:].T @ lam[0] + J[1][:, _NB:].T @ lam[1])
         tau = np.clip(tau, -self._limit, self._limit)
 
@@ -837,22 +865,51 @@ class BalanceController:
         weighted least-norm deviation from ``acc_des`` (`BalanceCfg.accel_weights`): cheap stance ankles
         make the whole body pivot about them (ankle strategy); a CMP the feet cannot provide is found
         in the next cheapest joints — the stance hip and the waist (hip strategy). Then
-        ``τ = (M a + h)_j − Σ J_{i,j}ᵀ λᵢ``.
+        ``τ = (M a + h)_j − Σ J_{i,j}ᵀ λᵢ`` (`_whole_body_batch` of this one env).
         """
+        return self._whole_body_batch([(qp, vel, acc_des, J, stance, lam)])[0]
+
+    def _whole_body_batch(self, asks: Sequence[_TorquesAsk]) -> list[Array]:
+        """`_whole_body_torques` of several envs at once, bit for bit: pinocchio's mass matrix and bias
+        forces per env, then the least-norm solve of all envs with as many support soles in stacked
+        products (``np.matmul`` runs the same BLAS kernel per env as the 2-d products) and one batched
+        LAPACK solve."""
         model, data = self._model, self._data
-        M = pin.crba(model, data, qp) + 0.0  # the upper triangle (pinocchio fills only that), + 0.0 as in
-        M[self._lower] = M.T[self._lower]   # triu(M) + triu(M, 1).T, bit for bit
-        h = pin.rnea(model, data, qp, vel, np.zeros(model.nv))
-        rows = [i for i in range(2) if stance[i]]
-        wrench_b = sum(J[i][:, :_NB].T @ lam[i] for i in rows)
-        E = np.concatenate([M[:_NB], *(J[i] for i in rows)])
-        d = np.zeros(len(E))
-        d[:_NB] = wrench_b - h[:_NB]
-        x0 = np.zeros(model.nv)
-        x0[_NB:] = acc_des
-        EH = E * self._hinv[stance]
-        x = x0 + EH.T @ _solve(EH @ E.T, d - E @ x0)
-        return np.asarray((M[_NB:] @ x + h[_NB:]) - sum(J[i][:, _NB:].T @ lam[i] for i in rows))
+        zero = np.zeros(model.nv)
+        Ms, hs = [], []
+        groups: dict[int, list[int]] = {}
+        for k, (qp, vel, _acc, _J, stance, _lam) in enumerate(asks):
+            M = pin.crba(model, data, qp) + 0.0  # the upper triangle (pinocchio fills only that), + 0.0 as in
+            M[self._lower] = M.T[self._lower]   # triu(M) + triu(M, 1).T, bit for bit
+            Ms.append(M)
+            hs.append(pin.rnea(model, data, qp, vel, zero))
+            groups.setdefault(int(stance[0]) + int(stance[1]), []).append(k)
+        out: list[Array] = [zero] * len(asks)
+        for n_rows, idx in groups.items():
+            m = len(idx)
+            rows = [[i for i in range(2) if asks[k][4][i]] for k in idx]
+            M = np.array([Ms[k] for k in idx])
+            h = np.array([hs[k] for k in idx])
+            Js = [np.array([asks[k][3][r[j]] for k, r in zip(idx, rows)]) for j in range(n_rows)]  # (m, 6, nv)
+            lams = [np.array([asks[k][5][r[j]] for k, r in zip(idx, rows)])[:, :, None] for j in range(n_rows)]
+            wrench_b: Array | int = 0  # sum(...) over the support soles, as the 1-env formula adds them
+            for Jj, lj in zip(Js, lams):
+                wrench_b = wrench_b + (np.ascontiguousarray(Jj[:, :, :_NB]).transpose(0, 2, 1) @ lj)[:, :, 0]
+            E = np.concatenate([M[:, :_NB], *Js], axis=1)
+            d = np.zeros((m, E.shape[1]))
+            d[:, :_NB] = wrench_b - h[:, :_NB]
+            x0 = np.zeros((m, model.nv))
+            x0[:, _NB:] = np.array([asks[k][2] for k in idx])
+            EH = E * np.array([self._hinv[asks[k][4]] for k in idx])[:, None, :]
+            sol = _solve_rows(EH @ E.transpose(0, 2, 1), d - (E @ x0[:, :, None])[:, :, 0])
+            x = x0 + (EH.transpose(0, 2, 1) @ sol[:, :, None])[:, :, 0]
+            joint: Array | int = 0
+            for Jj, lj in zip(Js, lams):
+                joint = joint + (np.ascontiguousarray(Jj[:, :, _NB:]).transpose(0, 2, 1) @ lj)[:, :, 0]
+            tau = ((M[:, _NB:] @ x[:, :, None])[:, :, 0] + h[:, _NB:]) - joint
+            for j, k in enumerate(idx):
+                out[k] = tau[j]
+        return out
 
     def _com_shift(self, J: list[Array], J_c: Array, d: Array) -> Array:
         """Leg-joint displacement (12,) that moves the CoM horizontally by ``d`` with both soles fixed
@@ -921,6 +978,32 @@ class BalanceController:
         return lam
 
 
+_AttitudeAsk = tuple[ProprioEstimator, Array, Array, tuple[bool, bool], Array]
+"""What a control law asks of its estimator's attitude step: the estimator and the step's arguments."""
+_TorquesAsk = tuple[Array, Array, Array, list[Array], tuple[bool, bool], Array]
+"""What a control law asks of the whole-body torques: `BalanceController._whole_body_torques`' arguments."""
+
+
+def _batched(asks: list[Any], run: Callable[[list[Any]], list[Any]]) -> list[Any]:
+    """``run`` on the asks that are not None, at once; its answers in their places (None elsewhere)."""
+    todo = [k for k, ask in enumerate(asks) if ask is not None]
+    answers: list[Any] = [None] * len(asks)
+    if todo:
+        for k, answer in zip(todo, run([asks[k] for k in todo])):
+            answers[k] = answer
+    return answers
+
+
+def _finish(law: Generator[Any, Any, tuple[MotorTargets, BalanceDiagnostics]],
+            answer: Array | None) -> tuple[MotorTargets, BalanceDiagnostics]:
+    """Send a control law its last step's answer and run it to its end: its result."""
+    try:
+        law.send(answer)
+    except StopIteration as done:
+        return done.value  # type: ignore[no-any-return]
+    raise RuntimeError("a balance control law yielded more than twice")
+
+
 def _free_joints(stance: tuple[bool, bool]) -> npt.NDArray[np.bool_]:
     """(29,) the joints that carry no weight in a support state: all but the stance legs'."""
     free = np.ones(g1.NUM_DOF, dtype=bool)
@@ -928,6 +1011,18 @@ def _free_joints(stance: tuple[bool, bool]) -> npt.NDArray[np.bool_]:
         if on:
             free[list(leg)] = False
     return free
+
+
+def _solve_rows(A: Array, b: Array) -> Array:
+    """`_solve` of m systems (m, n, n) and vectors (m, n) at once (the gufunc loops over them with the same
+    LAPACK call per system); a singular system goes through `_solve` for its error."""
+    if _SOLVE1 is None:
+        return np.asarray(np.linalg.solve(A, b[:, :, None])[:, :, 0])
+    x: Array = _SOLVE1(A, b, signature="dd->d")
+    if not np.isfinite(x).all():
+        for j in range(len(A)):
+            x[j] = _solve(A[j], b[j])
+    return x
 
 
 def _solve(A: Array, b: Array) -> Array:
