@@ -109,7 +109,8 @@ class Curves:
         return {h: arr[:, i] for i, h in enumerate(header)}
 
     def plot(self) -> None:
-        """Redraw ``curves.png``: one panel per column against env steps."""
+        """Redraw ``curves.png``: one panel per column that has a value against env steps (a distillation
+        run leaves SAC's columns empty, a SAC run its probe's until it runs)."""
         import matplotlib
 
         matplotlib.use("Agg")
@@ -118,9 +119,10 @@ class Curves:
         data = self.read()
         if not data or data["update"].size == 0:
             return
-        keys = [k for k in data if k not in ("update", "env_steps", "wall_s")]
+        keys = [k for k in data if k not in ("update", "env_steps", "wall_s") and np.isfinite(data[k]).any()]
         cols = 4
         nrows = math.ceil(len(keys) / cols)
+        nrows = max(nrows, 1)
         fig, axes = plt.subplots(nrows, cols, figsize=(4 * cols, 2.6 * nrows), squeeze=False)
         x = data["env_steps"]
         for ax, k in zip(axes.flat, keys):
