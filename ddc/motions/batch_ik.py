@@ -447,12 +447,47 @@ class BatchIK:
             c[d, 5:8] = log3(t.swing_pose_R[d] @ np.swapaxes(k.world_R(f_sw)[d], 1, 2))
         return c
 
-    def evaluate(self, qj: Array, t: BatchTargets) -> tuple[Array, Array, Array, Array, Kin]:
+    def residual(self, qj: Array, t: BatchTargets, k: Kin | None = None) -> tuple[Array, Array, Kin]:
+        """The weighted task residual e (B, m) of `evaluate` (the same numbers) and the hard-constraint
+        residual c (B, 8), from forward kinematics only (no Jacobians): what judging a trial step needs."""
+        s = self.settings
+        k = self.kin(qj) if k is None else k
+        f_sw = _tree().foot[1 - self.support]
+        B = qj.shape[0]
+        c = self._constraints(k, t)
+        rows_e = [np.sqrt(s.hard_weight) * c]
+        rz = np.sqrt(t.pelvis_z_weight)
+        rows_e.append(rz * (t.pelvis_z - k.base_p[:, 2])[:, None])
+        r3 = np.sqrt(np.asarray(t.pelvis_rot_weight, np.float64))
+        rows_e.append(r3 * log3(t.pelvis_rot @ np.swapaxes(k.base_R, 1, 2)))
+        single = ~t.double
+        R_sw = k.world_R(f_sw)
+        arm = _bdot(R_sw, np.broadcast_to(SOLE_CENTER_FOOT, (B, 3)))
+        point = k.world_p(f_sw) + arm
+        beta = t.swing_pos_rel[:, None]
+        offset = _bdot(k.base_R, t.swing_pos)
+        target = (1.0 - beta) * t.swing_pos_abs + beta * (k.base_p + offset)
+        r = (np.sqrt(t.swing_pos_weight) * single)[:, None]
+        rows_e.append(r * (target - point))
+        rr = (np.sqrt(t.swing_rot_weight) * single)[:, None]
+        rows_e.append(rr * log3(t.swing_rot @ np.swapaxes(R_sw, 1, 2)))
+        Ac, bc = COUPLED_LIMITS
+        depth = np.maximum(bc + s.coupled_zone - qj @ Ac.T, 0.0)
+        rows_e.append(-np.sqrt(s.limit_weight) * depth**1.5)
+        return np.concatenate(rows_e, axis=1), c, k
+
+    def cost(self, qj: Array, t: BatchTargets) -> tuple[Array, Array, Kin]:
+        """Per-frame cost (B,) as `_normal` computes it, the hard-constraint residual and the kinematics."""
+        e, c, k = self.residual(qj, t)
+        ed, _ = self._diag(qj, t)
+        return np.einsum("bm,bm->b", e, e) + np.einsum("bm,bm->b", ed, ed), c, k
+
+    def evaluate(self, qj: Array, t: BatchTargets, k: Kin | None = None) -> tuple[Array, Array, Array, Array, Kin]:
         """Weighted task residual e (B, m) and Jacobian (B, m, 29) without the diagonal terms; the
         diagonal (posture + barrier) residual and its Jacobian diagonal come as extra rows below, all as
         in `SupportFootIK._evaluate`. Returns (e, Jrows, c, A, kin)."""
         s = self.settings
-        k = self.kin(qj)
+        k = self.kin(qj) if k is None else k
         Jp, Jsw, Jc, p_sw, R_sw = jacobians(k, self.support)
         B = qj.shape[0]
         c = self._constraints(k, t)
@@ -505,8 +540,9 @@ class BatchIK:
         jd = np.concatenate([rp, rb * 1.5 * np.sqrt(dd) * sign], axis=1)
         return e, jd
 
-    def _normal(self, qj: Array, t: BatchTargets) -> tuple[Array, Array, Array, Array, Array, Kin]:
-        e, Jm, c, A, k = self.evaluate(qj, t)
+    def _normal(self, qj: Array, t: BatchTargets, k: Kin | None = None
+                ) -> tuple[Array, Array, Array, Array, Array, Kin]:
+        e, Jm, c, A, k = self.evaluate(qj, t, k)
         ed, jd = self._diag(qj, t)
         Jt = np.swapaxes(Jm, 1, 2)
         JtJ = Jt @ Jm
@@ -544,19 +580,27 @@ class BatchIK:
             dq = np.linalg.solve(H, g[a][..., None])[..., 0]
             predicted = np.einsum("bi,bi->b", dq, g[a])
             done = (np.abs(dq).max(axis=1) < s.tol) | (predicted <= rel_tol * cost[a])
-            trial_q = np.clip(qj[a] + dq, self.lo, self.hi)
-            ta = _take(t, a)
-            JtJ2, g2, cost2, c2, A2, _kin = self._normal(trial_q, ta)
-            better = (cost2 <= cost[a] * (1.0 + 1e-12)) & ~done
-            small = better & (cost[a] - cost2 <= rel_tol * cost[a])
-            acc = a[better]
-            qj[acc], JtJ[acc], g[acc], cost[acc] = trial_q[better], JtJ2[better], g2[better], cost2[better]
-            c[acc], A[acc] = c2[better], A2[better]
-            lam[acc] = np.maximum(lam[acc] / LM_DOWN, 1e-9)
-            rej = a[~better & ~done]
-            lam[rej] *= LM_UP
-            stop = a[done | small | (lam[a] > 1e12)]
-            active[stop] = False
+            active[a[done]] = False
+            # a finished frame needs no trial; a trial is judged on its cost (forward kinematics
+            # only) and only an accepted one pays for its Jacobians
+            go = ~done
+            tried = a[go]
+            if tried.size == 0:
+                continue
+            trial_q = np.clip(qj[tried] + dq[go], self.lo, self.hi)
+            ta = _take(t, tried)
+            cost2, c2, kin2 = self.cost(trial_q, ta)
+            better = cost2 <= cost[tried] * (1.0 + 1e-12)
+            small = better & (cost[tried] - cost2 <= rel_tol * cost[tried])
+            acc = tried[better]
+            if acc.size:
+                sel = np.flatnonzero(better)
+                JtJ2, g2, _, _, A2, _ = self._normal(trial_q[sel], _take(ta, sel), _take_kin(kin2, sel))
+                qj[acc], JtJ[acc], g[acc], cost[acc] = trial_q[sel], JtJ2, g2, cost2[sel]
+                c[acc], A[acc] = c2[sel], A2
+                lam[acc] = np.maximum(lam[acc] / LM_DOWN, 1e-9)
+            lam[tried[~better]] *= LM_UP
+            active[tried[small | (lam[tried] > 1e12)]] = False
         return self._project(qj, t, c, A)
 
     def _project(self, qj: Array, t: BatchTargets, c: Array, A: Array) -> tuple[Array, Array]:
@@ -572,6 +616,12 @@ class BatchIK:
             qj = np.clip(qj + dq, self.lo, self.hi)
             c = self._constraints(self.kin(qj), t)
         return qj, np.abs(c).max(axis=1)
+
+
+def _take_kin(k: Kin, idx: npt.NDArray[np.int64]) -> Kin:
+    """The kinematics of the configurations ``idx``."""
+    return Kin(R=k.R[:, idx], p=k.p[:, idx], com_local=k.com_local[:, idx], base_R=k.base_R[idx],
+               base_p=k.base_p[idx], com=k.com[idx])
 
 
 def _take(t: BatchTargets, idx: npt.NDArray[np.int64]) -> BatchTargets:

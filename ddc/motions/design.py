@@ -43,7 +43,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ddc.motions import classes
-from ddc.motions.batch_ik import leg_in_pelvis
+from ddc.motions.batch_ik import BatchTargets, leg_in_pelvis, log3, skew
 from ddc.motions.config import GeneratorCfg
 from ddc.motions.ik import FrameTargets
 from ddc.motions.trajectory import keyed, ramp
@@ -108,6 +108,31 @@ def leg_signs(side: str) -> Array:
 def rpy_matrix(rpy: Array) -> Array:
     """Rotation matrix of roll, pitch, yaw (pinocchio's convention: R = Rz(yaw) Ry(pitch) Rx(roll))."""
     return np.asarray(pin.rpy.rpyToMatrix(float(rpy[0]), float(rpy[1]), float(rpy[2])))
+
+
+def rpy_matrices(rpy: Array) -> Array:
+    """`rpy_matrix` of every row of ``rpy`` ([T, 3] → [T, 3, 3])."""
+    r = np.asarray(rpy, np.float64)
+    cr, sr = np.cos(r[:, 0]), np.sin(r[:, 0])
+    cp, sp = np.cos(r[:, 1]), np.sin(r[:, 1])
+    cy, sy = np.cos(r[:, 2]), np.sin(r[:, 2])
+    return np.stack([
+        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=-1),
+        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=-1),
+        np.stack([-sp, cp * sr, cp * cr], axis=-1),
+    ], axis=1)
+
+
+def exp3(w: Array) -> Array:
+    """Rotation matrices ([T, 3, 3]) of rotation vectors ``w`` ([T, 3]) (Rodrigues)."""
+    w = np.asarray(w, np.float64)
+    theta = np.linalg.norm(w, axis=1)
+    small = theta < 1e-8
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(theta) / safe)
+    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(theta)) / safe**2)
+    K = skew(w)
+    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
 
 
 # Per mode: the swing-leg pose (outward convention) at the low and the high end of its range; a key is
@@ -320,7 +345,7 @@ class Design:
         keys += [(a, lv, np.array(v)) for (a, lv), v in zip(times, self.leg_keys)]
         keys.append((down1, down1, start))
         leg_raw = keyed(T, keys)
-        rot = np.stack([rpy_matrix(r) for r in self.pelvis_rpy])
+        rot = rpy_matrices(self.pelvis_rpy)
         if pelvis_rot is not None:
             correction = np.asarray(pelvis_rot) @ rot[self.lift_off_frame].T
             rot = np.einsum("ij,tjk->tik", correction, rot)
@@ -335,7 +360,7 @@ class Design:
         The new targets blend in from the designed ones over ``blend_frames`` after lift-off, so the
         pelvis orientation target stays continuous across the switch to single support.
         """
-        design = np.stack([rpy_matrix(r) for r in self.pelvis_rpy])
+        design = rpy_matrices(self.pelvis_rpy)
         frames = np.arange(self.num_frames, dtype=np.float64)
         w = ramp(frames, self.ss_start - 1.0, self.ss_start - 1.0 + blend_frames)
         rot = np.empty_like(design)
@@ -423,18 +448,18 @@ class Design:
         The partial rotation uses a rotation vector unwrapped along the path (a plain slerp takes the
         short arc, which flips when the foot passes half a turn from flat, as in a back kick)."""
         _, _, _, raw = self._path()
-        flat = self.swing_floor_pose.rotation
+        flat = np.asarray(self.swing_floor_pose.rotation)
         out = np.tile(flat, (self.num_frames, 1, 1))
-        prev: Array | None = None
-        for k in np.flatnonzero(self.beta > 0):
-            w = np.asarray(pin.log3(flat.T @ raw[k]))
-            angle = float(np.linalg.norm(w))
-            if prev is not None and angle > 1e-9:
-                other = w * (1.0 - 2.0 * math.pi / angle)  # the same rotation, the other way round
-                if np.linalg.norm(other - prev) < np.linalg.norm(w - prev):
-                    w = other
-            prev = w
-            out[k] = flat @ np.asarray(pin.exp3(float(self.beta[k] * lift_scale) * w))
+        air = np.flatnonzero(self.beta > 0)
+        if air.size == 0:
+            return out
+        w = log3(np.einsum("ji,tjk->tik", flat, raw[air]))
+        angle = np.linalg.norm(w, axis=1)
+        other = w * (1.0 - 2.0 * math.pi / np.where(angle > 1e-9, angle, 1.0))[:, None]
+        for n in range(1, air.size):  # unwrap along the path: the nearer of the two equivalent vectors
+            if angle[n] > 1e-9 and np.linalg.norm(other[n] - w[n - 1]) < np.linalg.norm(w[n] - w[n - 1]):
+                w[n] = other[n]
+        out[air] = flat @ exp3((self.beta[air] * lift_scale)[:, None] * w)
         return out
 
     def plan(self, lift_scale: float) -> Plan:
@@ -501,6 +526,37 @@ class Plan:
 
     def in_double_support(self, k: int) -> bool:
         return not (self.design.ss_start <= k < self.design.ss_end)
+
+    def batch_targets(self, start: int, stop: int) -> BatchTargets:
+        """The IK targets of frames ``[start, stop)``, stacked (the same values `targets` gives frame by
+        frame, as `batch_ik.stack_targets` stacks them)."""
+        d = self.design
+        f = np.arange(start, stop)
+        B = f.size
+        single = (f >= d.ss_start) & (f < d.ss_end)
+        double = ~single
+        sg = single.astype(np.float64)
+        beta = d.beta[f]
+        near = (1.0 - d.lift[f] / d.clearance) ** 4
+        eye = np.broadcast_to(np.eye(3), (B, 3, 3))
+        return BatchTargets(
+            com_xy=np.array(d.com_xy[f], np.float64),
+            posture=np.array(self.posture[f], np.float64),
+            posture_weight=np.array(self.posture_weight[f], np.float64),
+            pelvis_z=np.array(d.pelvis_z[f], np.float64),
+            pelvis_z_weight=W_PELVIS_Z,
+            pelvis_rot=rpy_matrices(d.pelvis_rpy[f]) if d.pelvis_rot_track is None else np.array(d.pelvis_rot_track[f]),
+            pelvis_rot_weight=np.asarray(W_PELVIS_ROT, np.float64),
+            double=double,
+            swing_pose_R=np.where(double[:, None, None], np.asarray(d.swing_floor_pose.rotation), eye),
+            swing_pose_p=double[:, None] * np.asarray(d.swing_floor_pose.translation),
+            swing_pos=sg[:, None] * self.swing_offset[f],
+            swing_pos_rel=np.where(single, beta, 1.0),
+            swing_pos_abs=sg[:, None] * d.swing_anchor[f],
+            swing_pos_weight=sg * (W_SWING + W_NEAR_FLOOR_POS * near),
+            swing_rot=np.where(single[:, None, None], self.foot_rot[f], eye),
+            swing_rot_weight=sg * (W_FOOT_ROT + W_FLAT * (1.0 - beta) ** 2 + W_NEAR_FLOOR * near),
+        )
 
     def targets(self, k: int) -> FrameTargets:
         """The IK targets of frame ``k``."""

@@ -17,7 +17,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ddc.motions import classes
-from ddc.motions.batch_ik import BatchIK, quat_xyzw, stack_targets
+from ddc.motions.batch_ik import BatchIK, _take, forward, quat_xyzw
 from ddc.motions.config import GeneratorCfg
 from ddc.motions.design import LEG_REST, Design, Plan, draw_leg_keys, leg_indices, leg_signs, sample_design
 from ddc.motions.ik import IKSettings, SupportFootIK
@@ -30,23 +30,31 @@ LEG_DRAWS = 10
 """Leg-key draws per design (after its double support is solved)."""
 MAX_DRAWS_PER_ATTEMPT = 200
 """Designs drawn per allowed attempt before a clip is given up."""
-PRECHECK_DRAWS = 6
+PRECHECK_DRAWS = 10
 """Leg-key draws of the pre-check (forward kinematics only, nominal lift-off pose)."""
 PRECHECK_STRIDE = 5
 """Frame stride of the pre-check's forward kinematics."""
 PRECHECK_HOPELESS = 1.6
 """A first pre-check draw needing a lift beyond this ends the pre-check (the jitter between draws is
 too small to close such a gap)."""
-PRECHECK_SLACK = 1.08
-"""The pre-check passes a design whose lift λ (to reach its swing target) is at most this: the nominal
-lift-off pose makes the estimate a little off."""
+PRECHECK_SLACK = 0.98
+"""The pre-check passes a design whose lift λ (to reach its swing target) is at most this. The actual
+lift-off pose needs ≈ 2 % more lift than the nominal one (median, deep squats) and the design is
+rejected unless some draw reaches with λ ≤ 1 from it, so a design passed at 0.98–1.08 mostly paid for
+its double-support knots in vain (P0F2: 3 in 4 did)."""
 KNOT_STRIDE = 12
-"""Frame stride of the sequential warm-start solves before a batched solve (`solve_range`)."""
+"""Frame stride of the sequential warm-start solves before a batched solve (`knot_init`) ..."""
+DS_KNOT_STRIDE = 24
+"""... and of those of the double support before the window (a slow weight shift; its last knot, the
+lift-off frame, is what the leg keys are checked from)."""
 KNOT_SETTINGS = IKSettings(max_iters=10, rel_tol=1e-4)
 """Solver settings of those warm-start knots: only a starting point for the batched solve, which
 refines every frame (a looser knot costs a step or two there, a tight one ~20 sequential evaluations)."""
 FIRST_KNOT_SETTINGS = IKSettings(max_iters=300, rel_tol=1e-4)
 """... and of the very first knot (frame 0, from the default pose: may be far from its solution)."""
+SOLVE_STRIDE = 3
+"""Frame stride of the full single-support solves (`solve_range`): the frames in between are cubic
+interpolants made exact on the hard constraints, and validity is measured on every frame after all."""
 CONSTRAINT_TOL = 1e-9
 """Max hard-constraint residual (m / rad) accepted from the IK at any frame."""
 
@@ -84,6 +92,73 @@ def _check_rates(q: Array, start: int, stop: int, cfg: GeneratorCfg) -> Solved:
     return Solved(ok=False, reason="joint-velocity" if vel_bad[k] else "joint-acceleration", failed_frame=int(rows[k]))
 
 
+def knot_init(plan: Plan, q: Array, start: int, stop: int, stride: int = KNOT_STRIDE) -> tuple[Solved, Array]:
+    """Warm starts (joints, ``[stop - start, 29]``) for frames ``[start, stop)`` of ``plan``: a few
+    frames solved in sequence (every ``stride``-th and the last, each warm-started from the previous
+    one; the first from the frame before ``start`` in ``q``, or the default pose for frame 0), in between
+    the plan's posture reference plus the knots' offsets from it interpolated linearly. The last row is
+    the last frame's own knot solution."""
+    d = plan.design
+    ik = SupportFootIK(d.support, d.support_pose)
+    knots = [*range(start, stop, stride)]
+    if knots[-1] != stop - 1:
+        knots.append(stop - 1)
+    prev = q[start - 1, 7:] if start > 0 else g1.DEFAULT_POSE.copy()
+    values = []
+    for n, k in enumerate(knots):
+        ik.settings = FIRST_KNOT_SETTINGS if start == 0 and n == 0 else KNOT_SETTINGS
+        res = ik.solve(prev, plan.targets(k))
+        if res.constraint_residual > CONSTRAINT_TOL or not np.all(np.isfinite(res.q)):
+            return Solved(ok=False, reason="ik", failed_frame=k), np.zeros((0, g1.NUM_DOF))
+        prev = res.q[7:]
+        values.append(prev)
+    # interpolated is the knots' offset from the plan's posture reference (the designed swing-leg path,
+    # the arm and waist tracks), which varies far more slowly than the joints themselves
+    offset = np.array(values) - plan.posture[knots]
+    frames = np.arange(start, stop)
+    init = plan.posture[start:stop] + np.stack([np.interp(frames, knots, offset[:, i]) for i in range(g1.NUM_DOF)],
+                                               axis=1)
+    init[-1] = values[-1]
+    return Solved(ok=True), init
+
+
+def solved_frames(design: Design, start: int, stop: int, stride: int) -> npt.NDArray[np.int64]:
+    """The frames of ``[start, stop)`` a strided solve solves: every ``stride``-th, the last two, and
+    every frame near a contact change (where the swing foot is within its blend to the floor, β < 1, and
+    the frames on either side of touch-down), whose centimetres matter to the floor rules."""
+    frames = np.arange(start, stop)
+    keep = (frames - start) % stride == 0
+    keep[-2:] = True
+    in_ss = (frames >= design.ss_start) & (frames < design.ss_end)
+    keep |= in_ss & (design.beta[frames] < 1.0)
+    keep |= np.abs(frames - design.ss_end) <= 2
+    keep |= np.abs(frames - design.ss_start) <= 2
+    return frames[keep]
+
+
+def interpolate_frames(rows: npt.NDArray[np.int64], values: Array, n: int) -> Array:
+    """Rows ``0..n-1`` from the known ``values`` at the sorted ``rows`` (which include 0 and n - 1):
+    each row in between by the cubic through the four nearest known rows (two on either side where
+    there are), exact on cubics; the known rows are kept as they are."""
+    out = np.empty((n, values.shape[1]))
+    out[rows] = values
+    rest = np.setdiff1d(np.arange(n), rows)
+    if rest.size == 0:
+        return out
+    m = rows.size
+    i = np.clip(np.searchsorted(rows, rest) - 2, 0, max(m - 4, 0))
+    nodes = np.minimum(i[:, None] + np.arange(min(4, m))[None, :], m - 1)  # (R, 4) indices into rows
+    x = rows[nodes].astype(np.float64)
+    t = rest.astype(np.float64)[:, None]
+    w = np.ones_like(x)
+    for a in range(x.shape[1]):
+        for b in range(x.shape[1]):
+            if a != b:
+                w[:, a] *= (t[:, 0] - x[:, b]) / (x[:, a] - x[:, b])
+    out[rest] = np.einsum("rk,rkj->rj", w, values[nodes])
+    return out
+
+
 def solve_range(
     plan: Plan,
     q: Array,
@@ -93,36 +168,41 @@ def solve_range(
     init: Array | None = None,
     *,
     check_rates: bool = True,
+    stride: int = 1,
 ) -> tuple[Solved, Array]:
     """Solve frames ``[start, stop)`` of ``plan`` into ``q`` all at once (`batch_ik.BatchIK`), each frame
     its own problem (the same one `ik.SupportFootIK` solves), from the warm starts ``init`` (joints,
-    ``[stop - start, 29]``) — or, without them, from joints interpolated between a few frames solved in
-    sequence (every `KNOT_STRIDE`-th, each warm-started from the previous one; the first from the frame
-    before ``start``, or the default pose for frame 0). Then the joint velocity / acceleration bounds.
+    ``[stop - start, 29]``; without them, `knot_init`'s). With ``stride`` > 1 only `solved_frames` are
+    solved so, the others interpolated between them (`interpolate_frames`) and projected onto the hard
+    constraints (the CoM over the sole, the swing foot's pose in double support), which they then meet
+    as exactly as a solved frame. Then the joint velocity / acceleration bounds.
 
     Returns the outcome and the pelvis rotations ([stop - start, 3, 3]) of the solved frames.
     """
     d = plan.design
     frames = list(range(start, stop))
     if init is None:
-        ik = SupportFootIK(d.support, d.support_pose)
-        knots = [*range(start, stop, KNOT_STRIDE)]
-        if knots[-1] != stop - 1:
-            knots.append(stop - 1)
-        prev = q[start - 1, 7:] if start > 0 else g1.DEFAULT_POSE.copy()
-        values = []
-        for n, k in enumerate(knots):
-            ik.settings = FIRST_KNOT_SETTINGS if start == 0 and n == 0 else KNOT_SETTINGS
-            res = ik.solve(prev, plan.targets(k))
-            if res.constraint_residual > CONSTRAINT_TOL or not np.all(np.isfinite(res.q)):
-                return Solved(ok=False, reason="ik", failed_frame=k), np.zeros((0, 3, 3))
-            prev = res.q[7:]
-            values.append(prev)
-        vals = np.array(values)
-        init = np.stack([np.interp(frames, knots, vals[:, i]) for i in range(g1.NUM_DOF)], axis=1)
+        knotted, init = knot_init(plan, q, start, stop)
+        if not knotted.ok:
+            return knotted, np.zeros((0, 3, 3))
     bik = BatchIK(d.support, np.asarray(d.support_pose.rotation), np.asarray(d.support_pose.translation))
-    targets = stack_targets([plan.targets(k) for k in frames])
-    qj, residual = bik.solve(np.asarray(init, np.float64), targets)
+    targets = plan.batch_targets(start, stop)
+    init = np.asarray(init, np.float64)
+    solved = solved_frames(d, start, stop, stride)
+    if solved.size == len(frames):
+        qj, residual = bik.solve(init, targets)
+    else:
+        # the frames in between: interpolated (cubic) from the solved ones, then made exact on the hard
+        # constraints
+        rows = solved - start
+        qs, res_s = bik.solve(init[rows], _take(targets, rows))
+        qj = interpolate_frames(rows, qs, len(frames))
+        rest = np.setdiff1d(np.arange(len(frames)), rows)
+        tr = _take(targets, rest)
+        _, _, c, A, _ = bik.evaluate(qj[rest], tr)
+        qj[rest], res_r = bik._project(qj[rest], tr, c, A)
+        residual = np.empty(len(frames))
+        residual[rows], residual[rest] = res_s, res_r
     bad = ~np.isfinite(qj).all(axis=1) | (residual > CONSTRAINT_TOL)
     if bad.any():
         return Solved(ok=False, reason="ik", failed_frame=start + int(np.flatnonzero(bad)[0])), np.zeros((0, 3, 3))
@@ -133,6 +213,12 @@ def solve_range(
         if not rates.ok:
             return rates, kin.base_R
     return Solved(ok=True), kin.base_R
+
+
+def pelvis_rotations(design: Design, qj: Array) -> Array:
+    """Pelvis orientations ([B, 3, 3]) of joints ``qj`` ([B, 29]) with the design's support foot on its pose."""
+    return forward(np.asarray(qj, np.float64), design.support, np.asarray(design.support_pose.rotation),
+                   np.asarray(design.support_pose.translation)).base_R
 
 
 @dataclass
@@ -198,18 +284,23 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
     draws = 0
     T = cfg.num_frames
 
-    def solve_window(design: Design, lam: float, q: np.ndarray, out_of_reach: str) -> tuple[float, float] | None:
-        """Solve single support and what follows for lift ``lam`` into ``q`` (warm-started from the
-        frames ``q`` holds); the clip's class axes, or None with the rejection counted
-        (``out_of_reach``: λ outside [0, 1])."""
+    def solve_window(design: Design, lam: float, q: np.ndarray, out_of_reach: str, last: Plan
+                     ) -> tuple[tuple[float, float] | None, Plan]:
+        """Solve single support and what follows for lift ``lam`` into ``q``, warm-started from the
+        frames ``q`` holds (solved for the plan ``last``), shifted by the change of the posture
+        reference (the designed swing-leg path); the clip's class axes, or None with the rejection
+        counted (``out_of_reach``: λ outside [0, 1]), and the plan solved."""
         if not 0.0 <= lam <= 1.0:
             rejections[out_of_reach] += 1
-            return None
-        solved, _ = solve_range(design.plan(lam), q, design.ss_start, T, cfg, init=q[design.ss_start :, 7:].copy())
+            return None, last
+        plan = design.plan(lam)
+        s0 = design.ss_start
+        init = q[s0:, 7:] + (plan.posture[s0:] - last.posture[s0:])
+        solved, _ = solve_range(plan, q, s0, T, cfg, init=init, stride=SOLVE_STRIDE)
         if not solved.ok:
             rejections[solved.reason] += 1
-            return None
-        return class_axes(q, support)
+            return None, plan
+        return class_axes(q, support), plan
 
     while attempts < cfg.max_attempts and draws < MAX_DRAWS_PER_ATTEMPT * cfg.max_attempts:
         draws += 1
@@ -218,37 +309,53 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
         if not precheck(rng, design):
             rejections["precheck-unreachable"] += 1
             continue
-        # double support before the window does not depend on the swing path: solve it first, then
-        # start the leg's path from its actual pose at lift-off
+        # double support before the window does not depend on the swing path: its knots (a few frames
+        # solved in sequence, the last one the lift-off frame) first, to start the leg's path from its
+        # pose at lift-off; the whole double support is solved only for a design whose leg keys can
+        # reach the class from there
         q = np.empty((T, 36))
-        solved, _ = solve_range(design.double_support_plan(), q, 0, design.ss_start, cfg)
+        ds_plan = design.double_support_plan()
+        knotted, ds_init = knot_init(ds_plan, q, 0, design.ss_start, DS_KNOT_STRIDE)
+        if not knotted.ok:
+            rejections["ik-double-support"] += 1
+            continue
+        leg = ds_init[-1][leg_indices(design.swing_side)]
+        lift_off_rot = pelvis_rotations(design, ds_init[-1:])[0]
+        keyed_design = None
+        for _ in range(LEG_DRAWS):  # leg keys are cheap to redraw (forward kinematics only)
+            candidate = draw_leg_keys(rng, design)
+            lam = candidate.with_lift_off(leg, lift_off_rot).lift_for(candidate.swing_target)
+            if 0.0 <= lam <= 1.0:
+                keyed_design = candidate
+                break
+        if keyed_design is None:
+            rejections["leg-keys-unreachable"] += 1
+            continue
+        solved, _ = solve_range(ds_plan, q, 0, design.ss_start, cfg, init=ds_init, stride=SOLVE_STRIDE)
         if not solved.ok:
             rejections[f"{solved.reason}-double-support"] += 1
             continue
         leg = design_leg_joints(design, q[design.lift_off_frame])
         lift_off_rot = pin.Quaternion(q[design.lift_off_frame, 3:7]).toRotationMatrix()
-        found = None
-        for _ in range(LEG_DRAWS):  # leg keys are cheap to redraw (forward kinematics only)
-            candidate = draw_leg_keys(rng, design).with_lift_off(leg, lift_off_rot)
-            lam = candidate.lift_for(candidate.swing_target)
-            if 0.0 <= lam <= 1.0:
-                found = candidate
-                break
-        if found is None:
+        found = keyed_design.with_lift_off(leg, lift_off_rot)
+        lam = found.lift_for(found.swing_target)
+        if not 0.0 <= lam <= 1.0:
             rejections["leg-keys-unreachable"] += 1
             continue
         attempts += 1
-        # a first solve of the rest shows where balance actually puts the pelvis (its joint-rate bounds
-        # do not matter yet: the path is recomputed under that attitude and solved again)
-        first, window_rot = solve_range(found.plan(lam), q, found.ss_start, T, cfg, check_rates=False)
-        if not first.ok:
+        # a first, coarse pass over the rest (its knots, interpolated) shows where balance puts the
+        # pelvis; the path is recomputed under that attitude and the whole rest solved from there
+        last = found.plan(lam)
+        knotted, init = knot_init(last, q, found.ss_start, T)
+        if not knotted.ok:
             rejections["ik"] += 1
             continue
+        q[found.ss_start :, 7:] = init
         rot = np.concatenate([np.stack([pin.Quaternion(q[k, 3:7]).toRotationMatrix() for k in range(found.ss_start)]),
-                              window_rot])
+                              pelvis_rotations(found, init)])
         design = found.with_pelvis_motion(rot)
         lam = design.lift_for(design.swing_target)
-        axes = solve_window(design, lam, q, "unreachable-after-balance")
+        axes, last = solve_window(design, lam, q, "unreachable-after-balance", last)
         if axes is None:
             continue
         pelvis_mean, swing_mean = axes
@@ -259,7 +366,7 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
             pelvis_bias = pelvis_mean - float(design.pelvis_z.mean())
             design = design.with_pelvis_shift(-pelvis_bias)
             lam = design.lift_for(design.swing_target - swing_bias)
-            axes = solve_window(design, lam, q, "swing-bin")
+            axes, last = solve_window(design, lam, q, "swing-bin", last)
             if axes is None:
                 continue
             pelvis_mean, swing_mean = axes
@@ -273,6 +380,8 @@ def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = No
         # stopping at the first colliding frame
         m = measure(q, design, cfg, collisions="none")
         bad = violations(m, cfg)
+        if not (p_lo <= m.pelvis_height < p_hi and f_lo <= m.swing_height < f_hi):  # pinocchio's own axes
+            bad.append("class-bin")
         if not bad:
             hit = first_self_collision(q, cfg.self_collision_margin)
             if hit:

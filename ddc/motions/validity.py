@@ -175,8 +175,9 @@ def measure_arrays(
             slip = max(slip, float(np.abs(foot_pos[a:b, j] - ref_p).max()), float(np.abs(turn).max()))
             tilt = max(tilt, float(np.abs(polys[a:b, j, :, 2]).max()))
     n_contact = np.asarray(support, dtype=bool).sum(axis=1)
-    for k in np.flatnonzero(n_contact == 2).tolist():
-        margins_ds.append(feet.signed_distance_to_polygon(com[k], feet.convex_hull_xy(polys[k].reshape(-1, 3))))
+    both = np.flatnonzero(n_contact == 2)
+    if both.size:
+        margins_ds = _hull_signed_distances(com[both, :2], polys[both].reshape(both.size, -1, 3)[..., :2]).tolist()
     single = np.flatnonzero(n_contact == 1)
     foot_of = np.argmax(np.asarray(support, dtype=bool)[single], axis=1)
     margins_ss = _signed_distances(com[single, :2], polys[single, foot_of, :, :2]).tolist()
@@ -233,6 +234,28 @@ def _signed_distances(points: Array, polygons: Array) -> Array:
     return np.where(np.all(inside >= 0, axis=1), inside.min(axis=1), outside)
 
 
+def _hull_signed_distances(points: Array, clouds: Array) -> Array:
+    """`feet.signed_distance_to_polygon` of n points (n, 2) to the convex hulls (`feet.convex_hull_xy`) of
+    n point clouds (n, V, 2) at once. The hull's edges are the ordered pairs (i, j) with every point on
+    or left of the line i → j (collinear sub- and super-segments of an edge lie on the same line and in
+    the same boundary, so they change neither distance)."""
+    P = clouds
+    e = P[:, None, :, :] - P[:, :, None, :]  # (n, i, j, 2): from point i to point j
+    rel = P[:, None, :, :] - P[:, :, None, :]  # (n, i, k, 2): from point i to point k
+    cross = e[:, :, :, None, 0] * rel[:, :, None, :, 1] - e[:, :, :, None, 1] * rel[:, :, None, :, 0]
+    length = np.linalg.norm(e, axis=3)
+    edge = (length > 1e-12) & np.all(cross >= -1e-12 * length[..., None], axis=3)  # (n, i, j)
+    safe = np.where(length > 1e-12, length, 1.0)
+    normal = np.stack([-e[..., 1], e[..., 0]], axis=3) / safe[..., None]
+    d = points[:, None, None, :] - P[:, :, None, :]  # (n, i, 1, 2): the point from edge start i
+    line = np.where(edge, (d * normal).sum(axis=3), np.inf)
+    inside = line.min(axis=(1, 2))
+    t = np.clip((d * e).sum(axis=3) / safe**2, 0.0, 1.0)
+    gap = np.linalg.norm(P[:, :, None, :] + t[..., None] * e - points[:, None, None, :], axis=3)
+    outside = -np.where(edge, gap, np.inf).min(axis=(1, 2))
+    return np.where(inside >= 0, inside, outside)
+
+
 def first_self_collision(q: Array, margin: float = 0.0) -> str:
     """The first self-colliding frame of pinocchio configurations ``q`` [T, 36], as
     ``"<geometry>|<geometry>@<frame>"``, or "" when there is none (stops at the first)."""
@@ -244,14 +267,13 @@ def first_self_collision(q: Array, margin: float = 0.0) -> str:
 
 
 def class_axes(q: Array, support_side: int) -> tuple[float, float]:
-    """(mean pelvis height, mean swing sole-centre height) of pinocchio configurations ``q`` [T, 36]."""
-    model = kinematics.pin_model()
-    data = model.createData()
-    fid = model.getFrameId(g1.FOOT_BODIES[1 - support_side], pin.FrameType.BODY)
-    z = np.empty(q.shape[0])
-    for k, qk in enumerate(q):
-        pin.forwardKinematics(model, data, qk)
-        z[k] = pin.updateFramePlacement(model, data, fid).act(feet.SOLE_CENTER_FOOT)[2]
+    """(mean pelvis height, mean swing sole-centre height) of pinocchio configurations ``q`` [T, 36]
+    (batched forward kinematics, `batch_ik.joint_placements`)."""
+    from ddc.motions.batch_ik import _tree, joint_placements
+
+    R, p = joint_placements(q)
+    foot = _tree().foot[1 - support_side]
+    z = p[foot, :, 2] + R[foot, :, 2, :] @ feet.SOLE_CENTER_FOOT
     return float(q[:, 2].mean()), float(z.mean())
 
 

@@ -128,6 +128,28 @@ def test_vectorized_polygon_distances_match_the_scalar_ones() -> None:
     np.testing.assert_allclose(got, want, atol=1e-15)
 
 
+def test_vectorized_hull_distances_match_the_scalar_ones() -> None:
+    from ddc.motions.validity import _hull_signed_distances
+
+    rng = np.random.default_rng(3)
+    points, clouds, want = [], [], []
+    for n in range(300):  # two feet (double support), some side by side (collinear heels and toes)
+        feet_xy = []
+        for side in (1.0, -1.0):
+            yaw = 0.0 if n % 3 == 0 else rng.uniform(-0.4, 0.4)
+            x = 0.0 if n % 3 == 0 else rng.uniform(-0.05, 0.05)
+            feet_xy.append(feet.support_polygon_world([x, side * rng.uniform(0.08, 0.15), 0.0],
+                                                      pin.rpy.rpyToMatrix(0.0, 0.0, yaw))[:, :2])
+        cloud = np.concatenate(feet_xy)
+        point = cloud.mean(axis=0) + rng.normal(0.0, 0.1, 2)
+        points.append(point)
+        clouds.append(cloud)
+        want.append(feet.signed_distance_to_polygon(point, feet.convex_hull_xy(cloud)))
+    got = _hull_signed_distances(np.array(points), np.array(clouds))
+    assert (np.array(want) > 0).sum() > 50 and (np.array(want) < 0).sum() > 50
+    np.testing.assert_allclose(got, want, atol=1e-12)
+
+
 # -- one clip per class: every validity rule --------------------------------------------------------
 
 
