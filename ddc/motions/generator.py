@@ -30,18 +30,17 @@ LEG_DRAWS = 10
 """Leg-key draws per design (after its double support is solved)."""
 MAX_DRAWS_PER_ATTEMPT = 200
 """Designs drawn per allowed attempt before a clip is given up."""
-PRECHECK_DRAWS = 10
+PRECHECK_DRAWS = 6
 """Leg-key draws of the pre-check (forward kinematics only, nominal lift-off pose)."""
 PRECHECK_STRIDE = 5
 """Frame stride of the pre-check's forward kinematics."""
 PRECHECK_HOPELESS = 1.6
 """A first pre-check draw needing a lift beyond this ends the pre-check (the jitter between draws is
 too small to close such a gap)."""
-PRECHECK_SLACK = 0.98
-"""The pre-check passes a design whose lift λ (to reach its swing target) is at most this. The actual
-lift-off pose needs ≈ 2 % more lift than the nominal one (median, deep squats) and the design is
-rejected unless some draw reaches with λ ≤ 1 from it, so a design passed at 0.98–1.08 mostly paid for
-its double-support knots in vain (P0F2: 3 in 4 did)."""
+PRECHECK_SLACK = 1.08
+"""The pre-check passes a design whose lift λ (to reach its swing target) is at most this: the nominal
+lift-off pose makes the estimate a little off. (A stricter 0.98 saves ≈ 10 % of P0F2's CPU but cuts the
+top of its swing range: 0.480–0.508 m instead of 0.480–0.537 m.)"""
 KNOT_STRIDE = 12
 """Frame stride of the sequential warm-start solves before a batched solve (`knot_init`) ..."""
 DS_KNOT_STRIDE = 24
@@ -266,13 +265,15 @@ def precheck(rng: np.random.Generator, design: Design) -> bool:
 def generate_clip(seed: int, cls: str, index: int, cfg: GeneratorCfg | None = None) -> Outcome:
     """Make clip ``index`` of class ``cls``; the support side alternates with the index (even = left).
 
-    One attempt: draw a design (cheap reachability pre-check) → solve the double support before the
-    window → start the swing path from the leg's actual lift-off pose and choose the lift λ that hits the
-    drawn swing-height target → a first solve of the rest shows where balance actually puts the pelvis
-    → recompute the swing path under those pelvis orientations, re-choose λ → solve again (warm-started
-    from the first) → if an axis mean missed its bin, correct by the observed bias and solve once more →
-    check the class bins → check validity. Any failure rejects the attempt. Every solve is batched over
-    its frames (`solve_range`).
+    One attempt: draw a design (cheap reachability pre-check, nominal lift-off pose) → solve the double
+    support's knots (a few frames in sequence, the last the lift-off frame) → draw leg keys whose path
+    from that lift-off pose reaches the swing-height target with a lift λ ∈ [0, 1] → only then solve the
+    whole double support, and re-choose λ from the leg's actual lift-off pose → a first, coarse pass over
+    the rest (its knots, interpolated) shows where balance puts the pelvis → recompute the swing path
+    under those pelvis orientations, re-choose λ → solve the rest (batched, every `SOLVE_STRIDE`-th frame
+    and every frame near a contact change; the others cubic interpolants projected onto the hard
+    constraints) → if an axis mean missed its bin, correct by the observed bias and solve once more →
+    check the class bins → check validity on every frame. Any failure rejects the attempt.
     """
     cfg = cfg or GeneratorCfg()
     t0, c0 = time.perf_counter(), time.process_time()

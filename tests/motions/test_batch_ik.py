@@ -10,7 +10,7 @@ from ddc.motions import batch_ik as bik
 from ddc.motions.config import GeneratorCfg
 from ddc.motions.design import SolePredictor, leg_indices, sample_design
 from ddc.motions.ik import SupportFootIK
-from ddc.robot import feet, kinematics
+from ddc.robot import feet, g1, kinematics
 
 
 def _random_joints(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -121,3 +121,61 @@ def test_batched_solve_matches_the_per_frame_solver() -> None:
     np.testing.assert_allclose(qj, np.array(ref)[:, 7:], atol=2e-4)
     q36 = batch.configurations(qj)
     np.testing.assert_allclose(q36[:, :3], np.array(ref)[:, :3], atol=1e-4)
+
+
+def test_batched_targets_match_the_per_frame_ones() -> None:
+    """`Plan.batch_targets` (vectorized) gives exactly what stacking `Plan.targets` frame by frame does,
+    in double support and in the air."""
+    from ddc.motions.design import draw_leg_keys
+
+    cfg = GeneratorCfg()
+    rng = np.random.default_rng(4)
+    design = sample_design(rng, "P2F2", 1, cfg)
+    keyed = draw_leg_keys(rng, design).with_lift_off(np.array([-0.3, -0.1, -0.08, 0.65, -0.35, 0.0]))
+    for plan, (a, b) in ((design.double_support_plan(), (0, design.ss_start)), (keyed.plan(0.7), (20, 249))):
+        got = plan.batch_targets(a, b)
+        want = bik.stack_targets([plan.targets(k) for k in range(a, b)])
+        assert got.double.any() and (b == design.ss_start or not got.double.all())
+        for name, value in vars(want).items():
+            np.testing.assert_allclose(np.asarray(getattr(got, name), float), np.asarray(value, float), atol=1e-15,
+                                       err_msg=name)
+
+
+def test_strided_solve_interpolates_exactly_on_cubics_and_keeps_the_hard_constraints() -> None:
+    """`interpolate_frames` is exact on cubics (the in-between frames of a strided solve), and a strided
+    window solve leaves every frame — solved or interpolated — on the hard constraints (CoM over the
+    sole, the swing foot's pose in double support), checked by pinocchio."""
+    from ddc.motions import generator as gen
+    from ddc.motions.design import draw_leg_keys
+
+    rows = np.array([0, 3, 6, 7, 8, 9, 12, 15, 18, 19])
+    t = np.arange(20.0)
+    cubic = np.stack([1.0 + 0.5 * t - 0.02 * t**2 + 0.003 * t**3, 2.0 - 0.1 * t**2], axis=1)
+    np.testing.assert_allclose(gen.interpolate_frames(rows, cubic[rows], 20), cubic, atol=1e-10)
+    cfg = GeneratorCfg()
+    rng = np.random.default_rng(1)
+    design = sample_design(rng, "P1F1", 0, cfg)
+    q = np.empty((cfg.num_frames, 36))
+    ok, ds_init = gen.knot_init(design.double_support_plan(), q, 0, design.ss_start)
+    assert ok.ok
+    solved, _ = gen.solve_range(design.double_support_plan(), q, 0, design.ss_start, cfg, init=ds_init)
+    assert solved.ok
+    leg = q[design.lift_off_frame, 7:][leg_indices(design.swing_side)]
+    found = draw_leg_keys(rng, design).with_lift_off(leg, pin.Quaternion(q[design.lift_off_frame, 3:7]).matrix())
+    plan = found.plan(0.6)
+    ok, init = gen.knot_init(plan, q, found.ss_start, cfg.num_frames)
+    assert ok.ok
+    kept = gen.solved_frames(found, found.ss_start, cfg.num_frames, 3)
+    assert 0.3 < kept.size / (cfg.num_frames - found.ss_start) < 0.6  # most frames interpolated
+    solved, _ = gen.solve_range(plan, q, found.ss_start, cfg.num_frames, cfg, init=init, stride=3, check_rates=False)
+    assert solved.ok
+    model = kinematics.pin_model()
+    data = model.createData()
+    swing_body = model.getFrameId(g1.FOOT_BODIES[1 - design.support])
+    for k in range(found.ss_start, cfg.num_frames):
+        com = pin.centerOfMass(model, data, q[k])
+        np.testing.assert_allclose(com[:2], design.com_xy[k], atol=1e-8)
+        if k >= found.ss_end:  # double support again: the swing foot back exactly on its spot
+            pin.framesForwardKinematics(model, data, q[k])
+            np.testing.assert_allclose(data.oMf[swing_body].translation, design.swing_floor_pose.translation,
+                                       atol=1e-8)
