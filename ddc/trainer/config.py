@@ -90,8 +90,9 @@ class SacCfg:
     anchor_weight: float = 0.0
     """Weight λ of a behaviour-cloning anchor in the actor's loss (not in the paper; 0 = off): λ · (Σ
     (tanh μ(s) − tanh μ₀(s))² + Σ (log σ(s) − log σ₀(s))²), toward the warm-start actor (μ₀, σ₀)
-    (``--init-from``), kept frozen with its own normalizer. It keeps a distilled actor near what it knows while a young critic's
-    action gradients are still unreliable (without it the fine-tune collapses; docs/training.md §7)."""
+    (``--init-from``), kept frozen with its own normalizer. It keeps a distilled actor near what it knows
+    while a young critic's action gradients are still unreliable (without it the fine-tune collapses;
+    docs/training.md §7)."""
     action_bound: str = "joint_limits"
     """Per-dimension bound b of the squashed action ``a = b * tanh(u)`` in the env's units: ``joint_limits``
     (G1: per joint, the largest |limit - default| / ACTION_SCALE, so every joint can reach both of its URDF
