@@ -51,6 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from ddc.controller.dyncom import cross_rows
 from ddc.robot import g1
 
 Array = npt.NDArray[np.float64]
@@ -393,7 +394,7 @@ def _tilt_ekf(filters: list[TiltFilter], gyro: Array, up_imu: Array, up_soles: l
     F = np.repeat(f0._F[None], m, axis=0)  # the constant blocks; the others written here
     F[:, :3, :3] = _I3 - dt * _skew_rows(w)
     F[:, :3, 3:6] = -dt * _skew_rows(u)
-    u = u + dt * _cross_rows(u, w)
+    u = u + dt * cross_rows(u, w)
     b = f0._ab * b
     e = f0._ae * e
     P = F @ np.array([f.P for f in filters]) @ F.transpose(0, 2, 1)
@@ -419,7 +420,7 @@ def _tilt_ekf(filters: list[TiltFilter], gyro: Array, up_imu: Array, up_soles: l
     x = np.concatenate([u, b, e], axis=1)
     H = np.repeat(f0._H_imu[None], m, axis=0)
     H[:, :, 6:9] = _skew_rows(u)
-    x, P = _correct_rows(x, P, H, up_imu - (u + _cross_rows(u, e)), cfg.imu_std**2, gate=None)
+    x, P = _correct_rows(x, P, H, up_imu - (u + cross_rows(u, e)), cfg.imu_std**2, gate=None)
     sole = [j for j, up in enumerate(up_soles)
             if up is not None and float(up @ x[j, :3]) >= f0._cos_trust * norm3(x[j, :3])]
     if sole:
@@ -446,15 +447,6 @@ def _skew_rows(a: Array) -> Array:
     S[:, 2, 0] = -a[:, 1]
     S[:, 2, 1] = a[:, 0]
     return S
-
-
-def _cross_rows(a: Array, b: Array) -> Array:
-    """`cross3` of each row pair of (m, 3) arrays (the same products and differences)."""
-    out = np.empty_like(b)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
 
 
 def _correct_rows(x: Array, P: Array, H: Array, z: Array, var: float, gate: float | None) -> tuple[Array, Array]:
