@@ -121,8 +121,7 @@ class Curves:
             return
         keys = [k for k in data if k not in ("update", "env_steps", "wall_s") and np.isfinite(data[k]).any()]
         cols = 4
-        nrows = math.ceil(len(keys) / cols)
-        nrows = max(nrows, 1)
+        nrows = max(math.ceil(len(keys) / cols), 1)
         fig, axes = plt.subplots(nrows, cols, figsize=(4 * cols, 2.6 * nrows), squeeze=False)
         x = data["env_steps"]
         for ax, k in zip(axes.flat, keys):

@@ -139,6 +139,12 @@ class Actor(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """A reparameterized squashed sample ``y = tanh(u)`` in [-1, 1] and its log-probability ``(B,)``."""
         mean, log_std = self(obs_n)
+        return self.sample_from(mean, log_std, generator)
+
+    def sample_from(
+        self, mean: torch.Tensor, log_std: torch.Tensor, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """`sample` from this actor's pre-squash Gaussian ``(mean, log_std)`` already computed."""
         std = log_std.exp()
         noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
         u = mean + std * noise

@@ -252,14 +252,15 @@ class Learner:
         # -- actor and temperature (the critics' weights are constants here)
         self.critic.requires_grad_(False)
         with self._autocast():
-            y, logp = self.actor.sample(obs_n, self.generator)
+            mean, log_std = self.actor(obs_n)
+            y, logp = self.actor.sample_from(mean, log_std, self.generator)
             a1, a2 = self.critic(cobs_n, y)
         logp = logp.float()
         q = torch.minimum(self._expected(a1), self._expected(a2))
         actor_loss = (alpha * logp - q).mean()
         anchor_dev = math.nan
         if self.anchor is not None:
-            dev = self._anchor_deviation(obs_n, batch["obs"])
+            dev = self._anchor_deviation(mean, log_std, batch["obs"])
             anchor_dev = float(dev.detach())
             if cfg.anchor_weight > 0:
                 actor_loss = actor_loss + cfg.anchor_weight * dev
@@ -285,15 +286,14 @@ class Learner:
             out["anchor_dev"] = anchor_dev
         return out
 
-    def _anchor_deviation(self, obs_n: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
-        """Mean over the batch of Σ (tanh μ(s) − tanh μ₀(s))² + Σ (log σ(s) − log σ₀(s))², (μ₀, σ₀) the frozen
-        anchor on its own normalizer: the mean and the exploration noise both stay near the warm start."""
+    def _anchor_deviation(self, mean: torch.Tensor, log_std: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        """Mean over the batch of Σ (tanh μ(s) − tanh μ₀(s))² + Σ (log σ(s) − log σ₀(s))², (μ, σ) the actor's
+        on raw observations ``obs``, (μ₀, σ₀) the frozen anchor's on its own normalizer: the mean and the
+        exploration noise both stay near the warm start."""
         assert self.anchor is not None
         anchor, anchor_norm = self.anchor
         with torch.no_grad(), self._autocast():
             mean0, log_std0 = anchor(anchor_norm(obs))
-        with self._autocast():
-            mean, log_std = self.actor(obs_n)
         dev = (torch.tanh(mean.float()) - torch.tanh(mean0.float())).square().sum(-1)
         dev = dev + (log_std.float() - log_std0.float()).square().sum(-1)
         return dev.mean()
