@@ -323,7 +323,6 @@ def _train_in_process(loop: _Loop, stop: threading.Event) -> None:
 
 def _train_over_zenoh(loop: _Loop, stop: threading.Event, session: Any, endpoint: str) -> None:
     from ddc.runtime.spawn import spawn_role, stop_role
-    from ddc.schemas.spec import SchemaError
     from ddc.trainer.rollout import RolloutServer
 
     state, cfg = loop.state, loop.cfg
@@ -351,25 +350,7 @@ def _train_over_zenoh(loop: _Loop, stop: threading.Event, session: Any, endpoint
             if server.new_worker.is_set():
                 server.new_worker.clear()
                 publish()
-            got = 0
-            # drain what arrived (a bounded number: workers faster than the learner keep a backlog queued,
-            # and a stop must still be seen); wait a little only when nothing is owed
-            while got < _MAX_DRAIN and not stop.is_set():
-                chunk = server.get(0.0 if (got or loop.owed >= 1.0) else 0.2)
-                if chunk is None:
-                    break
-                got += 1
-                server.record(chunk)
-                if state.policy_version - chunk.policy_version > cfg.rollout.max_policy_lag:
-                    state.chunks_dropped += 1
-                    continue
-                try:
-                    chunk.check_consistent()
-                except SchemaError as exc:
-                    state.chunks_bad += 1
-                    log.warning("rejected a chunk from %s: %s", chunk.worker, exc)
-                    continue
-                _ingest(loop, chunk)
+            _drain(server, loop, stop)
             # a bounded burst, so that new chunks and new workers are seen between updates
             loop.run_updates(max_s=0.25)
             for i, p in enumerate(procs):
@@ -384,6 +365,38 @@ def _train_over_zenoh(loop: _Loop, stop: threading.Event, session: Any, endpoint
 
 _MAX_DRAIN = 64
 """Chunks ingested between two bursts of updates at most."""
+
+
+def _drain(server: Any, loop: _Loop, stop: threading.Event, limit: int | None = None) -> int:
+    """Ingest the chunks that arrived, at most ``limit`` (default `_MAX_DRAIN`), and return how many were taken.
+
+    Workers faster than the learner keep a backlog queued; a bounded drain lets the updates, new workers and
+    a stop be seen between bursts. It waits a little (0.2 s) for a first chunk only when no update is owed.
+    Chunks acted by a policy older than ``max_policy_lag`` versions and inconsistent chunks are counted and
+    dropped.
+    """
+    from ddc.schemas.spec import SchemaError
+
+    state, cfg = loop.state, loop.cfg
+    limit = _MAX_DRAIN if limit is None else limit
+    got = 0
+    while got < limit and not stop.is_set():
+        chunk = server.get(0.0 if (got or loop.owed >= 1.0) else 0.2)
+        if chunk is None:
+            break
+        got += 1
+        server.record(chunk)
+        if state.policy_version - chunk.policy_version > cfg.rollout.max_policy_lag:
+            state.chunks_dropped += 1
+            continue
+        try:
+            chunk.check_consistent()
+        except SchemaError as exc:
+            state.chunks_bad += 1
+            log.warning("rejected a chunk from %s: %s", chunk.worker, exc)
+            continue
+        _ingest(loop, chunk)
+    return got
 
 
 def _spawn_worker(cfg: TrainCfg, i: int, endpoint: str, spawn_role: Any) -> subprocess.Popen[Any]:
