@@ -14,7 +14,7 @@ from typing import Annotated, Any
 
 from ddc import verbs
 
-GENERATOR_VERSION = 5
+GENERATOR_VERSION = 6
 """Bumped whenever the generator's output for a given seed changes; part of the cache path."""
 
 

@@ -103,6 +103,11 @@ def build(cfg: MotionsCfg | None = None, gen: GeneratorCfg | None = None) -> pat
     summaries: list[dict[str, Any]] = []
     bar = tqdm(total=len(tasks), desc="motions", unit="clip", disable=not cfg.progress, dynamic_ncols=True)
     if cfg.workers > 1:
+        # compile the IK kernels here once (or load them from numba's cache), so that the workers
+        # all load the cached machine code instead of each compiling it
+        from ddc.motions.jit_ik import warm_up
+
+        warm_up()
         ctx = multiprocessing.get_context("spawn")
         with ctx.Pool(cfg.workers) as pool:
             for s in pool.imap(_generate, tasks, chunksize=1):

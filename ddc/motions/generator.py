@@ -17,10 +17,10 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ddc.motions import classes
-from ddc.motions.batch_ik import BatchIK, _take, forward, quat_xyzw
+from ddc.motions.batch_ik import _take, forward, quat_xyzw
 from ddc.motions.config import GeneratorCfg
 from ddc.motions.design import LEG_REST, Design, Plan, draw_leg_keys, leg_indices, leg_signs, sample_design
-from ddc.motions.ik import IKSettings, SupportFootIK
+from ddc.motions.jit_ik import JitIK
 from ddc.motions.validity import ClipMeasures, class_axes, first_self_collision, measure, violations
 from ddc.robot import g1
 
@@ -46,11 +46,13 @@ KNOT_STRIDE = 12
 DS_KNOT_STRIDE = 24
 """... and of those of the double support before the window (a slow weight shift; its last knot, the
 lift-off frame, is what the leg keys are checked from)."""
-KNOT_SETTINGS = IKSettings(max_iters=10, rel_tol=1e-4)
-"""Solver settings of those warm-start knots: only a starting point for the batched solve, which
-refines every frame (a looser knot costs a step or two there, a tight one ~20 sequential evaluations)."""
-FIRST_KNOT_SETTINGS = IKSettings(max_iters=300, rel_tol=1e-4)
-"""... and of the very first knot (frame 0, from the default pose: may be far from its solution)."""
+KNOT_STEPS = 30
+"""Most Levenberg–Marquardt steps of each of those warm-start knots (`jit_ik.JitIK.solve_chain`) ..."""
+KNOT_REL_TOL = 1e-4
+"""... and their relative cost tolerance: only a starting point for the batched solve, which refines
+every frame."""
+FIRST_KNOT_STEPS = 300
+"""Most steps of the very first knot (frame 0, from the default pose: may be far from its solution)."""
 SOLVE_STRIDE = 3
 """Frame stride of the full single-support solves (`solve_range`): the frames in between are cubic
 interpolants made exact on the hard constraints, and validity is measured on every frame after all."""
@@ -98,19 +100,18 @@ def knot_init(plan: Plan, q: Array, start: int, stop: int, stride: int = KNOT_ST
     the plan's posture reference plus the knots' offsets from it interpolated linearly. The last row is
     the last frame's own knot solution."""
     d = plan.design
-    ik = SupportFootIK(d.support, d.support_pose)
+    ik = JitIK(d.support, np.asarray(d.support_pose.rotation), np.asarray(d.support_pose.translation))
     knots = [*range(start, stop, stride)]
     if knots[-1] != stop - 1:
         knots.append(stop - 1)
     prev = q[start - 1, 7:] if start > 0 else g1.DEFAULT_POSE.copy()
-    values = []
-    for n, k in enumerate(knots):
-        ik.settings = FIRST_KNOT_SETTINGS if start == 0 and n == 0 else KNOT_SETTINGS
-        res = ik.solve(prev, plan.targets(k))
-        if res.constraint_residual > CONSTRAINT_TOL or not np.all(np.isfinite(res.q)):
-            return Solved(ok=False, reason="ik", failed_frame=k), np.zeros((0, g1.NUM_DOF))
-        prev = res.q[7:]
-        values.append(prev)
+    targets = _take(plan.batch_targets(start, stop), np.asarray(knots) - start)
+    solved, residual = ik.solve_chain(prev, targets, max_steps=KNOT_STEPS, rel_tol=KNOT_REL_TOL,
+                                      first_steps=FIRST_KNOT_STEPS if start == 0 else KNOT_STEPS)
+    bad = ~np.isfinite(solved).all(axis=1) | (residual > CONSTRAINT_TOL)
+    if bad.any():
+        return Solved(ok=False, reason="ik", failed_frame=knots[int(np.flatnonzero(bad)[0])]), np.zeros((0, g1.NUM_DOF))
+    values = solved
     # interpolated is the knots' offset from the plan's posture reference (the designed swing-leg path,
     # the arm and waist tracks), which varies far more slowly than the joints themselves
     offset = np.array(values) - plan.posture[knots]
@@ -184,7 +185,7 @@ def solve_range(
         knotted, init = knot_init(plan, q, start, stop)
         if not knotted.ok:
             return knotted, np.zeros((0, 3, 3))
-    bik = BatchIK(d.support, np.asarray(d.support_pose.rotation), np.asarray(d.support_pose.translation))
+    bik = JitIK(d.support, np.asarray(d.support_pose.rotation), np.asarray(d.support_pose.translation))
     targets = plan.batch_targets(start, stop)
     init = np.asarray(init, np.float64)
     solved = solved_frames(d, start, stop, stride)
@@ -197,15 +198,13 @@ def solve_range(
         qs, res_s = bik.solve(init[rows], _take(targets, rows))
         qj = interpolate_frames(rows, qs, len(frames))
         rest = np.setdiff1d(np.arange(len(frames)), rows)
-        tr = _take(targets, rest)
-        _, _, c, A, _ = bik.evaluate(qj[rest], tr)
-        qj[rest], res_r = bik._project(qj[rest], tr, c, A)
+        qj[rest], res_r = bik.project(qj[rest], _take(targets, rest))
         residual = np.empty(len(frames))
         residual[rows], residual[rest] = res_s, res_r
     bad = ~np.isfinite(qj).all(axis=1) | (residual > CONSTRAINT_TOL)
     if bad.any():
         return Solved(ok=False, reason="ik", failed_frame=start + int(np.flatnonzero(bad)[0])), np.zeros((0, 3, 3))
-    kin = bik.kin(qj)
+    kin = forward(qj, d.support, np.asarray(d.support_pose.rotation), np.asarray(d.support_pose.translation))
     q[start:stop] = np.concatenate([kin.base_p, quat_xyzw(kin.base_R), qj], axis=1)
     if check_rates:
         rates = _check_rates(q, start, stop, cfg)
