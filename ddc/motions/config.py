@@ -164,11 +164,13 @@ class MotionsCfg:
         return base.with_name(base.name + "-" + "-".join(self.classes)) if self.classes else base
 
     def config_hash(self, generator: GeneratorCfg | None = None) -> str:
-        """Hash of everything that determines the build's bytes."""
+        """Hash of everything that determines the build's bytes (with the generator's module-level
+        constants: `solver_constants`)."""
         gen = generator or GeneratorCfg()
         return _digest(
             {
                 "version": GENERATOR_VERSION,
+                "constants": solver_constants(),
                 "seed": self.seed,
                 "per_class": self.per_class,
                 "split_seed": self.split_seed,
@@ -176,6 +178,31 @@ class MotionsCfg:
                 "generator": dataclasses.asdict(gen),
             }
         )
+
+
+def solver_constants() -> dict[str, Any]:
+    """The module-level numeric constants of the generator's modules (pre-check, knot and solve
+    settings, task weights, leg-key ranges, ...) and the IK settings, by qualified name: whatever
+    changes a clip without being a `GeneratorCfg` field still changes the config hash."""
+    import numpy as np
+
+    from ddc.motions import batch_ik, design, generator, ik, jit_ik
+
+    out: dict[str, Any] = {}
+    for mod in (generator, design, batch_ik, jit_ik, ik):
+        for name, value in sorted(vars(mod).items()):
+            if not name.lstrip("_").isupper() or isinstance(value, type) or callable(value):
+                continue
+            if isinstance(value, np.ndarray):
+                value = value.tolist()
+            elif isinstance(value, tuple) and any(isinstance(v, np.ndarray) for v in value):
+                value = [np.asarray(v).tolist() for v in value]
+            if isinstance(value, int | float | str | bool | list | tuple | dict):
+                out[f"{mod.__name__}.{name}"] = value
+            elif dataclasses.is_dataclass(value):
+                out[f"{mod.__name__}.{name}"] = dataclasses.asdict(value)  # type: ignore[arg-type]
+    out["ik.IKSettings"] = dataclasses.asdict(ik.IKSettings())
+    return out
 
 
 def default_dir(seed: int = 0, per_class: int = 100) -> pathlib.Path:

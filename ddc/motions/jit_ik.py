@@ -22,7 +22,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from ddc.motions.batch_ik import BATCH_REL_TOL, BATCH_STEPS, BatchTargets, _jacobian_static, _tree
+from ddc.motions.batch_ik import BATCH_REL_TOL, BATCH_STEPS, LM_DOWN, LM_UP, BatchTargets, _jacobian_static, _tree
 from ddc.motions.ik import COUPLED_LIMITS, IKSettings
 from ddc.robot import g1, kinematics
 from ddc.robot.feet import SOLE_CENTER_FOOT
@@ -75,7 +75,8 @@ class _Model:
     """(J,) the mass each joint turns (its subtree, or on the support leg everything else)."""
     consts: Array
     """total mass, support foot joint, swing foot joint, hard weight, tol, lm_init, limit zone, limit
-    weight, projection iterations, coupled zone, sole centre (3)."""
+    weight, projection iterations, coupled zone, sole centre (3), damping ÷ after an accepted step
+    (`batch_ik.LM_DOWN`), × after a rejected one (`batch_ik.LM_UP`)."""
     lo: Array
     hi: Array
     Ac: Array
@@ -97,7 +98,8 @@ def _model(support: int, settings: IKSettings) -> _Model:
     lo, hi = kinematics.joint_limits()
     s = settings
     consts = np.array([t.total_mass, t.foot[support], t.foot[1 - support], s.hard_weight, s.tol, s.lm_init,
-                       s.limit_zone, s.limit_weight, s.projection_iters, s.coupled_zone, *SOLE_CENTER_FOOT])
+                       s.limit_zone, s.limit_weight, s.projection_iters, s.coupled_zone, *SOLE_CENTER_FOOT, LM_DOWN,
+                       LM_UP])
     Ac, bc = COUPLED_LIMITS
     return _Model(ints=np.ascontiguousarray(ints), local_R=np.ascontiguousarray(t.local_R),
                   local_p=np.ascontiguousarray(t.local_p), mass=t.mass.copy(), lever=np.ascontiguousarray(t.lever),
@@ -525,7 +527,7 @@ def _solve_batch(Q: Array, TV: Array, pzw: float, prw: Array, ints: npt.NDArray[
                  solve: bool, chain: bool, out_res: Array, out_steps: npt.NDArray[np.int64]
                  ) -> None:  # pragma: no cover - compiled
     """Each row of ``Q`` (joints, solved in place) its own Levenberg–Marquardt (as `BatchIK.solve`: a
-    trial step judged on its cost, accepted steps pay for their Jacobians, damping ÷4 / ×8; at most
+    trial step judged on its cost, accepted steps pay for their Jacobians, damping ÷ `LM_DOWN` / × `LM_UP`; at most
     ``first_steps`` for row 0 and ``max_steps`` for the others) and the final projection; with ``solve``
     False only the projection. With ``chain`` each row after the first starts from the row before's
     solution (sequential warm starts). ``out_res``: max-norm hard residual per row."""
@@ -603,11 +605,11 @@ def _solve_batch(Q: Array, TV: Array, pzw: float, prw: Array, ints: npt.NDArray[
                     _jacobians(ints, mass, msub, consts, R, p, cl, WR, moment, loc, Jp, Jsw, Jc)
                     _dense_jacobian(q, tv, pzw, prw, consts, Ac, bc, Rsw, WR, Jp, Jsw, Jc, A, Jm)
                     _normal(q, tv, e, Jm, consts, lo, hi, H, g)
-                    lam = max(lam / 4.0, 1e-9)
+                    lam = max(lam / consts[13], 1e-9)
                     if small:
                         break
                 else:
-                    lam *= 8.0
+                    lam *= consts[14]
                     if lam > 1e12:
                         break
         out_steps[b] = steps
