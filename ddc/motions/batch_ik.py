@@ -16,9 +16,10 @@ Jacobians written as batched numpy over the frames:
   subtree mass moments accumulated from the leaves. These are exactly the constrained Jacobians
   ``J_q − J_b J_s,b⁻¹ J_s,q`` of `ik`.
 
-Used by the generator for every frame solve after a few sequential warm-start knots; a unit test
-checks it against pinocchio (placements, CoM, Jacobians by finite differences, and solutions of the
-per-frame solver).
+The generator solves with `jit_ik.JitIK`, the same problem compiled frame by frame (generator v6);
+this numpy version is its reference (unit tests check it against pinocchio — placements, CoM, Jacobians
+by finite differences, solutions of the per-frame solver — and `jit_ik` against it), and its
+kinematics (`forward`, `joint_placements`, `leg_in_pelvis`) are used throughout.
 """
 
 from __future__ import annotations
@@ -145,9 +146,10 @@ def log3(R: Array) -> Array:
     scale = np.where(small, 0.5 + theta**2 / 12.0, theta / (2.0 * np.where(small, 1.0, s)))
     out = w * scale[..., None]
     near_pi = theta > np.pi - 1e-3
-    if np.any(near_pi):  # axis from the symmetric part: R + I = 2 a aᵀ at θ = π
+    if np.any(near_pi):  # axis from the symmetric part: (R + Rᵀ)/2 = cos θ I + (1 − cos θ) a aᵀ
         for b in np.flatnonzero(near_pi):
-            M = 0.5 * (R[b] + np.eye(3))
+            ct = np.cos(theta[b])
+            M = (0.5 * (R[b] + R[b].T) - ct * np.eye(3)) / (1.0 - ct)
             k = int(np.argmax(np.diag(M)))
             a = M[:, k] / np.sqrt(max(M[k, k], 1e-300))
             if a @ w[b] < 0:

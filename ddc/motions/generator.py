@@ -96,7 +96,7 @@ def _check_rates(q: Array, start: int, stop: int, cfg: GeneratorCfg) -> Solved:
 def knot_init(plan: Plan, q: Array, start: int, stop: int, stride: int = KNOT_STRIDE) -> tuple[Solved, Array]:
     """Warm starts (joints, ``[stop - start, 29]``) for frames ``[start, stop)`` of ``plan``: a few
     frames solved in sequence (every ``stride``-th and the last, each warm-started from the previous
-    one; the first from the frame before ``start`` in ``q``, or the default pose for frame 0), in between
+    one: `jit_ik.JitIK.solve_chain`; the first from the frame before ``start`` in ``q``, or the default pose for frame 0), in between
     the plan's posture reference plus the knots' offsets from it interpolated linearly. The last row is
     the last frame's own knot solution."""
     d = plan.design
@@ -170,8 +170,8 @@ def solve_range(
     check_rates: bool = True,
     stride: int = 1,
 ) -> tuple[Solved, Array]:
-    """Solve frames ``[start, stop)`` of ``plan`` into ``q`` all at once (`batch_ik.BatchIK`), each frame
-    its own problem (the same one `ik.SupportFootIK` solves), from the warm starts ``init`` (joints,
+    """Solve frames ``[start, stop)`` of ``plan`` into ``q`` (`jit_ik.JitIK`: compiled, each frame its
+    own problem, the one `batch_ik.BatchIK` and `ik.SupportFootIK` solve), from the warm starts ``init`` (joints,
     ``[stop - start, 29]``; without them, `knot_init`'s). With ``stride`` > 1 only `solved_frames` are
     solved so, the others interpolated between them (`interpolate_frames`) and projected onto the hard
     constraints (the CoM over the sole, the swing foot's pose in double support), which they then meet

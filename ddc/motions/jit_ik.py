@@ -109,10 +109,11 @@ def _model(support: int, settings: IKSettings) -> _Model:
 
 # --- kernels ------------------------------------------------------------------------------------------
 
-_JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
+_jit = nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
+"""Compiled once per machine and cached in ``__pycache__`` (later processes load the machine code)."""
 
 
-@nb.njit(**_JIT)
+@_jit
 def _log3(R: Array, out: Array) -> None:  # pragma: no cover - compiled
     """Rotation vector of a 3 × 3 rotation (as `batch_ik.log3`, robust near 0 and π) into ``out``."""
     tr = (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) * 0.5
@@ -126,24 +127,24 @@ def _log3(R: Array, out: Array) -> None:  # pragma: no cover - compiled
     else:
         scale = theta / (2.0 * np.sin(theta))
     out[0], out[1], out[2] = w0 * scale, w1 * scale, w2 * scale
-    if theta > np.pi - 1e-3:  # axis from the symmetric part: R + I = 2 a aᵀ at θ = π
+    if theta > np.pi - 1e-3:  # axis from the symmetric part: (R + Rᵀ)/2 = cos θ I + (1 − cos θ) a aᵀ
+        ct = np.cos(theta)
         k = 0
         best = -1e300
         for i in range(3):
-            v = 0.5 * (R[i, i] + 1.0)
-            if v > best:
-                best, k = v, i
-        mkk = max(0.5 * (R[k, k] + 1.0), 1e-300)
-        d = np.sqrt(mkk)
-        a0 = 0.5 * (R[0, k] + (1.0 if k == 0 else 0.0)) / d
-        a1 = 0.5 * (R[1, k] + (1.0 if k == 1 else 0.0)) / d
-        a2 = 0.5 * (R[2, k] + (1.0 if k == 2 else 0.0)) / d
+            if R[i, i] > best:
+                best, k = R[i, i], i
+        col = np.empty(3)
+        for i in range(3):
+            col[i] = (0.5 * (R[i, k] + R[k, i]) - (ct if i == k else 0.0)) / (1.0 - ct)
+        d = np.sqrt(max(col[k], 1e-300))
+        a0, a1, a2 = col[0] / d, col[1] / d, col[2] / d
         if a0 * w0 + a1 * w1 + a2 * w2 < 0:
             a0, a1, a2 = -a0, -a1, -a2
         out[0], out[1], out[2] = a0 * theta, a1 * theta, a2 * theta
 
 
-@nb.njit(**_JIT)
+@_jit
 def _fk(q: Array, ints: npt.NDArray[np.int64], local_R: Array, local_p: Array, mass: Array, lever: Array,
         consts: Array, sR: Array, sp: Array, R: Array, p: Array, cl: Array, WR: Array, Wp: Array,
         com: Array) -> None:  # pragma: no cover - compiled
@@ -201,7 +202,7 @@ def _fk(q: Array, ints: npt.NDArray[np.int64], local_R: Array, local_p: Array, m
         com[a] = WR[a, 0] * cp0 + WR[a, 1] * cp1 + WR[a, 2] * cp2 + Wp[a]
 
 
-@nb.njit(**_JIT)
+@_jit
 def _swing_world(R: Array, p: Array, WR: Array, Wp: Array, fsw: int, Rsw: Array, psw: Array
                  ) -> None:  # pragma: no cover - compiled
     for a in range(3):
@@ -210,7 +211,7 @@ def _swing_world(R: Array, p: Array, WR: Array, Wp: Array, fsw: int, Rsw: Array,
             Rsw[a, b] = WR[a, 0] * R[fsw, 0, b] + WR[a, 1] * R[fsw, 1, b] + WR[a, 2] * R[fsw, 2, b]
 
 
-@nb.njit(**_JIT)
+@_jit
 def _constraints(tv: Array, com: Array, Rsw: Array, psw: Array, c: Array, tmp: Array, v3: Array
                  ) -> None:  # pragma: no cover - compiled
     """The 8 hard-constraint residuals: CoM xy and (double support) the swing foot's pose."""
@@ -230,7 +231,7 @@ def _constraints(tv: Array, com: Array, Rsw: Array, psw: Array, c: Array, tmp: A
             c[a] = 0.0
 
 
-@nb.njit(**_JIT)
+@_jit
 def _rot_err(Rt_flat: Array, off: int, Ra: Array, tmp: Array, out: Array) -> None:  # pragma: no cover
     """log3(target · Raᵀ) with the target read from ``Rt_flat[off:off + 9]``."""
     for a in range(3):
@@ -240,7 +241,7 @@ def _rot_err(Rt_flat: Array, off: int, Ra: Array, tmp: Array, out: Array) -> Non
     _log3(tmp, out)
 
 
-@nb.njit(**_JIT)
+@_jit
 def _residual(q: Array, tv: Array, pzw: float, prw: Array, consts: Array, Ac: Array, bc: Array, lo: Array,
               hi: Array, R: Array, p: Array, WR: Array, Wp: Array, com: Array, Rsw: Array, psw: Array,
               c: Array, e: Array, tmp: Array, v3: Array) -> float:  # pragma: no cover - compiled
@@ -288,7 +289,7 @@ def _residual(q: Array, tv: Array, pzw: float, prw: Array, consts: Array, Ac: Ar
     return cost
 
 
-@nb.njit(**_JIT)
+@_jit
 def _cross_into(ax0: float, ax1: float, ax2: float, v0: float, v1: float, v2: float, out: Array, col: int,
                 scale: float) -> None:  # pragma: no cover - compiled
     out[0, col] = scale * (ax1 * v2 - ax2 * v1)
@@ -296,7 +297,7 @@ def _cross_into(ax0: float, ax1: float, ax2: float, v0: float, v1: float, v2: fl
     out[2, col] = scale * (ax0 * v1 - ax1 * v0)
 
 
-@nb.njit(**_JIT)
+@_jit
 def _jacobians(ints: npt.NDArray[np.int64], mass: Array, msub: Array, consts: Array, R: Array, p: Array,
                cl: Array, WR: Array, moment: Array, loc: Array, Jp: Array, Jsw: Array, Jc: Array
                ) -> None:  # pragma: no cover - compiled
@@ -354,7 +355,7 @@ def _jacobians(ints: npt.NDArray[np.int64], mass: Array, msub: Array, consts: Ar
                     Jc[a, n] = v
 
 
-@nb.njit(**_JIT)
+@_jit
 def _dense_jacobian(q: Array, tv: Array, pzw: float, prw: Array, consts: Array, Ac: Array, bc: Array,
                     Rsw: Array, WR: Array, Jp: Array, Jsw: Array, Jc: Array, A: Array, Jm: Array
                     ) -> None:  # pragma: no cover - compiled
@@ -415,7 +416,7 @@ def _dense_jacobian(q: Array, tv: Array, pzw: float, prw: Array, consts: Array, 
             Jm[18 + r_, n] = f * Ac[r_, n]
 
 
-@nb.njit(**_JIT)
+@_jit
 def _normal(q: Array, tv: Array, e: Array, Jm: Array, consts: Array, lo: Array, hi: Array, H: Array, g: Array
             ) -> None:  # pragma: no cover - compiled
     """Gauss–Newton normal equations JᵀJ (``H``) and Jᵀe (``g``) of the dense rows plus the diagonal
@@ -447,7 +448,7 @@ def _normal(q: Array, tv: Array, e: Array, Jm: Array, consts: Array, lo: Array, 
         g[i] += rp * ep + jb * eb
 
 
-@nb.njit(**_JIT)
+@_jit
 def _lu_solve(M: Array, b: Array, x: Array, n: int) -> None:  # pragma: no cover - compiled
     """x = M⁻¹ b for the leading n × n block (Gaussian elimination with partial pivoting; M is overwritten)."""
     for i in range(n):
@@ -477,7 +478,7 @@ def _lu_solve(M: Array, b: Array, x: Array, n: int) -> None:  # pragma: no cover
         x[i] = s / M[i, i]
 
 
-@nb.njit(**_JIT)
+@_jit
 def _project(q: Array, tv: Array, A: Array, c: Array, ints: npt.NDArray[np.int64], local_R: Array,
              local_p: Array, mass: Array, lever: Array, consts: Array, lo: Array, hi: Array, sR: Array,
              sp: Array, R: Array, p: Array, cl: Array, WR: Array, Wp: Array, com: Array, Rsw: Array,
@@ -520,7 +521,7 @@ def _project(q: Array, tv: Array, A: Array, c: Array, ints: npt.NDArray[np.int64
     return worst
 
 
-@nb.njit(**_JIT)
+@_jit
 def _solve_batch(Q: Array, TV: Array, pzw: float, prw: Array, ints: npt.NDArray[np.int64], local_R: Array,
                  local_p: Array, mass: Array, lever: Array, msub: Array, consts: Array, lo: Array, hi: Array,
                  Ac: Array, bc: Array, sR: Array, sp: Array, max_steps: int, first_steps: int, rel_tol: float,
@@ -617,7 +618,7 @@ def _solve_batch(Q: Array, TV: Array, pzw: float, prw: Array, ints: npt.NDArray[
                               WR, Wp, com, Rsw, psw, tmp, v3)
 
 
-@nb.njit(**_JIT)
+@_jit
 def _cost_batch(Q: Array, TV: Array, pzw: float, prw: Array, ints: npt.NDArray[np.int64], local_R: Array,
                 local_p: Array, mass: Array, lever: Array, consts: Array, lo: Array, hi: Array, Ac: Array,
                 bc: Array, sR: Array, sp: Array, out_cost: Array, out_c: Array) -> None:  # pragma: no cover
@@ -640,7 +641,7 @@ def _cost_batch(Q: Array, TV: Array, pzw: float, prw: Array, ints: npt.NDArray[n
                                 out_c[b], e, tmp, v3)
 
 
-@nb.njit(**_JIT)
+@_jit
 def _jacobian_batch(Q: Array, ints: npt.NDArray[np.int64], local_R: Array, local_p: Array, mass: Array,
                     lever: Array, msub: Array, consts: Array, sR: Array, sp: Array, out_Jp: Array, out_Jsw: Array,
                     out_Jc: Array, out_com: Array) -> None:  # pragma: no cover - compiled

@@ -49,6 +49,8 @@ def main(*, per_class: int = 100, workers: int = 2, classes: tuple[str, ...] = (
          "(less sensitive to other load than wall time)"),
         ("900 clips at this rate, 2 workers", f"{900 * wall / max(n, 1):.0f} s",
          "target ≤ 120 s on 2 cores"),
+        ("900 clips at this CPU rate, 2 idle cores", f"{900 * cpu / max(n, 1) / 2:.0f} s",
+         "CPU-s / 2: the wall time of two cores not shared with other work (target ≤ 120 s)"),
     ]
     print(table(rows, "ddc bench motions — the stratified single-leg motion set, built from nothing"))
     per: dict[str, list[dict[str, Any]]] = defaultdict(list)
