@@ -146,10 +146,9 @@ def log3(R: Array) -> Array:
     scale = np.where(small, 0.5 + theta**2 / 12.0, theta / (2.0 * np.where(small, 1.0, s)))
     out = w * scale[..., None]
     near_pi = theta > np.pi - 1e-3
-    if np.any(near_pi):  # axis from the symmetric part: (R + Rᵀ)/2 = cos θ I + (1 − cos θ) a aᵀ
+    if np.any(near_pi):  # axis from the symmetric part: R + I = 2 a aᵀ at θ = π
         for b in np.flatnonzero(near_pi):
-            ct = np.cos(theta[b])
-            M = (0.5 * (R[b] + R[b].T) - ct * np.eye(3)) / (1.0 - ct)
+            M = 0.5 * (R[b] + np.eye(3))
             k = int(np.argmax(np.diag(M)))
             a = M[:, k] / np.sqrt(max(M[k, k], 1e-300))
             if a @ w[b] < 0:

@@ -183,13 +183,14 @@ class MotionsCfg:
 def solver_constants() -> dict[str, Any]:
     """The module-level numeric constants of the generator's modules (pre-check, knot and solve
     settings, task weights, leg-key ranges, ...) and the IK settings, by qualified name: whatever
-    changes a clip without being a `GeneratorCfg` field still changes the config hash."""
+    changes a clip without being a `GeneratorCfg` field still changes the config hash. (`jit_ik` takes
+    its numbers from `batch_ik` and `ik.IKSettings`; its own constants are array layout.)"""
     import numpy as np
 
-    from ddc.motions import batch_ik, design, generator, ik, jit_ik
+    from ddc.motions import batch_ik, design, generator, ik
 
     out: dict[str, Any] = {}
-    for mod in (generator, design, batch_ik, jit_ik, ik):
+    for mod in (generator, design, batch_ik, ik):
         for name, value in sorted(vars(mod).items()):
             if not name.lstrip("_").isupper() or isinstance(value, type) or callable(value):
                 continue

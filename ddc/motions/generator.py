@@ -96,9 +96,9 @@ def _check_rates(q: Array, start: int, stop: int, cfg: GeneratorCfg) -> Solved:
 def knot_init(plan: Plan, q: Array, start: int, stop: int, stride: int = KNOT_STRIDE) -> tuple[Solved, Array]:
     """Warm starts (joints, ``[stop - start, 29]``) for frames ``[start, stop)`` of ``plan``: a few
     frames solved in sequence (every ``stride``-th and the last, each warm-started from the previous
-    one: `jit_ik.JitIK.solve_chain`; the first from the frame before ``start`` in ``q``, or the default pose for frame 0), in between
-    the plan's posture reference plus the knots' offsets from it interpolated linearly. The last row is
-    the last frame's own knot solution."""
+    one: `jit_ik.JitIK.solve_chain`; the first from the frame before ``start`` in ``q``, or the default
+    pose for frame 0), in between the plan's posture reference plus the knots' offsets from it
+    interpolated linearly. The last row is the last frame's own knot solution."""
     d = plan.design
     ik = JitIK(d.support, np.asarray(d.support_pose.rotation), np.asarray(d.support_pose.translation))
     knots = [*range(start, stop, stride)]
