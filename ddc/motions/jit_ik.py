@@ -738,7 +738,9 @@ class JitIK:
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) every kernel now, e.g. before worker processes start."""
+    """Compile (or load from the cache) the kernels the generator calls (`JitIK.solve`, `solve_chain`,
+    `project`: one entry point), e.g. before worker processes start; `JitIK.cost` and
+    `JitIK.jacobians` (tests, diagnostics) compile on first use."""
     from ddc.motions.batch_ik import stack_targets
     from ddc.motions.ik import FrameTargets
 
@@ -747,5 +749,3 @@ def warm_up() -> None:
     ik = JitIK(0, np.eye(3), np.zeros(3))
     q = np.asarray(g1.DEFAULT_POSE, np.float64)[None]
     ik.solve(q, t, max_steps=1)
-    ik.cost(q, t)
-    ik.jacobians(q)
