@@ -16,9 +16,10 @@ Jacobians written as batched numpy over the frames:
   subtree mass moments accumulated from the leaves. These are exactly the constrained Jacobians
   ``J_q − J_b J_s,b⁻¹ J_s,q`` of `ik`.
 
-Used by the generator for every frame solve after a few sequential warm-start knots; a unit test
-checks it against pinocchio (placements, CoM, Jacobians by finite differences, and solutions of the
-per-frame solver).
+The generator solves with `jit_ik.JitIK`, the same problem compiled frame by frame (generator v6);
+this numpy version is its reference (unit tests check it against pinocchio — placements, CoM, Jacobians
+by finite differences, solutions of the per-frame solver — and `jit_ik` against it), and its
+kinematics (`forward`, `joint_placements`, `leg_in_pelvis`) are used throughout.
 """
 
 from __future__ import annotations
