@@ -302,6 +302,40 @@ def derive(clip: Clip) -> Derived:
                    keypoint_quat=kq, body_pos=bp, body_quat=bq, com_pos=com)
 
 
+def derive_keypoints(clip: Clip) -> tuple[Array, Array]:
+    """What an episode needs of `Clip.derived`, bit for bit, without the rest of it: the (T, 12, 3)
+    keypoint positions and the (35,) MuJoCo qvel of the first frame.
+
+    `derive` also converts 26 body rotations per frame to quaternions and computes the CoM (≈ 60 % of its
+    time, which a scorer never reads); here each frame is one `pin.framesForwardKinematics` — the call
+    `derive` makes, so the same placements — and the first frame's velocities are the same one-sided
+    differences (`np.gradient`'s edge formula, ``pin.log3`` of the same rotation product). A clip whose
+    `Clip.derived` exists already gives its own values.
+    """
+    if "derived" in vars(clip):
+        return np.asarray(clip.derived.keypoint_pos), clip.qvel(0)
+    import pinocchio as pin
+
+    from ddc.robot.kinematics import mj_to_pin_q
+    from ddc.robot.rotations import quat_wxyz_to_matrix
+
+    model, kp_ids, _, _ = _fk_frames()
+    data = model.createData()
+    dt = 1.0 / clip.fps
+    T = clip.num_frames
+    kp = np.zeros((T, len(kp_ids), 3))
+    for k in range(T):
+        pin.framesForwardKinematics(model, data, mj_to_pin_q(clip.qpos(k)))
+        for i, f in enumerate(kp_ids):
+            kp[k, i] = data.oMf[f].translation
+    # frame 0 of derive's central differences: np.gradient's first-order edge, (f[1] − f[0]) / dt
+    jv = np.gradient(clip.joint_pos[:3], dt, axis=0)[0]
+    lin = np.gradient(clip.root_pos[:3], dt, axis=0)[0]
+    rots = np.stack([quat_wxyz_to_matrix(q, normalize=False) for q in clip.root_quat[:2]])
+    ang = pin.log3(rots[0].T @ rots[1]) / ((1 - 0) * dt)
+    return kp, np.concatenate([lin, ang, jv])
+
+
 def clip_from_pinocchio(
     q: Array, *, support: npt.NDArray[Any], ss_window: tuple[int, int], meta: dict[str, Any]
 ) -> Clip:

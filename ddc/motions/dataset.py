@@ -27,7 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ddc.motions import classes
-from ddc.motions.clip import Clip, MotionError, clip_from_pinocchio, load_clip
+from ddc.motions.clip import Clip, MotionError, clip_from_pinocchio, derive_keypoints, load_clip
 from ddc.motions.config import GENERATOR_VERSION, GeneratorCfg, MotionsCfg
 from ddc.motions.reference import Reference
 from ddc.motions.splits import assign_splits
@@ -276,7 +276,8 @@ class ClipEpisode:
 def episode_data(clip_id: str, motions_dir: str | None = None) -> ClipEpisode:
     """The `ClipEpisode` of a clip of the motion set at ``motions_dir`` (default: the built set)."""
     clip = open_motion_set(motions_dir).clip(clip_id)
+    keypoints, qvel0 = derive_keypoints(clip)  # Clip.derived's values, without deriving the rest
     return ClipEpisode(clip_id=clip_id, clip_class=clip.clip_class, support_side=clip.side,
-                       init_qpos=np.asarray(clip.qpos(0), np.float64), init_qvel=np.asarray(clip.qvel(0), np.float64),
-                       ref_keypoint_pos=np.asarray(clip.derived.keypoint_pos, np.float64),
+                       init_qpos=np.asarray(clip.qpos(0), np.float64), init_qvel=np.asarray(qvel0, np.float64),
+                       ref_keypoint_pos=np.asarray(keypoints, np.float64),
                        ss_window=(int(clip.ss_window[0]), int(clip.ss_window[1])))

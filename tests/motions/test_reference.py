@@ -58,3 +58,28 @@ def test_a_clips_reference_is_typed_and_carries_its_frames() -> None:
     np.testing.assert_array_equal(ref.support[:, 1], [1, 1, 0, 0, 1, 1])
     # the frame form clamps like a look-ahead needs
     np.testing.assert_array_equal(clip.reference(t + 3).joint_pos, joint_pos[-1])
+
+
+def test_keypoint_only_derive_is_derived_bit_for_bit() -> None:
+    """`derive_keypoints` (what a scorer's episode needs) gives `Clip.derived`'s keypoints and first-frame
+    qvel exactly, on a moving, turning root (a wrong difference or FK frame would show in the bits)."""
+    from ddc.motions.clip import derive_keypoints
+
+    t = 7
+    rng = np.random.default_rng(5)
+    yaw = 0.3 * np.arange(t) / t
+    quat = np.stack([np.cos(yaw / 2), 0.02 * rng.normal(size=t), 0.02 * rng.normal(size=t), np.sin(yaw / 2)], axis=1)
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+
+    def make() -> Clip:
+        return Clip(root_pos=np.array([0.0, 0, 0.75]) + 0.01 * rng.normal(size=(t, 3)), root_quat=quat,
+                    joint_pos=g1.DEFAULT_POSE + 0.05 * rng.normal(size=(t, g1.NUM_DOF)),
+                    support=np.ones((t, 2), np.uint8), ss_window=(2, 4), meta={"clip_id": "c1"})
+
+    clip = make()
+    kp, qvel = derive_keypoints(clip)
+    assert "derived" not in vars(clip)  # nothing else was derived on the way
+    assert kp.shape == (t, len(g1.KEYPOINT_BODIES), 3) and qvel.shape == (35,)
+    assert kp.tobytes() == clip.derived.keypoint_pos.tobytes()
+    assert qvel.tobytes() == clip.qvel(0).tobytes()
+    assert np.any(qvel[:6] != 0.0)  # the root does move
