@@ -340,18 +340,21 @@ def _net_wrench(base_rows: Array, R: Array, point: Array) -> Array:
 def _split_wrench(net: Array, s: Array, soles: Array, w: Array) -> Array:
     """Distribute a net wrench at ``s`` over the soles: forces by ``w``; each sole's moment so that the
     net moment is reproduced with both CoPs offset alike from their sole centres."""
-    lam = np.zeros((2, 6))
-    f = net[:3]
-    resid = net[3:].copy()
-    for i in range(2):
-        if w[i] <= 0.0:
+    # plain floats: the same IEEE operations in the same order as on the arrays, so the same bits
+    f0, f1, f2, r0, r1, r2 = net.tolist()
+    s0, s1, s2 = s[0:3].tolist()
+    rows = [[0.0] * 6, [0.0] * 6]
+    for i, (wi, (p0, p1, p2)) in enumerate(zip(w.tolist(), soles.tolist())):
+        if wi <= 0.0:
             continue
-        lam[i, :3] = w[i] * f
-        resid -= cross3(soles[i] - s, w[i] * f)
-    for i in range(2):
-        if w[i] > 0.0:
-            lam[i, 3:] = w[i] * resid
-    return lam
+        g0, g1, g2 = wi * f0, wi * f1, wi * f2
+        a0, a1, a2 = p0 - s0, p1 - s1, p2 - s2
+        rows[i][0:3] = g0, g1, g2
+        r0, r1, r2 = r0 - (a1 * g2 - a2 * g1), r1 - (a2 * g0 - a0 * g2), r2 - (a0 * g1 - a1 * g0)
+    for i, wi in enumerate(w.tolist()):
+        if wi > 0.0:
+            rows[i][3:6] = wi * r0, wi * r1, wi * r2
+    return np.array(rows)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -462,6 +465,11 @@ class ReferenceTable:
     DCM whose CMP follows the reference CoM's ground projection (`dcm_preview`), at the CoM's height."""
     joint_acc: Array
     """(T, 29) reference joint accelerations (rad/s²), from the joint velocities."""
+    support: tuple[tuple[bool, bool], ...] = ()
+    """Per frame, the reference's support flags (left, right) (``support ≥ 0.5``), as plain bools."""
+    landing: tuple[bool, ...] = ()
+    """Per frame, whether one of the `_LANDING_FRAMES` frames before it had a foot off the support (a foot
+    may still be landing)."""
 
 
 def dcm_preview(cmp: Array, omega: Array, dt: float) -> Array:
@@ -525,7 +533,11 @@ def reference_table(reference: Reference, *, gravity: float = g1.GRAVITY, cop_ma
     dcm = np.einsum("tiba,tib->tia", sole_rot, xi[:, None, :] - sole_pos)
     for arr in (com, dcm, ja):
         arr.flags.writeable = False
-    return ReferenceTable(com_in_sole=com, dcm_in_sole=dcm, joint_acc=ja)
+    flags = reference.support >= 0.5
+    single = (reference.support.min(axis=1) < 0.5).tolist()
+    landing = tuple(any(single[max(f - _LANDING_FRAMES, 0):f]) for f in range(T))
+    return ReferenceTable(com_in_sole=com, dcm_in_sole=dcm, joint_acc=ja,
+                          support=tuple((bool(a), bool(b)) for a, b in flags.tolist()), landing=landing)
 
 
 def _zmp_excess(reference: Reference, Q: Array, sole_pos: Array, sole_rot: Array, margin: float,
@@ -731,7 +743,7 @@ class BalanceController:
         soles = [pin.updateFramePlacement(model, data, fid).homogeneous for fid in self._soles]
         sole_b = np.array([m[:3, 3] for m in soles])
         up = R_imu[2] if est is None else est.up_prediction(R_imu, gyro)
-        stance = self._stance(ref, f, sole_b @ up)
+        stance = self._stance(table, f, sole_b @ up)
 
         # 2. state estimate (`estimator`): joint velocities, gravity direction, gyro bias; with exact
         # sensors it passes them through
@@ -923,16 +935,16 @@ class BalanceController:
         x = AH.T @ _solve(AH @ A.T + self._shift_reg, b)
         return np.asarray(x[6:])
 
-    def _stance(self, ref: Reference, f: int, sole_height: Array) -> tuple[bool, bool]:
-        """Support feet: the reference's flags, overruled where the measurement clearly disagrees."""
-        ref_l, ref_r = bool(ref.support[f, 0] >= 0.5), bool(ref.support[f, 1] >= 0.5)
-        dh = float(sole_height[0] - sole_height[1])  # > 0: left sole higher
+    def _stance(self, table: ReferenceTable, f: int, sole_height: Array) -> tuple[bool, bool]:
+        """Support feet: the reference's flags (of its `ReferenceTable`), overruled where the measurement
+        clearly disagrees."""
+        ref_l, ref_r = table.support[f]
+        h_l, h_r = sole_height.tolist()
+        dh = h_l - h_r  # > 0: left sole higher
         band = self.cfg.support_band
         meas_l, meas_r = (True, True) if abs(dh) <= band else (dh < 0.0, dh > 0.0)
         if ref_l and ref_r:
-            recent = ref.support[max(f - _LANDING_FRAMES, 0):f]
-            landing = bool(np.any(recent.min(axis=1) < 0.5)) if len(recent) else False
-            if landing and meas_l and meas_r and abs(dh) > self.cfg.landing_band:
+            if table.landing[f] and meas_l and meas_r and abs(dh) > self.cfg.landing_band:
                 return dh < 0.0, dh > 0.0  # the swing foot is coming down but has not landed yet
             return meas_l, meas_r  # a foot still (or already) clearly up is not a support
         if ref_l or ref_r:

@@ -519,13 +519,20 @@ class CapturePointFilter:
             self.P = np.full(2, noise_std**2)
             return xi_meas.copy()
         A = math.exp(omega * self.cfg.dt)
-        cmp = self._cmp - shift
-        xi = cmp + A * (self.xi - shift - cmp)
         cmp_error = self.cfg.cmp_error_std_double if double else self.cfg.cmp_error_std
-        P = A * A * self.P + (cmp_error * (A - 1.0)) ** 2
-        K = P / (P + noise_std**2)
-        self.xi = xi + K * (xi_meas - xi)
-        self.P = (1.0 - K) * P
+        q, var = (cmp_error * (A - 1.0)) ** 2, noise_std**2
+        xi_new, P_new = [], []
+        # per axis in plain floats: the array formulas' operations in their order (the same bits)
+        for c_i, s_i, x_i, p_i, m_i in zip(self._cmp.tolist(), shift.tolist(), self.xi.tolist(), self.P.tolist(),
+                                           xi_meas.tolist()):
+            cmp = c_i - s_i
+            xi = cmp + A * (x_i - s_i - cmp)
+            P = A * A * p_i + q
+            K = P / (P + var)
+            xi_new.append(xi + K * (m_i - xi))
+            P_new.append((1.0 - K) * P)
+        self.xi = np.array(xi_new)
+        self.P = np.array(P_new)
         return self.xi.copy()
 
 

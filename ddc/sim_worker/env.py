@@ -22,6 +22,7 @@ spring-damper, like the harness robots hang in when they boot; it can be switche
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -252,7 +253,7 @@ class SimEnv:
         rows["ddq"][i, :n] = d.qacc[idx.dof_adr]
         rows["tau_est"][i, :n] = d.actuator_force[idx.actuator_id]
         quat = d.sensordata[idx.imu_quat_adr : idx.imu_quat_adr + 4].astype(np.float32)
-        rows["imu_quaternion"][i] = quat / np.linalg.norm(quat)
+        rows["imu_quaternion"][i] = quat / np.sqrt(quat.dot(quat))  # np.linalg.norm's own formula (float32)
         rows["imu_gyroscope"][i] = d.sensordata[idx.imu_gyro_adr : idx.imu_gyro_adr + 3]
         rows["imu_accelerometer"][i] = d.sensordata[idx.imu_acc_adr : idx.imu_acc_adr + 3]
         rows["imu_rpy"][i] = _rpy(d.qpos[3:7])
@@ -284,7 +285,8 @@ class SimEnv:
         rows["com_pos"][i] = d.subtree_com[self.index.root_body]
         rows["com_vel"][i] = d.subtree_linvel[self.index.root_body]
         rows["base_pos"][i] = d.qpos[0:3]
-        rows["base_quat"][i] = d.qpos[3:7] / np.linalg.norm(d.qpos[3:7])
+        base_quat = d.qpos[3:7]
+        rows["base_quat"][i] = base_quat / math.sqrt(base_quat.dot(base_quat))  # np.linalg.norm's formula
         rows["base_lin_vel"][i] = d.qvel[0:3]
         rows["base_ang_vel"][i] = R @ d.qvel[3:6]
         rows["body_pos"][i] = d.xpos[names["critic"]]
@@ -343,8 +345,12 @@ def _item(value: Any) -> Any:
 
 def _rpy(quat: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Roll, pitch, yaw (ZYX) of a w x y z quaternion."""
-    w, x, y, z = np.asarray(quat, dtype=np.float64) / np.linalg.norm(quat)
+    q = np.asarray(quat, dtype=np.float64)
+    # plain floats for the arithmetic (the same IEEE operations as on numpy scalars), numpy's own
+    # arctan2 / arcsin for the angles; the norm is np.linalg.norm's formula, sqrt(q·q)
+    w, x, y, z = (q / math.sqrt(q.dot(q))).tolist()
     roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    s = 2 * (w * y - z * x)
+    pitch = np.arcsin(-1.0 if s < -1.0 else (1.0 if s > 1.0 else s))  # np.clip's result
     yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return np.array([roll, pitch, yaw])
