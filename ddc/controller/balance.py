@@ -628,6 +628,7 @@ class BalanceController:
         self._gains = {st: self.cfg.gains(st) for st in ((True, True), (True, False), (False, True),
                                                            (False, False))}
         self._limit = self.cfg.effort_fraction * g1.EFFORT_LIMIT
+        self._neg_limit = -self._limit
         self._accel_weights = {st: self.cfg.accel_weight_vector(st) for st in self._gains}
         self._q_base = pin.neutral(self._model)
         self._estimators: dict[int, ProprioEstimator] = {}
@@ -782,31 +783,39 @@ class BalanceController:
 
         # 4. support weights; capture point relative to the support centre, ṙ = (J_c − J_s) v without the
         # base linear velocity
+        # (the 2- and 3-vector arithmetic in plain floats, the array formulas' operations in their order:
+        # the same bits at a fraction of numpy's per-call cost; the products with matrices stay numpy's)
         weights = np.array(stance, dtype=np.float64) / sum(stance)
         s = weights @ pos
-        r = c - s
+        w0, w1 = weights.tolist()
+        s0, s1, _ = s.tolist()
+        c0, c1, c2 = c.tolist()
+        r_x, r_y, r_z = c0 - s0, c1 - s1, c2 - s.item(2)
         rdot = (J_c - (weights[0] * J[0][:3] + weights[1] * J[1][:3])) @ v
-        h = max(float(r[2]), 0.2)
+        h = max(r_z, 0.2)
         omega = math.sqrt(cfg.gravity / h)
-        xi = r[:2] + rdot[:2] / omega
+        rd_x, rd_y, _ = rdot.tolist()
+        xi = np.array((r_x + rd_x / omega, r_y + rd_y / omega))
         if est is not None:
             xi = est.capture_point(xi, omega, weights, pos[:, :2], double=stance[0] and stance[1])
         if cfg.com_target == "reference":
             table_t = table.dcm_in_sole if cfg.preview else table.com_in_sole
-            c_t = weights[0] * (pos[0] + rot[0] @ table.com_in_sole[f, 0]) + weights[1] * (
-                pos[1] + rot[1] @ table.com_in_sole[f, 1])
-            x_t = weights[0] * (pos[0] + rot[0] @ table_t[f, 0]) + weights[1] * (
-                pos[1] + rot[1] @ table_t[f, 1])
-            r_t = c_t[:2] - s[:2]
-            xi_t = x_t[:2] - s[:2]
+            (p00, p01, _), (p10, p11, _) = pos.tolist()
+            a0, a1, _ = (rot[0] @ table.com_in_sole[f, 0]).tolist()
+            b0, b1, _ = (rot[1] @ table.com_in_sole[f, 1]).tolist()
+            r_t = (w0 * (p00 + a0) + w1 * (p10 + b0) - s0, w0 * (p01 + a1) + w1 * (p11 + b1) - s1)
+            a0, a1, _ = (rot[0] @ table_t[f, 0]).tolist()
+            b0, b1, _ = (rot[1] @ table_t[f, 1]).tolist()
+            xi_t = (w0 * (p00 + a0) + w1 * (p10 + b0) - s0, w0 * (p01 + a1) + w1 * (p11 + b1) - s1)
         else:
-            r_t = np.zeros(2)
-            xi_t = np.zeros(2)
+            r_t = xi_t = (0.0, 0.0)
         support = self._support_polygon(s, pos, yaw, stance)
-        xi_t = project_into_polygon(xi_t, support)  # a target the support can hold
+        support_list = support.tolist()
+        xt_x, xt_y = _project_xy(*xi_t, support_list) if len(support_list) > 1 else support_list[0]
         # the CMP that makes the DCM error decay at k ω: ξ̇ = ω (ξ − cmp)
         gain = cfg.dcm_gain_uncertain + trust * (cfg.dcm_gain - cfg.dcm_gain_uncertain)
-        cmp = xi_t + (1.0 + gain) * (xi - xi_t)
+        xi_x, xi_y = xi.tolist()
+        cmp_x, cmp_y = xt_x + (1.0 + gain) * (xi_x - xt_x), xt_y + (1.0 + gain) * (xi_y - xt_y)
 
         # 5. inverse dynamics at the measured state; the contact wrench that holds it, then the balance
         acc = np.zeros(model.nv)
@@ -814,30 +823,31 @@ class BalanceController:
             acc[_NB:] = np.where(self._free[stance], table.joint_acc[f], 0.0)
         vel = v if cfg.velocity_terms else np.zeros(model.nv)
         tau_full = pin.rnea(model, data, qp, vel, acc)
-        net = _net_wrench(tau_full[:_NB], R, s)
-        fz = max(float(net[2]), 1e-6)
-        net[2] = fz
+        n0, n1, n2, n3, n4, n5 = _net_wrench(tau_full[:_NB], R, s).tolist()
+        fz = max(n2, 1e-6)
         # the CoP of the holding wrench is the CoM's ground projection shifted by the reaction of the
         # swing motion; the balance law moves it by (cmp − r): CoP = CMP + that reaction offset
-        cop_hold = np.array([-net[4], net[3]]) / fz
-        cop_demand = cop_hold + (cmp - r[:2])
-        cop = project_into_polygon(cop_demand, support)
-        excess = cop_demand - cop
-        net[3] = fz * cop[1]
-        net[4] = -fz * cop[0]
+        cd_x, cd_y = -n4 / fz + (cmp_x - r_x), n3 / fz + (cmp_y - r_y)
+        cop_x, cop_y = _project_xy(cd_x, cd_y, support_list) if len(support_list) > 1 else support_list[0]
+        ex_x, ex_y = cd_x - cop_x, cd_y - cop_y
+        n3, n4 = fz * cop_y, -fz * cop_x
         # inverted-pendulum horizontal force towards the achievable CMP, and beyond it (hip strategy)
-        hip = excess * min(1.0, cfg.hip_excess_max / max(norm3(excess), 1e-9))
-        cmp_force = cmp - excess + cfg.hip_strategy * hip
-        net[0:2] += cfg.horizontal_force * self._mass * omega**2 * (r[:2] - cmp_force)
+        excess = np.array((ex_x, ex_y))
+        hip = min(1.0, cfg.hip_excess_max / max(norm3(excess), 1e-9))
+        cf_x = cmp_x - ex_x + cfg.hip_strategy * (ex_x * hip)
+        cf_y = cmp_y - ex_y + cfg.hip_strategy * (ex_y * hip)
+        k_h = cfg.horizontal_force * self._mass * omega**2
+        net = np.array((n0 + k_h * (r_x - cf_x), n1 + k_h * (r_y - cf_y), fz, n3, n4, n5))
+        cop = np.array((cop_x, cop_y))
         lam = self._distribute(net, s, pos, yaw, stance, cop)
         if est is not None:
-            est.command(cmp_force, lam[:, 2], self._cop_inside(lam, yaw) >= cfg.estimator.sole_edge)
+            est.command(np.array((cf_x, cf_y)), lam[:, 2], self._cop_inside(lam, yaw) >= cfg.estimator.sole_edge)
         if cfg.whole_body_dynamics:
             tau = yield qp, vel, acc[_NB:], J, stance, lam
         else:
             yield None
             tau = tau_full[_NB:] - (J[0][:, _NB:].T @ lam[0] + J[1][:, _NB:].T @ lam[1])
-        tau = np.clip(tau, -self._limit, self._limit)
+        tau = np.minimum(np.maximum(tau, self._neg_limit), self._limit)  # np.clip's values, without its overhead
 
         # 6. joint targets: the reference posture, the stance ankles in torque mode; in double support
         # the posture is shifted along the CoM direction so the PD leaves the CoM to the balance law
@@ -845,14 +855,14 @@ class BalanceController:
         q_t = ref.joint_pos[f].copy()
         dq_t = ref.joint_vel[f].copy()
         if stance[0] and stance[1] and cfg.double_support_com_release:
-            q_t[_LEGS] += self._com_shift(J, J_c, r[:2] - r_t)
+            q_t[_LEGS] += self._com_shift(J, J_c, np.array((r_x - r_t[0], r_y - r_t[1])))
         if cfg.ankle_torque_mode:
             ankle = self._ankles[stance]
             if ankle:
                 q_t[ankle] = q[ankle]
                 dq_t[ankle] = 0.0  # damping only: no (noisy) velocity estimate in the command
         targets = MotorTargets(q=q_t, dq=dq_t, kp=kp.copy(), kd=kd.copy(), tau=tau, enable=True)
-        diag = BalanceDiagnostics(stance=stance, weights=weights, capture_point=xi, capture_target=xi_t,
+        diag = BalanceDiagnostics(stance=stance, weights=weights, capture_point=xi, capture_target=np.array((xt_x, xt_y)),
                                   cop=cop, cop_excess=excess, wrenches=lam, tau=tau, dcm_gain=gain,
                                   velocity_trust=trust, imu_noise=0.0 if est is None else est.tilt.level)
         return targets, diag
@@ -860,13 +870,14 @@ class BalanceController:
     def _cop_inside(self, lam: Array, yaw: list[Array]) -> Array:
         """(2,) distance (m) of each sole's commanded CoP inside its inset polygon (negative: outside; −∞
         for a sole without load)."""
-        out = np.full(2, -np.inf)
-        for i in range(2):
-            fz = float(lam[i, 2])
+        out = [-math.inf, -math.inf]
+        for i, (_, _, fz, n_x, n_y, _) in enumerate(lam.tolist()):
             if fz > 1e-6:
-                lx, ly = (yaw[i].T @ np.array([-lam[i, 4], lam[i, 3]]) / fz).tolist()
+                (y00, y01), (y10, y11) = yaw[i].tolist()
+                # yaw[i].T @ (−n_y, n_x), then / fz: numpy's sums of the same products, in floats
+                lx, ly = (y00 * -n_y + y10 * n_x) / fz, (y01 * -n_y + y11 * n_x) / fz
                 out[i] = min((lx - px) * nx + (ly - py) * ny for px, py, nx, ny in self._poly_edges)
-        return out
+        return np.array(out)
 
     def _whole_body_torques(self, qp: Array, vel: Array, acc_des: Array, J: list[Array],
                             stance: tuple[bool, bool], lam: Array) -> Array:
@@ -968,25 +979,33 @@ class BalanceController:
         segment between them (lever rule); what moment the load split leaves is shared in the same
         proportion, so both soles' CoPs have the same offset across that segment.
         """
+        # plain floats (the 2-vector dot products and the products with a yaw's transpose are, in numpy,
+        # the same sums of the same products: the same bits); the products with a yaw itself stay numpy's
+        (p00, p01, _), (p10, p11, _) = pos.tolist()
         if stance[0] and stance[1]:
-            d = pos[0, :2] - pos[1, :2]
-            alpha = float(((cop + s[:2] - pos[1, :2]) @ d) / max(float(d @ d), 1e-9))
+            d0, d1 = p00 - p10, p01 - p11
+            (cx, cy), (s0, s1) = cop.tolist(), s[0:2].tolist()
+            e0, e1 = cx + s0 - p10, cy + s1 - p11
+            alpha = (e0 * d0 + e1 * d1) / max(d0 * d0 + d1 * d1, 1e-9)
             alpha = 0.0 if alpha < 0.0 else (1.0 if alpha > 1.0 else alpha)  # np.clip's result, in floats
             w = np.array([alpha, 1.0 - alpha])
         else:
             w = np.array([1.0 if stance[0] else 0.0, 1.0 if stance[1] else 0.0])
-        lam = _split_wrench(net, s, pos, w)
-        for i in range(2):
-            fz = lam[i, 2]
-            if w[i] <= 0.0 or fz <= 1e-6:
-                lam[i, 3:5] = 0.0
+        rows = _split_wrench(net, s, pos, w).tolist()
+        for i, wi in enumerate(w.tolist()):
+            row = rows[i]
+            fz = row[2]
+            if wi <= 0.0 or fz <= 1e-6:
+                row[3] = row[4] = 0.0
                 continue
             # the sole's CoP offset d (xy, from its centre): n_x = fz d_y, n_y = −fz d_x
-            d_w = np.array([-lam[i, 4], lam[i, 3]]) / fz
-            lx, ly = (yaw[i].T @ d_w).tolist()
-            d_w = yaw[i] @ np.array(_project_xy(lx, ly, self._poly_list))
-            lam[i, 3] = fz * d_w[1]
-            lam[i, 4] = -fz * d_w[0]
+            dx, dy = -row[4] / fz, row[3] / fz
+            (y00, y01), (y10, y11) = yaw[i].tolist()
+            lx, ly = y00 * dx + y10 * dy, y01 * dx + y11 * dy  # yaw[i].T @ d
+            d_w = (yaw[i] @ np.array(_project_xy(lx, ly, self._poly_list))).tolist()
+            row[3] = fz * d_w[1]
+            row[4] = -fz * d_w[0]
+        lam = np.array(rows)
         return lam
 
 

@@ -422,3 +422,113 @@ def test_polygon_helpers_match_their_array_formulations() -> None:
         for poly in (hull, pts[0]):
             point = rng.normal(0.0, 0.15, 2)
             assert project_into_polygon(point, poly).tobytes() == _project_reference(point, poly).tobytes()
+
+
+def _split_reference(net: np.ndarray, s: np.ndarray, soles: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """The array formulation `_split_wrench` had (the reference for its float one)."""
+    from ddc.controller.estimator import cross3
+
+    lam = np.zeros((2, 6))
+    f = net[:3]
+    resid = net[3:].copy()
+    for i in range(2):
+        if w[i] <= 0.0:
+            continue
+        lam[i, :3] = w[i] * f
+        resid -= cross3(soles[i] - s, w[i] * f)
+    for i in range(2):
+        if w[i] > 0.0:
+            lam[i, 3:] = w[i] * resid
+    return lam
+
+
+def _distribute_reference(ctl: BalanceController, net: np.ndarray, s: np.ndarray, pos: np.ndarray,
+                          yaw: list[np.ndarray], stance: tuple[bool, bool], cop: np.ndarray) -> np.ndarray:
+    """The array formulation `BalanceController._distribute` had."""
+    from ddc.controller.balance import _project_xy
+
+    if stance[0] and stance[1]:
+        d = pos[0, :2] - pos[1, :2]
+        alpha = float(np.clip(((cop + s[:2] - pos[1, :2]) @ d) / max(float(d @ d), 1e-9), 0.0, 1.0))
+        w = np.array([alpha, 1.0 - alpha])
+    else:
+        w = np.array([1.0 if stance[0] else 0.0, 1.0 if stance[1] else 0.0])
+    lam = _split_reference(net, s, pos, w)
+    for i in range(2):
+        fz = lam[i, 2]
+        if w[i] <= 0.0 or fz <= 1e-6:
+            lam[i, 3:5] = 0.0
+            continue
+        d_w = np.array([-lam[i, 4], lam[i, 3]]) / fz
+        lx, ly = (yaw[i].T @ d_w).tolist()
+        d_w = yaw[i] @ np.array(_project_xy(lx, ly, ctl._poly.tolist()))
+        lam[i, 3] = fz * d_w[1]
+        lam[i, 4] = -fz * d_w[0]
+    return lam
+
+
+def test_wrench_helpers_match_their_array_formulations() -> None:
+    """The plain-float wrench split, distribution and CoP margins give the bits of the array formulas they
+    replace, on random wrenches, feet placements, yaws and supports (single and double)."""
+    from ddc.controller.balance import _split_wrench, _yaw2
+
+    rng = np.random.default_rng(1)
+    ctl = BalanceController()
+    for k in range(400):
+        stance = [(True, True), (True, False), (False, True)][k % 3]
+        pos = np.array([[0.0, 0.1, 0.0], [0.0, -0.1, 0.0]]) + rng.normal(0.0, 0.03, (2, 3))
+        weights = np.array(stance, dtype=np.float64) / sum(stance)
+        s = weights @ pos
+        net = np.r_[rng.normal(0.0, 20.0, 2), rng.uniform(-50.0, 400.0), rng.normal(0.0, 10.0, 3)]
+        rots = [quat_wxyz_to_matrix(np.r_[1.0, 0.0, 0.0, rng.uniform(-0.4, 0.4)]) for _ in range(2)]
+        yaw = [_yaw2(np.asfortranarray(R)) for R in rots]
+        cop = rng.normal(0.0, 0.05, 2)
+        w = np.array([rng.uniform(-0.2, 1.2), rng.uniform(-0.2, 1.2)])
+        assert _split_wrench(net, s, pos, w).tobytes() == _split_reference(net, s, pos, w).tobytes()
+        lam = ctl._distribute(net, s, pos, yaw, stance, cop)
+        assert lam.tobytes() == _distribute_reference(ctl, net, s, pos, yaw, stance, cop).tobytes()
+        inside = ctl._cop_inside(lam, yaw)
+        for i in range(2):
+            if lam[i, 2] > 1e-6:
+                lx, ly = (yaw[i].T @ np.array([-lam[i, 4], lam[i, 3]]) / lam[i, 2]).tolist()
+                ref = min((lx - px) * nx + (ly - py) * ny for px, py, nx, ny in ctl._poly_edges)
+                assert inside[i] == ref
+            else:
+                assert inside[i] == -np.inf
+
+
+def test_capture_point_filter_matches_its_array_formulation() -> None:
+    """`CapturePointFilter.update` in plain floats gives the bits of its array formulas, over a run of
+    random measurements, support shifts and noise levels (and resets)."""
+    import math
+
+    from ddc.controller.estimator import CapturePointFilter, EstimatorCfg
+
+    cfg = EstimatorCfg()
+    rng = np.random.default_rng(2)
+    filt = CapturePointFilter(cfg)
+    ref_xi: np.ndarray | None = None
+    ref_P = np.zeros(2)
+    prev_cmp = np.zeros(2)
+    for k in range(600):
+        if k % 60 == 0:
+            filt.reset()
+            ref_xi = None
+        cmp = rng.normal(0.0, 0.05, 2)
+        meas, omega = rng.normal(0.0, 0.05, 2), rng.uniform(2.0, 5.0)
+        shift = rng.normal(0.0, 0.01, 2) * (k % 4 == 0)
+        noise, double = abs(rng.normal(0.0, 0.01)) * (k % 7 != 0), bool(k % 2)
+        got = filt.update(meas, omega, shift, noise, double)
+        if ref_xi is None or k % 60 == 0 or noise <= 0.0:  # what update does without a state or noise
+            ref_xi, ref_P = meas.copy(), np.full(2, noise**2)
+        else:
+            A = math.exp(omega * cfg.dt)
+            c = prev_cmp - shift
+            xi = c + A * (ref_xi - shift - c)
+            err = cfg.cmp_error_std_double if double else cfg.cmp_error_std
+            P = A * A * ref_P + (err * (A - 1.0)) ** 2
+            K = P / (P + noise**2)
+            ref_xi, ref_P = xi + K * (meas - xi), (1.0 - K) * P
+        assert got.tobytes() == ref_xi.tobytes() and filt.P.tobytes() == ref_P.tobytes()
+        filt.command(cmp)
+        prev_cmp = cmp
