@@ -573,8 +573,13 @@ class ProprioEstimator:
         x = self.tilt.x
         if x is None or self.tilt.imu_tilt_std == 0.0:
             return np.asarray(R_imu[2])
-        u = x[:3] + self.cfg.dt * cross3(x[:3], gyro - x[3:6])
-        return np.asarray(u / norm3(u))
+        a0, a1, a2, b0, b1, b2 = x[:6].tolist()  # plain floats, the array formulas' operations in order
+        g0, g1, g2 = gyro.tolist()
+        w0, w1, w2 = g0 - b0, g1 - b1, g2 - b2
+        dt = self.cfg.dt
+        u0, u1, u2 = a0 + dt * (a1 * w2 - a2 * w1), a1 + dt * (a2 * w0 - a0 * w2), a2 + dt * (a0 * w1 - a1 * w0)
+        n = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+        return np.array((u0 / n, u1 / n, u2 / n))
 
     def attitude(self, R_imu: Array, gyro: Array, stance: tuple[bool, bool],
                  sole_normals: Array) -> tuple[Array, Array]:
@@ -591,13 +596,23 @@ class ProprioEstimator:
 
     def _sole_up(self, stance: tuple[bool, bool], sole_normals: Array) -> Array | None:
         """The flat soles of this tick (`flat`, `flat_share`) and their mean normal (None: no flat sole)."""
-        share = np.asarray(stance, dtype=np.float64) * self.sole_load
-        share = share / max(float(share.sum()), 1e-9)
-        self.flat = (share >= self.cfg.loaded_share) & self.sole_inside
-        if self.flat.any():
-            self.flat_share = np.where(self.flat, share, 0.0) / float(share[self.flat].sum())
-            up = self.flat_share @ sole_normals
-            return np.asarray(up / norm3(up))
+        # plain floats: the array formulas' operations in their order (a 2-element sum is its one addition,
+        # the (2,) @ (2, 3) product and the norm's dot the same sums of products), so the same bits
+        l0, l1 = self.sole_load.tolist()
+        a0, a1 = (1.0 if stance[0] else 0.0) * l0, (1.0 if stance[1] else 0.0) * l1
+        total = max(a0 + a1, 1e-9)
+        a0, a1 = a0 / total, a1 / total
+        in0, in1 = self.sole_inside.tolist()
+        flat0, flat1 = a0 >= self.cfg.loaded_share and in0, a1 >= self.cfg.loaded_share and in1
+        self.flat = np.array((flat0, flat1))
+        if flat0 or flat1:
+            norm = a0 + a1 if flat0 and flat1 else (a0 if flat0 else a1)
+            f0, f1 = (a0 if flat0 else 0.0) / norm, (a1 if flat1 else 0.0) / norm
+            self.flat_share = np.array((f0, f1))
+            (x0, y0, z0), (x1, y1, z1) = sole_normals.tolist()
+            u0, u1, u2 = f0 * x0 + f1 * x1, f0 * y0 + f1 * y1, f0 * z0 + f1 * z1
+            n = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+            return np.array((u0 / n, u1 / n, u2 / n))
         self.flat_share = np.zeros(2)
         return None
 
