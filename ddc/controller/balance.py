@@ -77,7 +77,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ddc.controller.dyncom import DOUBLE_SUPPORT_BAND
-from ddc.controller.estimator import EstimatorCfg, ProprioEstimator, attitude_batch, cross3, norm3
+from ddc.controller.estimator import EstimatorCfg, ProprioEstimator, attitude_batch, norm3
 from ddc.controller.policies import StepInput
 from ddc.controller.safety import MotorTargets
 from ddc.motions.reference import FPS, Reference
@@ -332,9 +332,16 @@ def _net_wrench(base_rows: Array, R: Array, point: Array) -> Array:
     origin) has base Jacobian ``[[R, −[p]× R], [0, R]]``; its transpose maps a wrench ``(f, n)`` at ``p`` to
     ``(Rᵀ f, Rᵀ (p × f + n))``. Inverting: ``f = R F``, ``n = R N − p × f``.
     """
-    f = R @ base_rows[:3]
-    n = R @ base_rows[3:] - cross3(point, f)
-    return np.concatenate([f, n])
+    return np.array(_net_wrench_list(base_rows, R, point))
+
+
+def _net_wrench_list(base_rows: Array, R: Array, point: Array) -> list[float]:
+    """`_net_wrench` as a list of plain floats: the products with ``R`` numpy's, the cross product and the
+    difference in floats (the same operations as `cross3` and the array difference: the same bits)."""
+    f0, f1, f2 = (R @ base_rows[:3]).tolist()
+    m0, m1, m2 = (R @ base_rows[3:]).tolist()
+    p0, p1, p2 = point[0:3].tolist()
+    return [f0, f1, f2, m0 - (p1 * f2 - p2 * f1), m1 - (p2 * f0 - p0 * f2), m2 - (p0 * f1 - p1 * f0)]
 
 
 def _split_wrench(net: Array, s: Array, soles: Array, w: Array) -> Array:
@@ -823,7 +830,7 @@ class BalanceController:
             acc[_NB:] = np.where(self._free[stance], table.joint_acc[f], 0.0)
         vel = v if cfg.velocity_terms else np.zeros(model.nv)
         tau_full = pin.rnea(model, data, qp, vel, acc)
-        n0, n1, n2, n3, n4, n5 = _net_wrench(tau_full[:_NB], R, s).tolist()
+        n0, n1, n2, n3, n4, n5 = _net_wrench_list(tau_full[:_NB], R, s)
         fz = max(n2, 1e-6)
         # the CoP of the holding wrench is the CoM's ground projection shifted by the reaction of the
         # swing motion; the balance law moves it by (cmp − r): CoP = CMP + that reaction offset
@@ -862,8 +869,9 @@ class BalanceController:
                 q_t[ankle] = q[ankle]
                 dq_t[ankle] = 0.0  # damping only: no (noisy) velocity estimate in the command
         targets = MotorTargets(q=q_t, dq=dq_t, kp=kp.copy(), kd=kd.copy(), tau=tau, enable=True)
-        diag = BalanceDiagnostics(stance=stance, weights=weights, capture_point=xi, capture_target=np.array((xt_x, xt_y)),
-                                  cop=cop, cop_excess=excess, wrenches=lam, tau=tau, dcm_gain=gain,
+        diag = BalanceDiagnostics(stance=stance, weights=weights, capture_point=xi,
+                                  capture_target=np.array((xt_x, xt_y)), cop=cop, cop_excess=excess,
+                                  wrenches=lam, tau=tau, dcm_gain=gain,
                                   velocity_trust=trust, imu_noise=0.0 if est is None else est.tilt.level)
         return targets, diag
 

@@ -330,10 +330,14 @@ class TiltFilter:
         """The OU error's increments are white: the IMU's rotation over a tick minus the gyro's shows them."""
         if self._prev is not None:
             R0, g0 = self._prev
-            d = rotation_log(R0.T @ R_imu) - 0.5 * self.cfg.dt * (g0 + gyro)
             self._ticks += 1
             if self._ticks > self.cfg.noise_warmup:
-                med = self._increments.push(float(d @ d))
+                # d = log(R0ᵀ R) − ½ dt (g0 + g) and d·d in plain floats (the same operations, the same bits)
+                r0, r1, r2 = rotation_log(R0.T @ R_imu).tolist()
+                (a0, a1, a2), (b0, b1, b2) = g0.tolist(), gyro.tolist()
+                k = 0.5 * self.cfg.dt
+                d0, d1, d2 = r0 - k * (a0 + b0), r1 - k * (a1 + b1), r2 - k * (a2 + b2)
+                med = self._increments.push(d0 * d0 + d1 * d1 + d2 * d2)
                 per_tick = max(med - self.cfg.imu_increment_floor**2, 0.0) / _CHI2_MEDIAN_3
                 self.imu_tilt_std = math.sqrt(per_tick / (1.0 - self._ae**2))
         self._prev = (R_imu, gyro)

@@ -139,10 +139,11 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _quat_exp(rotvec: np.ndarray) -> np.ndarray:
     angle = math.sqrt(rotvec.dot(rotvec))  # np.linalg.norm's own formula
+    r0, r1, r2 = rotvec.tolist()  # plain floats: the same IEEE operations as on the arrays
     if angle < 1e-12:
-        return np.array([1.0, *(0.5 * rotvec)])
-    axis = rotvec / angle
-    return np.array([np.cos(angle / 2), *(np.sin(angle / 2) * axis)])
+        return np.array([1.0, 0.5 * r0, 0.5 * r1, 0.5 * r2])
+    sin = float(np.sin(angle / 2))  # numpy's own sin and cos, as before
+    return np.array([np.cos(angle / 2), sin * (r0 / angle), sin * (r1 / angle), sin * (r2 / angle)])
 
 
 class ObservationNoise:
@@ -168,4 +169,4 @@ class ObservationNoise:
         delayed = p.dq if self.prev_dq is None else self.prev_dq
         self.prev_dq = p.dq.copy()
         dq = delayed + c.dof_vel_std * self.rng.standard_normal(p.dq.shape)
-        return dataclasses.replace(p, quat=quat / math.sqrt(quat.dot(quat)), gyro=gyro, dq=dq)
+        return Proprio(q=p.q, dq=dq, gyro=gyro, quat=quat / math.sqrt(quat.dot(quat)))  # dataclasses.replace's
