@@ -176,12 +176,18 @@ def align_rotation(a: Array, b: Array) -> Array:
 
 def rotation_log(R: Array) -> Array:
     """The rotation vector (3,) of a rotation matrix (angle < π)."""
-    c = min(max(0.5 * (float(np.trace(R)) - 1.0), -1.0), 1.0)
+    return np.array(_rotation_log_floats(R))
+
+
+def _rotation_log_floats(R: Array) -> tuple[float, float, float]:
+    """`rotation_log` in plain floats: the trace as ``np.trace`` sums it (left to right), then the same
+    operations (the same bits, without numpy's per-call cost on 3 elements)."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    c = min(max(0.5 * (r00 + r11 + r22 - 1.0), -1.0), 1.0)
     angle = math.acos(c)
-    (_, r01, r02), (r10, _, r12), (r20, r21, _) = R.tolist()
-    w = np.array((r21 - r12, r02 - r20, r10 - r01))
     s = math.sin(angle)
-    return w * (0.5 if s < 1e-9 else 0.5 * angle / s)
+    k = 0.5 if s < 1e-9 else 0.5 * angle / s
+    return (r21 - r12) * k, (r02 - r20) * k, (r10 - r01) * k
 
 
 class RunningMedian:
@@ -333,7 +339,7 @@ class TiltFilter:
             self._ticks += 1
             if self._ticks > self.cfg.noise_warmup:
                 # d = log(R0ᵀ R) − ½ dt (g0 + g) and d·d in plain floats (the same operations, the same bits)
-                r0, r1, r2 = rotation_log(R0.T @ R_imu).tolist()
+                r0, r1, r2 = _rotation_log_floats(R0.T @ R_imu)
                 (a0, a1, a2), (b0, b1, b2) = g0.tolist(), gyro.tolist()
                 k = 0.5 * self.cfg.dt
                 d0, d1, d2 = r0 - k * (a0 + b0), r1 - k * (a1 + b1), r2 - k * (a2 + b2)

@@ -221,3 +221,24 @@ def test_reset_forgets_the_episode() -> None:
     fresh = ProprioEstimator()
     assert est.velocity.trust == fresh.velocity.trust and est.tilt.level == fresh.tilt.level
     assert est.tilt.x is None and dataclasses.asdict(est.cfg) == dataclasses.asdict(fresh.cfg)
+
+
+def test_rotation_log_matches_its_array_formulation() -> None:
+    """`rotation_log` in plain floats gives the bits of its numpy formulation (``np.trace``, the array
+    product), on random rotations of every size up to near π and near the identity."""
+    import math
+
+    from ddc.controller.estimator import rotation_log
+    from ddc.robot.rotations import quat_wxyz_to_matrix
+
+    rng = np.random.default_rng(4)
+    for k in range(2000):
+        axis = rng.normal(size=3)
+        angle = rng.uniform(0.0, 3.1) * (1e-7 if k % 5 == 0 else 1.0)
+        R = quat_wxyz_to_matrix(np.r_[math.cos(angle / 2), math.sin(angle / 2) * axis / np.linalg.norm(axis)])
+        c = min(max(0.5 * (float(np.trace(R)) - 1.0), -1.0), 1.0)
+        a = math.acos(c)
+        w = np.array((R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]))
+        s = math.sin(a)
+        ref = w * (0.5 if s < 1e-9 else 0.5 * a / s)
+        assert rotation_log(R).tobytes() == ref.tobytes()
