@@ -226,10 +226,7 @@ def test_reset_forgets_the_episode() -> None:
 def test_rotation_log_matches_its_array_formulation() -> None:
     """`rotation_log` in plain floats gives the bits of its numpy formulation (``np.trace``, the array
     product), on random rotations of every size up to near π and near the identity."""
-    import math
-
     from ddc.controller.estimator import rotation_log
-    from ddc.robot.rotations import quat_wxyz_to_matrix
 
     rng = np.random.default_rng(4)
     for k in range(2000):
