@@ -77,7 +77,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from ddc.controller.dyncom import DOUBLE_SUPPORT_BAND
-from ddc.controller.estimator import EstimatorCfg, ProprioEstimator, attitude_batch, cross3, norm3
+from ddc.controller.estimator import EstimatorCfg, ProprioEstimator, attitude_batch, norm3
 from ddc.controller.policies import StepInput
 from ddc.controller.safety import MotorTargets
 from ddc.motions.reference import FPS, Reference
@@ -332,26 +332,36 @@ def _net_wrench(base_rows: Array, R: Array, point: Array) -> Array:
     origin) has base Jacobian ``[[R, −[p]× R], [0, R]]``; its transpose maps a wrench ``(f, n)`` at ``p`` to
     ``(Rᵀ f, Rᵀ (p × f + n))``. Inverting: ``f = R F``, ``n = R N − p × f``.
     """
-    f = R @ base_rows[:3]
-    n = R @ base_rows[3:] - cross3(point, f)
-    return np.concatenate([f, n])
+    return np.array(_net_wrench_list(base_rows, R, point))
+
+
+def _net_wrench_list(base_rows: Array, R: Array, point: Array) -> list[float]:
+    """`_net_wrench` as a list of plain floats: the products with ``R`` numpy's, the cross product and the
+    difference in floats (the same operations as `cross3` and the array difference: the same bits)."""
+    f0, f1, f2 = (R @ base_rows[:3]).tolist()
+    m0, m1, m2 = (R @ base_rows[3:]).tolist()
+    p0, p1, p2 = point[0:3].tolist()
+    return [f0, f1, f2, m0 - (p1 * f2 - p2 * f1), m1 - (p2 * f0 - p0 * f2), m2 - (p0 * f1 - p1 * f0)]
 
 
 def _split_wrench(net: Array, s: Array, soles: Array, w: Array) -> Array:
     """Distribute a net wrench at ``s`` over the soles: forces by ``w``; each sole's moment so that the
     net moment is reproduced with both CoPs offset alike from their sole centres."""
-    lam = np.zeros((2, 6))
-    f = net[:3]
-    resid = net[3:].copy()
-    for i in range(2):
-        if w[i] <= 0.0:
+    # plain floats: the same IEEE operations in the same order as on the arrays, so the same bits
+    f0, f1, f2, r0, r1, r2 = net.tolist()
+    s0, s1, s2 = s[0:3].tolist()
+    rows = [[0.0] * 6, [0.0] * 6]
+    for i, (wi, (p0, p1, p2)) in enumerate(zip(w.tolist(), soles.tolist())):
+        if wi <= 0.0:
             continue
-        lam[i, :3] = w[i] * f
-        resid -= cross3(soles[i] - s, w[i] * f)
-    for i in range(2):
-        if w[i] > 0.0:
-            lam[i, 3:] = w[i] * resid
-    return lam
+        g0, g1, g2 = wi * f0, wi * f1, wi * f2
+        a0, a1, a2 = p0 - s0, p1 - s1, p2 - s2
+        rows[i][0:3] = g0, g1, g2
+        r0, r1, r2 = r0 - (a1 * g2 - a2 * g1), r1 - (a2 * g0 - a0 * g2), r2 - (a0 * g1 - a1 * g0)
+    for i, wi in enumerate(w.tolist()):
+        if wi > 0.0:
+            rows[i][3:6] = wi * r0, wi * r1, wi * r2
+    return np.array(rows)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -462,6 +472,11 @@ class ReferenceTable:
     DCM whose CMP follows the reference CoM's ground projection (`dcm_preview`), at the CoM's height."""
     joint_acc: Array
     """(T, 29) reference joint accelerations (rad/s²), from the joint velocities."""
+    support: tuple[tuple[bool, bool], ...] = ()
+    """Per frame, the reference's support flags (left, right) (``support ≥ 0.5``), as plain bools."""
+    landing: tuple[bool, ...] = ()
+    """Per frame, whether one of the `_LANDING_FRAMES` frames before it had a foot off the support (a foot
+    may still be landing)."""
 
 
 def dcm_preview(cmp: Array, omega: Array, dt: float) -> Array:
@@ -525,7 +540,11 @@ def reference_table(reference: Reference, *, gravity: float = g1.GRAVITY, cop_ma
     dcm = np.einsum("tiba,tib->tia", sole_rot, xi[:, None, :] - sole_pos)
     for arr in (com, dcm, ja):
         arr.flags.writeable = False
-    return ReferenceTable(com_in_sole=com, dcm_in_sole=dcm, joint_acc=ja)
+    flags = reference.support >= 0.5
+    single = (reference.support.min(axis=1) < 0.5).tolist()
+    landing = tuple(any(single[max(f - _LANDING_FRAMES, 0):f]) for f in range(T))
+    return ReferenceTable(com_in_sole=com, dcm_in_sole=dcm, joint_acc=ja,
+                          support=tuple((bool(a), bool(b)) for a, b in flags.tolist()), landing=landing)
 
 
 def _zmp_excess(reference: Reference, Q: Array, sole_pos: Array, sole_rot: Array, margin: float,
@@ -616,6 +635,7 @@ class BalanceController:
         self._gains = {st: self.cfg.gains(st) for st in ((True, True), (True, False), (False, True),
                                                            (False, False))}
         self._limit = self.cfg.effort_fraction * g1.EFFORT_LIMIT
+        self._neg_limit = -self._limit
         self._accel_weights = {st: self.cfg.accel_weight_vector(st) for st in self._gains}
         self._q_base = pin.neutral(self._model)
         self._estimators: dict[int, ProprioEstimator] = {}
@@ -731,7 +751,7 @@ class BalanceController:
         soles = [pin.updateFramePlacement(model, data, fid).homogeneous for fid in self._soles]
         sole_b = np.array([m[:3, 3] for m in soles])
         up = R_imu[2] if est is None else est.up_prediction(R_imu, gyro)
-        stance = self._stance(ref, f, sole_b @ up)
+        stance = self._stance(table, f, sole_b @ up)
 
         # 2. state estimate (`estimator`): joint velocities, gravity direction, gyro bias; with exact
         # sensors it passes them through
@@ -770,31 +790,39 @@ class BalanceController:
 
         # 4. support weights; capture point relative to the support centre, ṙ = (J_c − J_s) v without the
         # base linear velocity
+        # (the 2- and 3-vector arithmetic in plain floats, the array formulas' operations in their order:
+        # the same bits at a fraction of numpy's per-call cost; the products with matrices stay numpy's)
         weights = np.array(stance, dtype=np.float64) / sum(stance)
         s = weights @ pos
-        r = c - s
+        w0, w1 = weights.tolist()
+        s0, s1, _ = s.tolist()
+        c0, c1, c2 = c.tolist()
+        r_x, r_y, r_z = c0 - s0, c1 - s1, c2 - s.item(2)
         rdot = (J_c - (weights[0] * J[0][:3] + weights[1] * J[1][:3])) @ v
-        h = max(float(r[2]), 0.2)
+        h = max(r_z, 0.2)
         omega = math.sqrt(cfg.gravity / h)
-        xi = r[:2] + rdot[:2] / omega
+        rd_x, rd_y, _ = rdot.tolist()
+        xi = np.array((r_x + rd_x / omega, r_y + rd_y / omega))
         if est is not None:
             xi = est.capture_point(xi, omega, weights, pos[:, :2], double=stance[0] and stance[1])
         if cfg.com_target == "reference":
             table_t = table.dcm_in_sole if cfg.preview else table.com_in_sole
-            c_t = weights[0] * (pos[0] + rot[0] @ table.com_in_sole[f, 0]) + weights[1] * (
-                pos[1] + rot[1] @ table.com_in_sole[f, 1])
-            x_t = weights[0] * (pos[0] + rot[0] @ table_t[f, 0]) + weights[1] * (
-                pos[1] + rot[1] @ table_t[f, 1])
-            r_t = c_t[:2] - s[:2]
-            xi_t = x_t[:2] - s[:2]
+            (p00, p01, _), (p10, p11, _) = pos.tolist()
+            a0, a1, _ = (rot[0] @ table.com_in_sole[f, 0]).tolist()
+            b0, b1, _ = (rot[1] @ table.com_in_sole[f, 1]).tolist()
+            r_t = (w0 * (p00 + a0) + w1 * (p10 + b0) - s0, w0 * (p01 + a1) + w1 * (p11 + b1) - s1)
+            a0, a1, _ = (rot[0] @ table_t[f, 0]).tolist()
+            b0, b1, _ = (rot[1] @ table_t[f, 1]).tolist()
+            xi_t = (w0 * (p00 + a0) + w1 * (p10 + b0) - s0, w0 * (p01 + a1) + w1 * (p11 + b1) - s1)
         else:
-            r_t = np.zeros(2)
-            xi_t = np.zeros(2)
+            r_t = xi_t = (0.0, 0.0)
         support = self._support_polygon(s, pos, yaw, stance)
-        xi_t = project_into_polygon(xi_t, support)  # a target the support can hold
+        support_list = support.tolist()
+        xt_x, xt_y = _project_xy(*xi_t, support_list) if len(support_list) > 1 else support_list[0]
         # the CMP that makes the DCM error decay at k ω: ξ̇ = ω (ξ − cmp)
         gain = cfg.dcm_gain_uncertain + trust * (cfg.dcm_gain - cfg.dcm_gain_uncertain)
-        cmp = xi_t + (1.0 + gain) * (xi - xi_t)
+        xi_x, xi_y = xi.tolist()
+        cmp_x, cmp_y = xt_x + (1.0 + gain) * (xi_x - xt_x), xt_y + (1.0 + gain) * (xi_y - xt_y)
 
         # 5. inverse dynamics at the measured state; the contact wrench that holds it, then the balance
         acc = np.zeros(model.nv)
@@ -802,30 +830,31 @@ class BalanceController:
             acc[_NB:] = np.where(self._free[stance], table.joint_acc[f], 0.0)
         vel = v if cfg.velocity_terms else np.zeros(model.nv)
         tau_full = pin.rnea(model, data, qp, vel, acc)
-        net = _net_wrench(tau_full[:_NB], R, s)
-        fz = max(float(net[2]), 1e-6)
-        net[2] = fz
+        n0, n1, n2, n3, n4, n5 = _net_wrench_list(tau_full[:_NB], R, s)
+        fz = max(n2, 1e-6)
         # the CoP of the holding wrench is the CoM's ground projection shifted by the reaction of the
         # swing motion; the balance law moves it by (cmp − r): CoP = CMP + that reaction offset
-        cop_hold = np.array([-net[4], net[3]]) / fz
-        cop_demand = cop_hold + (cmp - r[:2])
-        cop = project_into_polygon(cop_demand, support)
-        excess = cop_demand - cop
-        net[3] = fz * cop[1]
-        net[4] = -fz * cop[0]
+        cd_x, cd_y = -n4 / fz + (cmp_x - r_x), n3 / fz + (cmp_y - r_y)
+        cop_x, cop_y = _project_xy(cd_x, cd_y, support_list) if len(support_list) > 1 else support_list[0]
+        ex_x, ex_y = cd_x - cop_x, cd_y - cop_y
+        n3, n4 = fz * cop_y, -fz * cop_x
         # inverted-pendulum horizontal force towards the achievable CMP, and beyond it (hip strategy)
-        hip = excess * min(1.0, cfg.hip_excess_max / max(norm3(excess), 1e-9))
-        cmp_force = cmp - excess + cfg.hip_strategy * hip
-        net[0:2] += cfg.horizontal_force * self._mass * omega**2 * (r[:2] - cmp_force)
+        excess = np.array((ex_x, ex_y))
+        hip = min(1.0, cfg.hip_excess_max / max(norm3(excess), 1e-9))
+        cf_x = cmp_x - ex_x + cfg.hip_strategy * (ex_x * hip)
+        cf_y = cmp_y - ex_y + cfg.hip_strategy * (ex_y * hip)
+        k_h = cfg.horizontal_force * self._mass * omega**2
+        net = np.array((n0 + k_h * (r_x - cf_x), n1 + k_h * (r_y - cf_y), fz, n3, n4, n5))
+        cop = np.array((cop_x, cop_y))
         lam = self._distribute(net, s, pos, yaw, stance, cop)
         if est is not None:
-            est.command(cmp_force, lam[:, 2], self._cop_inside(lam, yaw) >= cfg.estimator.sole_edge)
+            est.command(np.array((cf_x, cf_y)), lam[:, 2], self._cop_inside(lam, yaw) >= cfg.estimator.sole_edge)
         if cfg.whole_body_dynamics:
             tau = yield qp, vel, acc[_NB:], J, stance, lam
         else:
             yield None
             tau = tau_full[_NB:] - (J[0][:, _NB:].T @ lam[0] + J[1][:, _NB:].T @ lam[1])
-        tau = np.clip(tau, -self._limit, self._limit)
+        tau = np.minimum(np.maximum(tau, self._neg_limit), self._limit)  # np.clip's values, without its overhead
 
         # 6. joint targets: the reference posture, the stance ankles in torque mode; in double support
         # the posture is shifted along the CoM direction so the PD leaves the CoM to the balance law
@@ -833,28 +862,30 @@ class BalanceController:
         q_t = ref.joint_pos[f].copy()
         dq_t = ref.joint_vel[f].copy()
         if stance[0] and stance[1] and cfg.double_support_com_release:
-            q_t[_LEGS] += self._com_shift(J, J_c, r[:2] - r_t)
+            q_t[_LEGS] += self._com_shift(J, J_c, np.array((r_x - r_t[0], r_y - r_t[1])))
         if cfg.ankle_torque_mode:
             ankle = self._ankles[stance]
             if ankle:
                 q_t[ankle] = q[ankle]
                 dq_t[ankle] = 0.0  # damping only: no (noisy) velocity estimate in the command
         targets = MotorTargets(q=q_t, dq=dq_t, kp=kp.copy(), kd=kd.copy(), tau=tau, enable=True)
-        diag = BalanceDiagnostics(stance=stance, weights=weights, capture_point=xi, capture_target=xi_t,
-                                  cop=cop, cop_excess=excess, wrenches=lam, tau=tau, dcm_gain=gain,
+        diag = BalanceDiagnostics(stance=stance, weights=weights, capture_point=xi,
+                                  capture_target=np.array((xt_x, xt_y)), cop=cop, cop_excess=excess,
+                                  wrenches=lam, tau=tau, dcm_gain=gain,
                                   velocity_trust=trust, imu_noise=0.0 if est is None else est.tilt.level)
         return targets, diag
 
     def _cop_inside(self, lam: Array, yaw: list[Array]) -> Array:
         """(2,) distance (m) of each sole's commanded CoP inside its inset polygon (negative: outside; −∞
         for a sole without load)."""
-        out = np.full(2, -np.inf)
-        for i in range(2):
-            fz = float(lam[i, 2])
+        out = [-math.inf, -math.inf]
+        for i, (_, _, fz, n_x, n_y, _) in enumerate(lam.tolist()):
             if fz > 1e-6:
-                lx, ly = (yaw[i].T @ np.array([-lam[i, 4], lam[i, 3]]) / fz).tolist()
+                (y00, y01), (y10, y11) = yaw[i].tolist()
+                # yaw[i].T @ (−n_y, n_x), then / fz: numpy's sums of the same products, in floats
+                lx, ly = (y00 * -n_y + y10 * n_x) / fz, (y01 * -n_y + y11 * n_x) / fz
                 out[i] = min((lx - px) * nx + (ly - py) * ny for px, py, nx, ny in self._poly_edges)
-        return out
+        return np.array(out)
 
     def _whole_body_torques(self, qp: Array, vel: Array, acc_des: Array, J: list[Array],
                             stance: tuple[bool, bool], lam: Array) -> Array:
@@ -923,16 +954,16 @@ class BalanceController:
         x = AH.T @ _solve(AH @ A.T + self._shift_reg, b)
         return np.asarray(x[6:])
 
-    def _stance(self, ref: Reference, f: int, sole_height: Array) -> tuple[bool, bool]:
-        """Support feet: the reference's flags, overruled where the measurement clearly disagrees."""
-        ref_l, ref_r = bool(ref.support[f, 0] >= 0.5), bool(ref.support[f, 1] >= 0.5)
-        dh = float(sole_height[0] - sole_height[1])  # > 0: left sole higher
+    def _stance(self, table: ReferenceTable, f: int, sole_height: Array) -> tuple[bool, bool]:
+        """Support feet: the reference's flags (of its `ReferenceTable`), overruled where the measurement
+        clearly disagrees."""
+        ref_l, ref_r = table.support[f]
+        h_l, h_r = sole_height.tolist()
+        dh = h_l - h_r  # > 0: left sole higher
         band = self.cfg.support_band
         meas_l, meas_r = (True, True) if abs(dh) <= band else (dh < 0.0, dh > 0.0)
         if ref_l and ref_r:
-            recent = ref.support[max(f - _LANDING_FRAMES, 0):f]
-            landing = bool(np.any(recent.min(axis=1) < 0.5)) if len(recent) else False
-            if landing and meas_l and meas_r and abs(dh) > self.cfg.landing_band:
+            if table.landing[f] and meas_l and meas_r and abs(dh) > self.cfg.landing_band:
                 return dh < 0.0, dh > 0.0  # the swing foot is coming down but has not landed yet
             return meas_l, meas_r  # a foot still (or already) clearly up is not a support
         if ref_l or ref_r:
@@ -956,25 +987,33 @@ class BalanceController:
         segment between them (lever rule); what moment the load split leaves is shared in the same
         proportion, so both soles' CoPs have the same offset across that segment.
         """
+        # plain floats (the 2-vector dot products and the products with a yaw's transpose are, in numpy,
+        # the same sums of the same products: the same bits); the products with a yaw itself stay numpy's
+        (p00, p01, _), (p10, p11, _) = pos.tolist()
         if stance[0] and stance[1]:
-            d = pos[0, :2] - pos[1, :2]
-            alpha = float(((cop + s[:2] - pos[1, :2]) @ d) / max(float(d @ d), 1e-9))
+            d0, d1 = p00 - p10, p01 - p11
+            (cx, cy), (s0, s1) = cop.tolist(), s[0:2].tolist()
+            e0, e1 = cx + s0 - p10, cy + s1 - p11
+            alpha = (e0 * d0 + e1 * d1) / max(d0 * d0 + d1 * d1, 1e-9)
             alpha = 0.0 if alpha < 0.0 else (1.0 if alpha > 1.0 else alpha)  # np.clip's result, in floats
             w = np.array([alpha, 1.0 - alpha])
         else:
             w = np.array([1.0 if stance[0] else 0.0, 1.0 if stance[1] else 0.0])
-        lam = _split_wrench(net, s, pos, w)
-        for i in range(2):
-            fz = lam[i, 2]
-            if w[i] <= 0.0 or fz <= 1e-6:
-                lam[i, 3:5] = 0.0
+        rows = _split_wrench(net, s, pos, w).tolist()
+        for i, wi in enumerate(w.tolist()):
+            row = rows[i]
+            fz = row[2]
+            if wi <= 0.0 or fz <= 1e-6:
+                row[3] = row[4] = 0.0
                 continue
             # the sole's CoP offset d (xy, from its centre): n_x = fz d_y, n_y = −fz d_x
-            d_w = np.array([-lam[i, 4], lam[i, 3]]) / fz
-            lx, ly = (yaw[i].T @ d_w).tolist()
-            d_w = yaw[i] @ np.array(_project_xy(lx, ly, self._poly_list))
-            lam[i, 3] = fz * d_w[1]
-            lam[i, 4] = -fz * d_w[0]
+            dx, dy = -row[4] / fz, row[3] / fz
+            (y00, y01), (y10, y11) = yaw[i].tolist()
+            lx, ly = y00 * dx + y10 * dy, y01 * dx + y11 * dy  # yaw[i].T @ d
+            d_w = (yaw[i] @ np.array(_project_xy(lx, ly, self._poly_list))).tolist()
+            row[3] = fz * d_w[1]
+            row[4] = -fz * d_w[0]
+        lam = np.array(rows)
         return lam
 
 

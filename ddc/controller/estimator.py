@@ -176,12 +176,18 @@ def align_rotation(a: Array, b: Array) -> Array:
 
 def rotation_log(R: Array) -> Array:
     """The rotation vector (3,) of a rotation matrix (angle < π)."""
-    c = min(max(0.5 * (float(np.trace(R)) - 1.0), -1.0), 1.0)
+    return np.array(_rotation_log_floats(R))
+
+
+def _rotation_log_floats(R: Array) -> tuple[float, float, float]:
+    """`rotation_log` in plain floats: the trace as ``np.trace`` sums it (left to right), then the same
+    operations (the same bits, without numpy's per-call cost on 3 elements)."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    c = min(max(0.5 * (r00 + r11 + r22 - 1.0), -1.0), 1.0)
     angle = math.acos(c)
-    (_, r01, r02), (r10, _, r12), (r20, r21, _) = R.tolist()
-    w = np.array((r21 - r12, r02 - r20, r10 - r01))
     s = math.sin(angle)
-    return w * (0.5 if s < 1e-9 else 0.5 * angle / s)
+    k = 0.5 if s < 1e-9 else 0.5 * angle / s
+    return (r21 - r12) * k, (r02 - r20) * k, (r10 - r01) * k
 
 
 class RunningMedian:
@@ -330,10 +336,14 @@ class TiltFilter:
         """The OU error's increments are white: the IMU's rotation over a tick minus the gyro's shows them."""
         if self._prev is not None:
             R0, g0 = self._prev
-            d = rotation_log(R0.T @ R_imu) - 0.5 * self.cfg.dt * (g0 + gyro)
             self._ticks += 1
             if self._ticks > self.cfg.noise_warmup:
-                med = self._increments.push(float(d @ d))
+                # d = log(R0ᵀ R) − ½ dt (g0 + g) and d·d in plain floats (the same operations, the same bits)
+                r0, r1, r2 = _rotation_log_floats(R0.T @ R_imu)
+                (a0, a1, a2), (b0, b1, b2) = g0.tolist(), gyro.tolist()
+                k = 0.5 * self.cfg.dt
+                d0, d1, d2 = r0 - k * (a0 + b0), r1 - k * (a1 + b1), r2 - k * (a2 + b2)
+                med = self._increments.push(d0 * d0 + d1 * d1 + d2 * d2)
                 per_tick = max(med - self.cfg.imu_increment_floor**2, 0.0) / _CHI2_MEDIAN_3
                 self.imu_tilt_std = math.sqrt(per_tick / (1.0 - self._ae**2))
         self._prev = (R_imu, gyro)
@@ -519,13 +529,20 @@ class CapturePointFilter:
             self.P = np.full(2, noise_std**2)
             return xi_meas.copy()
         A = math.exp(omega * self.cfg.dt)
-        cmp = self._cmp - shift
-        xi = cmp + A * (self.xi - shift - cmp)
         cmp_error = self.cfg.cmp_error_std_double if double else self.cfg.cmp_error_std
-        P = A * A * self.P + (cmp_error * (A - 1.0)) ** 2
-        K = P / (P + noise_std**2)
-        self.xi = xi + K * (xi_meas - xi)
-        self.P = (1.0 - K) * P
+        q, var = (cmp_error * (A - 1.0)) ** 2, noise_std**2
+        xi_new, P_new = [], []
+        # per axis in plain floats: the array formulas' operations in their order (the same bits)
+        for c_i, s_i, x_i, p_i, m_i in zip(self._cmp.tolist(), shift.tolist(), self.xi.tolist(), self.P.tolist(),
+                                           xi_meas.tolist()):
+            cmp = c_i - s_i
+            xi = cmp + A * (x_i - s_i - cmp)
+            P = A * A * p_i + q
+            K = P / (P + var)
+            xi_new.append(xi + K * (m_i - xi))
+            P_new.append((1.0 - K) * P)
+        self.xi = np.array(xi_new)
+        self.P = np.array(P_new)
         return self.xi.copy()
 
 
@@ -566,8 +583,13 @@ class ProprioEstimator:
         x = self.tilt.x
         if x is None or self.tilt.imu_tilt_std == 0.0:
             return np.asarray(R_imu[2])
-        u = x[:3] + self.cfg.dt * cross3(x[:3], gyro - x[3:6])
-        return np.asarray(u / norm3(u))
+        a0, a1, a2, b0, b1, b2 = x[:6].tolist()  # plain floats, the array formulas' operations in order
+        g0, g1, g2 = gyro.tolist()
+        w0, w1, w2 = g0 - b0, g1 - b1, g2 - b2
+        dt = self.cfg.dt
+        u0, u1, u2 = a0 + dt * (a1 * w2 - a2 * w1), a1 + dt * (a2 * w0 - a0 * w2), a2 + dt * (a0 * w1 - a1 * w0)
+        n = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+        return np.array((u0 / n, u1 / n, u2 / n))
 
     def attitude(self, R_imu: Array, gyro: Array, stance: tuple[bool, bool],
                  sole_normals: Array) -> tuple[Array, Array]:
@@ -584,13 +606,23 @@ class ProprioEstimator:
 
     def _sole_up(self, stance: tuple[bool, bool], sole_normals: Array) -> Array | None:
         """The flat soles of this tick (`flat`, `flat_share`) and their mean normal (None: no flat sole)."""
-        share = np.asarray(stance, dtype=np.float64) * self.sole_load
-        share = share / max(float(share.sum()), 1e-9)
-        self.flat = (share >= self.cfg.loaded_share) & self.sole_inside
-        if self.flat.any():
-            self.flat_share = np.where(self.flat, share, 0.0) / float(share[self.flat].sum())
-            up = self.flat_share @ sole_normals
-            return np.asarray(up / norm3(up))
+        # plain floats: the array formulas' operations in their order (a 2-element sum is its one addition,
+        # the (2,) @ (2, 3) product and the norm's dot the same sums of products), so the same bits
+        l0, l1 = self.sole_load.tolist()
+        a0, a1 = (1.0 if stance[0] else 0.0) * l0, (1.0 if stance[1] else 0.0) * l1
+        total = max(a0 + a1, 1e-9)
+        a0, a1 = a0 / total, a1 / total
+        in0, in1 = self.sole_inside.tolist()
+        flat0, flat1 = a0 >= self.cfg.loaded_share and in0, a1 >= self.cfg.loaded_share and in1
+        self.flat = np.array((flat0, flat1))
+        if flat0 or flat1:
+            norm = a0 + a1 if flat0 and flat1 else (a0 if flat0 else a1)
+            f0, f1 = (a0 if flat0 else 0.0) / norm, (a1 if flat1 else 0.0) / norm
+            self.flat_share = np.array((f0, f1))
+            (x0, y0, z0), (x1, y1, z1) = sole_normals.tolist()
+            u0, u1, u2 = f0 * x0 + f1 * x1, f0 * y0 + f1 * y1, f0 * z0 + f1 * z1
+            n = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+            return np.array((u0 / n, u1 / n, u2 / n))
         self.flat_share = np.zeros(2)
         return None
 
