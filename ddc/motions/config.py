@@ -20,11 +20,14 @@ GENERATOR_VERSION = 6
 
 CLASS_LIMITS: tuple[tuple[str, str], ...] = (
     ("P0", "pelvis ≥ ≈ 0.40 m: the double-support crouch hits the waist / ankle-pitch limits (joint limits)"),
-    ("P0F2", "swing targets ≤ 0.515 m, pelvis targets ≥ 0.44 m: the raised leg's reach in a deep squat (hip-pitch limit, "
-             "joint-rate bounds, self-collision of thigh and torso); deeper or higher is < 1 % of designs"),
+    ("P0F2", "swing targets ≤ 0.515 m, pelvis targets ≥ 0.44 m: the raised leg's reach in a deep squat "
+             "(hip-pitch limit, joint-rate bounds, self-collision of thigh and torso); deeper or higher is < 1 % of "
+             "designs"),
     ("P1F2", "swing targets ≤ 0.60 m: kept below the bin top so that |r| < 0.1 with P0F2 capped"),
-    ("P2F0", "swing targets ≤ 0.20 m (the achieved means reach ≈ 0.28 m): balances the row / column means for |r| < 0.1"),
-    ("P2F2", "pelvis targets ≤ 0.72 m, swing targets ≤ 0.60 m: balances the row / column means for |r| < 0.1"),
+    ("P2F0", "swing targets ≤ 0.20 m (the achieved means reach ≈ 0.28 m): balances the row / column means "
+             "for |r| < 0.1"),
+    ("P2F2", "pelvis targets ≤ 0.72 m, swing targets ≤ 0.60 m: balances the row / column means for "
+             "|r| < 0.1"),
 )
 """Why a class does not span its whole bin (`GeneratorCfg.class_targets`; printed on the card; ``P0``
 applies to the whole row). The limits bound the per-clip *targets*; a clip's achieved means can lie a
