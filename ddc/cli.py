@@ -75,6 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     from ddc.runtime.spawn import watch_parent
 
     watch_parent()  # a role spawned by another ddc process dies with it
+    _heed_sigint()
     verb, rest = args[0], args[1:]
     if verb not in VERBS:
         print(f"ddc: unknown verb {verb!r}\n\n{_usage()}", file=sys.stderr)
@@ -82,6 +83,19 @@ def main(argv: list[str] | None = None) -> int:
     from ddc.verbs import guard
 
     return guard(f"ddc {verb}", lambda: importlib.import_module(VERBS[verb][0]).main(rest))
+
+
+def _heed_sigint() -> None:
+    """Make SIGINT interrupt this process even when it was started with SIGINT ignored.
+
+    A shell starts a background job (``ddc launch ... &`` in a script, ``nohup``) with SIGINT ignored, every
+    process it starts inherits that, and Python then installs no KeyboardInterrupt handler: Ctrl-C and the
+    launcher's graceful stop (SIGINT to each role) would do nothing, and a role would run until killed.
+    """
+    import signal
+
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 if __name__ == "__main__":

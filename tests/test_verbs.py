@@ -185,6 +185,22 @@ def test_ctrl_c_exits_130_without_a_traceback(tmp_path: pathlib.Path) -> None:
 
 
 @pytest.mark.timeout(120)
+def test_ctrl_c_stops_a_verb_started_with_sigint_ignored(tmp_path: pathlib.Path) -> None:
+    # a background job of a shell inherits SIGINT ignored; the launcher still stops roles with SIGINT
+    from ddc.runtime.session import free_tcp_endpoint
+
+    port = free_tcp_endpoint().rsplit(":", 1)[1]
+    proc = _ddc("view", "--rrd", str(tmp_path / "v.rrd"), "--grpc-port", port, "--zenoh.connect",
+                free_tcp_endpoint(), preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    assert proc.stdout is not None
+    line = proc.stdout.readline()
+    assert "gRPC server" in line, proc.communicate(timeout=30)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+
+
+@pytest.mark.timeout(120)
 def test_a_closed_pipe_exits_quietly() -> None:
     proc = _ddc("secure", "acl")
     assert proc.stdout is not None
