@@ -393,16 +393,17 @@ def _inset_polygon(poly: Array, margin: float) -> Array:
 
 def project_into_polygon(point: Array, poly: Array) -> Array:
     """The closest point of a convex CCW polygon (n, 2) to a 2-D point (the point itself if inside)."""
-    if len(poly) == 1:
-        return poly[0].copy()
-    px, py = float(point[0]), float(point[1])
-    return np.array(_project_xy(px, py, poly.tolist()))
+    return np.array(_project_xy(float(point[0]), float(point[1]), poly.tolist()))
 
 
 def _project_xy(px: float, py: float, verts: list[list[float]]) -> tuple[float, float]:
-    """`project_into_polygon` on plain floats (≥ 2 vertices, CCW): the same operations in the same order
-    as the array version, so the same bits, without numpy's per-call overhead on 4–8 vertices."""
+    """`project_into_polygon` on plain floats (CCW; a single vertex is its own projection): the same
+    operations in the same order as the array version, so the same bits, without numpy's per-call
+    overhead on 4–8 vertices."""
     n = len(verts)
+    if n == 1:
+        x, y = verts[0]
+        return x, y
     edges = []
     inside = True
     for k in range(n):
@@ -424,6 +425,17 @@ def _project_xy(px: float, py: float, verts: list[list[float]]) -> tuple[float, 
         if d < best_d:
             best, best_d = (cx, cy), d
     return best
+
+
+def _soles_mean_xy(w0: float, w1: float, pos: Array, rot: list[Array], in_sole: Array, s0: float,
+                   s1: float) -> tuple[float, float]:
+    """xy of ``w0 (pos₀ + rot₀ in_sole₀) + w1 (pos₁ + rot₁ in_sole₁)`` minus ``(s0, s1)``: a point given in
+    each sole's frame, weighted over the soles, relative to the support centre (the products with the
+    rotations numpy's, the rest in plain floats: the array formula's operations, the same bits)."""
+    (p00, p01, _), (p10, p11, _) = pos.tolist()
+    a0, a1, _ = (rot[0] @ in_sole[0]).tolist()
+    b0, b1, _ = (rot[1] @ in_sole[1]).tolist()
+    return w0 * (p00 + a0) + w1 * (p10 + b0) - s0, w0 * (p01 + a1) + w1 * (p11 + b1) - s1
 
 
 def _convex_hull(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
@@ -807,18 +819,13 @@ class BalanceController:
             xi = est.capture_point(xi, omega, weights, pos[:, :2], double=stance[0] and stance[1])
         if cfg.com_target == "reference":
             table_t = table.dcm_in_sole if cfg.preview else table.com_in_sole
-            (p00, p01, _), (p10, p11, _) = pos.tolist()
-            a0, a1, _ = (rot[0] @ table.com_in_sole[f, 0]).tolist()
-            b0, b1, _ = (rot[1] @ table.com_in_sole[f, 1]).tolist()
-            r_t = (w0 * (p00 + a0) + w1 * (p10 + b0) - s0, w0 * (p01 + a1) + w1 * (p11 + b1) - s1)
-            a0, a1, _ = (rot[0] @ table_t[f, 0]).tolist()
-            b0, b1, _ = (rot[1] @ table_t[f, 1]).tolist()
-            xi_t = (w0 * (p00 + a0) + w1 * (p10 + b0) - s0, w0 * (p01 + a1) + w1 * (p11 + b1) - s1)
+            r_t = _soles_mean_xy(w0, w1, pos, rot, table.com_in_sole[f], s0, s1)
+            xi_t = _soles_mean_xy(w0, w1, pos, rot, table_t[f], s0, s1)
         else:
             r_t = xi_t = (0.0, 0.0)
         support = self._support_polygon(s, pos, yaw, stance)
         support_list = support.tolist()
-        xt_x, xt_y = _project_xy(*xi_t, support_list) if len(support_list) > 1 else support_list[0]
+        xt_x, xt_y = _project_xy(*xi_t, support_list)
         # the CMP that makes the DCM error decay at k ω: ξ̇ = ω (ξ − cmp)
         gain = cfg.dcm_gain_uncertain + trust * (cfg.dcm_gain - cfg.dcm_gain_uncertain)
         xi_x, xi_y = xi.tolist()
@@ -835,7 +842,7 @@ class BalanceController:
         # the CoP of the holding wrench is the CoM's ground projection shifted by the reaction of the
         # swing motion; the balance law moves it by (cmp − r): CoP = CMP + that reaction offset
         cd_x, cd_y = -n4 / fz + (cmp_x - r_x), n3 / fz + (cmp_y - r_y)
-        cop_x, cop_y = _project_xy(cd_x, cd_y, support_list) if len(support_list) > 1 else support_list[0]
+        cop_x, cop_y = _project_xy(cd_x, cd_y, support_list)
         ex_x, ex_y = cd_x - cop_x, cd_y - cop_y
         n3, n4 = fz * cop_y, -fz * cop_x
         # inverted-pendulum horizontal force towards the achievable CMP, and beyond it (hip strategy)

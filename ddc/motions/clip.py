@@ -332,7 +332,7 @@ def derive_keypoints(clip: Clip) -> tuple[Array, Array]:
     jv = np.gradient(clip.joint_pos[:3], dt, axis=0)[0]
     lin = np.gradient(clip.root_pos[:3], dt, axis=0)[0]
     rots = np.stack([quat_wxyz_to_matrix(q, normalize=False) for q in clip.root_quat[:2]])
-    ang = pin.log3(rots[0].T @ rots[1]) / ((1 - 0) * dt)
+    ang = pin.log3(rots[0].T @ rots[1]) / dt  # derive's (b − a) dt with b − a = 1
     return kp, np.concatenate([lin, ang, jv])
 
 

@@ -111,14 +111,13 @@ def knot_init(plan: Plan, q: Array, start: int, stop: int, stride: int = KNOT_ST
     bad = ~np.isfinite(solved).all(axis=1) | (residual > CONSTRAINT_TOL)
     if bad.any():
         return Solved(ok=False, reason="ik", failed_frame=knots[int(np.flatnonzero(bad)[0])]), np.zeros((0, g1.NUM_DOF))
-    values = solved
     # interpolated is the knots' offset from the plan's posture reference (the designed swing-leg path,
     # the arm and waist tracks), which varies far more slowly than the joints themselves
-    offset = np.array(values) - plan.posture[knots]
+    offset = solved - plan.posture[knots]
     frames = np.arange(start, stop)
     init = plan.posture[start:stop] + np.stack([np.interp(frames, knots, offset[:, i]) for i in range(g1.NUM_DOF)],
                                                axis=1)
-    init[-1] = values[-1]
+    init[-1] = solved[-1]
     return Solved(ok=True), init
 
 

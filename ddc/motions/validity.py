@@ -240,9 +240,8 @@ def _hull_signed_distances(points: Array, clouds: Array) -> Array:
     or left of the line i → j (collinear sub- and super-segments of an edge lie on the same line and in
     the same boundary, so they change neither distance)."""
     P = clouds
-    e = P[:, None, :, :] - P[:, :, None, :]  # (n, i, j, 2): from point i to point j
-    rel = P[:, None, :, :] - P[:, :, None, :]  # (n, i, k, 2): from point i to point k
-    cross = e[:, :, :, None, 0] * rel[:, :, None, :, 1] - e[:, :, :, None, 1] * rel[:, :, None, :, 0]
+    e = P[:, None, :, :] - P[:, :, None, :]  # (n, i, j, 2): from point i to point j (and to every point k)
+    cross = e[:, :, :, None, 0] * e[:, :, None, :, 1] - e[:, :, :, None, 1] * e[:, :, None, :, 0]
     length = np.linalg.norm(e, axis=3)
     edge = (length > 1e-12) & np.all(cross >= -1e-12 * length[..., None], axis=3)  # (n, i, j)
     safe = np.where(length > 1e-12, length, 1.0)

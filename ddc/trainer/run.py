@@ -367,8 +367,8 @@ _MAX_DRAIN = 64
 """Chunks ingested between two bursts of updates at most."""
 
 
-def _drain(server: Any, loop: _Loop, stop: threading.Event, limit: int | None = None) -> int:
-    """Ingest the chunks that arrived, at most ``limit`` (default `_MAX_DRAIN`), and return how many were taken.
+def _drain(server: Any, loop: _Loop, stop: threading.Event) -> int:
+    """Ingest the chunks that arrived, at most `_MAX_DRAIN`, and return how many were taken.
 
     Workers faster than the learner keep a backlog queued; a bounded drain lets the updates, new workers and
     a stop be seen between bursts. It waits a little (0.2 s) for a first chunk only when no update is owed.
@@ -378,9 +378,8 @@ def _drain(server: Any, loop: _Loop, stop: threading.Event, limit: int | None = 
     from ddc.schemas.spec import SchemaError
 
     state, cfg = loop.state, loop.cfg
-    limit = _MAX_DRAIN if limit is None else limit
     got = 0
-    while got < limit and not stop.is_set():
+    while got < _MAX_DRAIN and not stop.is_set():
         chunk = server.get(0.0 if (got or loop.owed >= 1.0) else 0.2)
         if chunk is None:
             break

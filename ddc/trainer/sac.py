@@ -288,8 +288,8 @@ class Learner:
 
     def _anchor_deviation(self, mean: torch.Tensor, log_std: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
         """Mean over the batch of Σ (tanh μ(s) − tanh μ₀(s))² + Σ (log σ(s) − log σ₀(s))², (μ, σ) the actor's
-        on raw observations ``obs``, (μ₀, σ₀) the frozen anchor's on its own normalizer: the mean and the
-        exploration noise both stay near the warm start."""
+        (its forward pass of this update), (μ₀, σ₀) the frozen anchor's on the raw observations ``obs``
+        through its own normalizer: the mean and the exploration noise both stay near the warm start."""
         assert self.anchor is not None
         anchor, anchor_norm = self.anchor
         with torch.no_grad(), self._autocast():
